@@ -1,0 +1,77 @@
+cmake_minimum_required(VERSION 3.25)
+project(pro3d_engine LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+find_program(P3D_CCACHE ccache)
+if(P3D_CCACHE)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${P3D_CCACHE})
+endif()
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+# P3D_ARCH: native (default: tuned for the build machine, AVX-512 here), avx2 (portable to any
+# x86-64 with AVX2+FMA), generic (plain x86-64: the scalar kernel path only).
+set(P3D_ARCH "native" CACHE STRING "Target ISA: native | avx2 | generic")
+set_property(CACHE P3D_ARCH PROPERTY STRINGS native avx2 generic)
+option(P3D_BUILD_TESTS "Build the Catch2 tests" ON)
+option(P3D_BUILD_BENCH "Build the benchmarks" ON)
+
+if(P3D_ARCH STREQUAL "native")
+  set(P3D_ARCH_FLAGS -march=native)
+elseif(P3D_ARCH STREQUAL "avx2")
+  set(P3D_ARCH_FLAGS -march=haswell -mtune=generic)
+elseif(P3D_ARCH STREQUAL "generic")
+  set(P3D_ARCH_FLAGS -march=x86-64 -mtune=generic)
+else()
+  message(FATAL_ERROR "P3D_ARCH must be native, avx2 or generic (got '${P3D_ARCH}')")
+endif()
+message(STATUS "pro3d: P3D_ARCH=${P3D_ARCH} (${P3D_ARCH_FLAGS})")
+
+find_package(OpenMP REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.11 REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(CLI11 REQUIRED)
+
+# Flags shared by every target of the project. No -ffast-math: goldens need IEEE semantics
+# (inf in DINO's query selection, exact softmax). -fno-math-errno lets sqrt/exp vectorise.
+add_library(p3d_flags INTERFACE)
+target_compile_options(p3d_flags INTERFACE ${P3D_ARCH_FLAGS} -fno-math-errno -Wall -Wextra
+  -Wno-unused-parameter $<$<CONFIG:Release>:-O3>)
+target_include_directories(p3d_flags INTERFACE ${CMAKE_SOURCE_DIR})
+target_link_libraries(p3d_flags INTERFACE OpenMP::OpenMP_CXX)
+
+# engine <- weights_io ; engine <- layers <- pro3d (one-way, enforced by link order)
+file(GLOB P3D_ENGINE_SRC CONFIGURE_DEPENDS engine/*.cpp engine/kernels/*.cpp)
+add_library(p3d_engine STATIC ${P3D_ENGINE_SRC})
+target_link_libraries(p3d_engine PUBLIC p3d_flags PRIVATE Eigen3::Eigen)
+
+file(GLOB P3D_WIO_SRC CONFIGURE_DEPENDS weights_io/*.cpp)
+add_library(p3d_weights_io STATIC ${P3D_WIO_SRC})
+target_link_libraries(p3d_weights_io PUBLIC p3d_engine nlohmann_json::nlohmann_json)
+
+file(GLOB P3D_LAYERS_SRC CONFIGURE_DEPENDS layers/*.cpp)
+add_library(p3d_layers STATIC ${P3D_LAYERS_SRC})
+target_link_libraries(p3d_layers PUBLIC p3d_engine p3d_weights_io)
+
+file(GLOB_RECURSE P3D_PRO3D_SRC CONFIGURE_DEPENDS pro3d/*.cpp)
+list(FILTER P3D_PRO3D_SRC EXCLUDE REGEX "pro3d/cli/.*")
+add_library(p3d_pro3d STATIC ${P3D_PRO3D_SRC})
+target_link_libraries(p3d_pro3d PUBLIC p3d_layers ${OpenCV_LIBS})
+target_include_directories(p3d_pro3d PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+file(GLOB P3D_CLI_SRC CONFIGURE_DEPENDS pro3d/cli/*.cpp)
+add_executable(pro3d ${P3D_CLI_SRC})
+target_link_libraries(pro3d PRIVATE p3d_pro3d CLI11::CLI11)
+
+if(P3D_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(P3D_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

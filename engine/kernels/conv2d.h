@@ -1,0 +1,41 @@
+#pragma once
+// 2-D convolution, NCHW, float32, with a fused epilogue:
+//   y[n,co,oh,ow] = act( bias[co] + residual[n,co,oh,ow]
+//                        + sum_{ci in group(co), i, j} w[co, ci, i, j] * x[n, ci, oh*sh - ph + i*dh, ow*sw - pw + j*dw] )
+// (zero padding; bias and residual optional). Weights are packed once (conv2d_pack) at load.
+#include <cstdint>
+
+#include "engine/arena.h"
+#include "engine/kernels/act.h"
+#include "engine/tensor.h"
+
+namespace p3d {
+
+struct Conv2dGeom {  // everything fixed at load
+    int cin = 0, cout = 0, kh = 1, kw = 1, sh = 1, sw = 1, ph = 0, pw = 0, dh = 1, dw = 1, groups = 1;
+};
+struct Conv2dShape {  // geometry plus the input size of one call
+    Conv2dGeom g;
+    int n = 1, h = 0, w = 0;
+    int oh() const { return (h + 2 * g.ph - g.dh * (g.kh - 1) - 1) / g.sh + 1; }
+    int ow() const { return (w + 2 * g.pw - g.dw * (g.kw - 1) - 1) / g.sw + 1; }
+};
+
+// Weights in the layout(s) the fast kernels want; built once by conv2d_pack.
+struct PackedConv {
+    Conv2dGeom g;
+    Tensor w;       // original [cout, cin/groups, kh, kw] (kept for the plain path)
+    Tensor packed;  // kernel-private layout
+    Tensor wino;    // Winograd-transformed weights, if this geometry qualifies (else undefined)
+};
+PackedConv conv2d_pack(const Conv2dGeom& g, const float* w);
+
+// Fast path. `exact` forbids Winograd (direct summation order only).
+void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                     const float* residual, Act act, float* y, Arena& scratch, bool exact);
+
+// Naive twin (test oracle), w in [cout, cin/groups, kh, kw].
+void conv2d_nchw_f32_ref(const Conv2dShape& s, const float* x, const float* w, const float* bias,
+                         const float* residual, Act act, float* y);
+
+}  // namespace p3d

@@ -1,0 +1,35 @@
+#pragma once
+// Conv2d layer (+ BatchNorm folded at load, + fused activation / residual add).
+#include <string>
+
+#include "engine/ctx.h"
+#include "engine/kernels/conv2d.h"
+#include "weights_io/weight_store.h"
+
+namespace p3d {
+
+// The BatchNorm that follows a conv, folded into it at load:
+//   w' = w * g / sqrt(v + eps),  b' = (b - m) * g / sqrt(v + eps) + beta
+struct BnSpec {
+    std::string prefix;  // empty: no BN
+    float eps = 1e-5f;
+};
+
+struct Conv2d {
+    Conv2dGeom g;
+    Act act = Act::none;
+    PackedConv w;  // [cout, cin/groups, kh, kw], BN folded
+    Tensor bias;   // [cout] (zeros if the conv has no bias and no BN)
+
+    // Reads `prefix.weight` (and `prefix.bias` if has_bias), folds `bn` if given.
+    void load(WeightStore& ws, const std::string& prefix, const Conv2dGeom& geom, bool has_bias,
+              const BnSpec& bn = {}, Act a = Act::none);
+    // x [N, cin, H, W] -> [N, cout, OH, OW]; residual (same shape as the output) is added before act.
+    Tensor forward(const Tensor& x, Ctx& ctx, const Tensor* residual = nullptr) const;
+};
+
+// Reads a BatchNorm's four tensors (weight, bias, running_mean, running_var; skips
+// num_batches_tracked) and returns the per-channel scale and shift of y = x * scale + shift.
+void load_bn_affine(WeightStore& ws, const std::string& prefix, int64_t c, float eps, Tensor& scale, Tensor& shift);
+
+}  // namespace p3d

@@ -1,0 +1,22 @@
+#pragma once
+// CLI subcommands. Each add_*_cmd registers one subcommand on the app; its callback throws
+// InputError for bad input (main prints one line and exits 2) and sets `exit_code` otherwise.
+#include <CLI/CLI.hpp>
+
+namespace p3d::cli {
+
+extern int exit_code;
+
+// Adds --threads N to a subcommand; the value is applied before the command runs.
+void add_threads_option(CLI::App* sub, int& threads);
+void apply_threads(int threads);
+
+void add_golden_cmd(CLI::App& app);
+void add_inspect_cmd(CLI::App& app);
+void add_detect2d_cmd(CLI::App& app);
+void add_detect_cmd(CLI::App& app);
+void add_draw_cmd(CLI::App& app);
+void add_synth_cmd(CLI::App& app);
+void add_eval_cmd(CLI::App& app);
+
+}  // namespace p3d::cli

@@ -1,0 +1,12 @@
+// pro3d eval (being built; see the open issue for this command)
+#include "engine/check.h"
+#include "pro3d/cli/cli.h"
+
+namespace p3d::cli {
+
+void add_eval_cmd(CLI::App& app) {
+    auto* sub = app.add_subcommand("eval", "(not built yet)");
+    sub->callback([] { throw_input("pro3d eval: not built yet"); });
+}
+
+}  // namespace p3d::cli

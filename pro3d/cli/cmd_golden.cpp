@@ -1,0 +1,46 @@
+// pro3d golden FILE... : run golden files, print per output max-abs / max-rel / NMSE / PASS|FAIL,
+// then "N passed, M failed". Exit 0 only if all pass.
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "engine/check.h"
+#include "pro3d/cli/cli.h"
+#include "pro3d/golden/golden.h"
+
+namespace p3d::cli {
+
+void add_golden_cmd(CLI::App& app) {
+    auto* sub = app.add_subcommand("golden", "run golden files and compare with the PyTorch reference");
+    static std::vector<std::string> files;
+    static int threads = 0;
+    static bool exact = false, verbose = false;
+    sub->add_option("files", files, "golden .safetensors files")->required();
+    add_threads_option(sub, threads);
+    sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
+    sub->add_flag("-v,--verbose", verbose, "print the first mismatches of passing outputs too");
+    sub->callback([] {
+        apply_threads(threads);
+        int passed = 0, failed = 0;
+        for (const std::string& f : files) {
+            GoldenReport r;
+            try {
+                r = run_golden(f, GoldenOptions{exact});
+            } catch (const InputError&) {
+                throw;  // malformed/unknown file: one line, exit 2
+            }
+            std::printf("%s  [%s]\n", f.c_str(), r.graph.c_str());
+            if (!r.error.empty()) std::printf("  ERROR: %s\n", r.error.c_str());
+            for (const CompareResult& o : r.outputs) {
+                std::printf("  %-32s max_abs %.3e  max_rel %.3e  nmse %.3e  %s\n", o.name.c_str(), o.max_abs,
+                            o.max_rel, o.nmse, o.pass ? "PASS" : "FAIL");
+                if ((!o.pass || verbose) && !o.detail.empty()) std::fputs(o.detail.c_str(), stdout);
+            }
+            (r.pass ? passed : failed)++;
+        }
+        std::printf("%d passed, %d failed\n", passed, failed);
+        exit_code = failed ? 1 : 0;
+    });
+}
+
+}  // namespace p3d::cli

@@ -1,0 +1,56 @@
+// pro3d: command-line entry point. Exit status: 0 success, 1 a check failed (e.g. a golden
+// mismatch), 2 bad input (file, config, flag), 3 internal error.
+#include <cstdio>
+#include <exception>
+
+#include "engine/check.h"
+#include "engine/parallel.h"
+#include "pro3d/cli/cli.h"
+
+namespace p3d::cli {
+
+int exit_code = 0;
+
+void add_threads_option(CLI::App* sub, int& threads) {
+    sub->add_option("--threads", threads, "worker threads (default: all cores)")->check(CLI::Range(1, 1024));
+}
+void apply_threads(int threads) {
+    if (threads > 0) set_num_threads(threads);
+}
+
+}  // namespace p3d::cli
+
+int main(int argc, char** argv) {
+    CLI::App app{"pro3d: roadside monocular 3D detection prompted by 2D detection (CPU engine)"};
+    app.require_subcommand(1);
+    app.fallthrough(false);
+    p3d::cli::add_golden_cmd(app);
+    p3d::cli::add_inspect_cmd(app);
+    p3d::cli::add_detect2d_cmd(app);
+    p3d::cli::add_detect_cmd(app);
+    p3d::cli::add_draw_cmd(app);
+    p3d::cli::add_synth_cmd(app);
+    p3d::cli::add_eval_cmd(app);
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::CallForHelp&) {
+        std::fputs(app.help().c_str(), stdout);
+        return 0;
+    } catch (const CLI::CallForAllHelp&) {
+        std::fputs(app.help("", CLI::AppFormatMode::All).c_str(), stdout);
+        return 0;
+    } catch (const CLI::ParseError& e) {
+        std::fprintf(stderr, "pro3d: error: %s (see --help)\n", e.what());
+        return 2;
+    } catch (const p3d::InputError& e) {
+        std::fprintf(stderr, "pro3d: error: %s\n", e.what());
+        return 2;
+    } catch (const std::bad_alloc&) {
+        std::fprintf(stderr, "pro3d: error: out of memory\n");
+        return 3;
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "pro3d: internal error: %s\n", e.what());
+        return 3;
+    }
+    return p3d::cli::exit_code;
+}

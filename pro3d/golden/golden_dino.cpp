@@ -1,0 +1,8 @@
+// Golden-graph runners for the dino area (filled in by that area's work).
+#include "pro3d/golden/golden.h"
+
+namespace p3d {
+
+std::vector<GoldenGraph> golden_graphs_dino() { return {}; }
+
+}  // namespace p3d

@@ -1,0 +1,38 @@
+#!/usr/bin/python3
+"""Converts a trained PyTorch checkpoint into the engine's weights file (safetensors layout, the
+model config as JSON in the metadata key "config", the graph name in "graph").
+
+  export.py --ckpt BEVHEIGHT.ckpt [--config JSON] --out W.safetensors   BEVHeight Lightning checkpoint
+  export.py --dino DINO.pth       [--config JSON] --out W.safetensors   DINO state dict
+"""
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--ckpt", help="BEVHeight PyTorch-Lightning checkpoint (.ckpt)")
+    g.add_argument("--dino", help="DINO state dict (.pth)")
+    ap.add_argument("--config", default="{}", help="JSON merged over the model's default config")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    try:
+        cfg = json.loads(a.config)
+    except json.JSONDecodeError as e:
+        raise SystemExit(f"export: --config is not valid JSON: {e}")
+    if a.ckpt:
+        from p3d_ref import export_bev
+        export_bev.export(a.ckpt, cfg, a.out)
+    else:
+        from p3d_ref import export_dino
+        export_dino.export(a.dino, cfg, a.out)
+    print(a.out)
+
+
+if __name__ == "__main__":
+    main()

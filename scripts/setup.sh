@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Installs the Debian packages the engine, its tests and the PyTorch reference need.
+# Safe to re-run: installs only what is missing. Needs root (apt-get).
+set -euo pipefail
+PKGS=(build-essential cmake pkg-config libeigen3-dev libopencv-dev nlohmann-json3-dev
+      libcli11-dev catch2 libbenchmark-dev ccache
+      python3 python3-numpy python3-opencv python3-torch python3-torchvision libjemalloc2)
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "[setup] installing: ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
