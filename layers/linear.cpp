@@ -1,0 +1,37 @@
+#include "layers/linear.h"
+
+namespace p3d {
+
+void Linear::load_raw(const float* wt, const float* b, int64_t in_, int64_t out_, Act a) {
+    P3D_CHECK(in_ > 0 && out_ > 0, "linear: bad size in=", in_, " out=", out_);
+    in = in_;
+    out = out_;
+    act = a;
+    // nn.Linear computes x W^T, W [out, in]: B = W^T is W read transposed (ldb = in).
+    w = gemm_pack_b(in, out, wt, in, /*trans_b=*/true);
+    bias = Tensor::zeros({out});
+    if (b) bias.copy_from(Tensor::view(b, {out}));
+}
+
+void Linear::load(WeightStore& ws, const std::string& prefix, int64_t in_, int64_t out_, bool has_bias, Act a) {
+    P3D_CHECK(in_ > 0 && out_ > 0, prefix, ": bad linear size in=", in_, " out=", out_);
+    Tensor wt = ws.get(prefix + ".weight", {out_, in_});
+    Tensor b;
+    if (has_bias) b = ws.get(prefix + ".bias", {out_});
+    load_raw(wt.data(), has_bias ? b.data() : nullptr, in_, out_, a);
+}
+
+void Linear::forward_rows(int64_t m, const float* x, int64_t lda, float* y, int64_t ldy) const {
+    if (m > 0) gemm_f32_packed(m, x, lda, w, bias.data(), act, y, ldy);
+}
+
+Tensor Linear::forward(const Tensor& x, Ctx& ctx) const {
+    P3D_CHECK(x.ndim() >= 1 && x.dim(-1) == in, "linear expects [..., ", in, "], got ", x.shape().to_string());
+    Shape s = x.shape();
+    s.d[s.nd - 1] = out;
+    Tensor y = ctx.arena.alloc(s);
+    forward_rows(x.numel() / in, x.data(), in, y.data(), out);
+    return y;
+}
+
+}  // namespace p3d

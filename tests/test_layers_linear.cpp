@@ -1,0 +1,70 @@
+// Linear: loads nn.Linear names/shapes from a weights file and matches a naive double-precision
+// x W^T + b over awkward sizes, leading dims, with/without bias and with ReLU.
+#include <cstring>
+#include <vector>
+
+#include "layers/linear.h"
+#include "test_layers_util.h"
+
+using namespace p3d;
+
+static std::vector<float> naive_linear(const Tensor& x, const Tensor& w, const float* b, int64_t in, int64_t out, bool relu) {
+    int64_t m = x.numel() / in;
+    std::vector<float> y((size_t)(m * out));
+    for (int64_t r = 0; r < m; ++r)
+        for (int64_t o = 0; o < out; ++o) {
+            double s = b ? b[o] : 0.0;
+            for (int64_t k = 0; k < in; ++k) s += (double)x.data()[r * in + k] * w.data()[o * in + k];
+            y[r * out + o] = relu && s < 0 ? 0.f : (float)s;
+        }
+    return y;
+}
+
+TEST_CASE("Linear matches x W^T + b", "[layer]") {
+    struct Case { Shape x; int64_t in, out; bool bias, relu; };
+    std::vector<Case> cases = {
+        {{1, 7}, 7, 5, true, false},   {{3, 4, 17}, 17, 33, false, false}, {{2, 256}, 256, 91, true, true},
+        {{1}, 1, 1, true, false},      {{5, 1, 1, 3}, 3, 16, true, true},  {{0, 8}, 8, 4, true, false},
+    };
+    uint32_t seed = 1;
+    for (const Case& c : cases) {
+        Tensor w = test::rand_tensor({c.out, c.in}, seed++), b = test::rand_tensor({c.out}, seed++);
+        Tensor x = test::rand_tensor(c.x, seed++);
+        std::string path = test::temp_path("linear");
+        TensorWriter tw;
+        tw.add("fc.weight", w);
+        if (c.bias) tw.add("fc.bias", b);
+        tw.save(path);
+        TensorFile f = TensorFile::open(path);
+        WeightStore ws(f);
+        Linear lin;
+        lin.load(ws, "fc", c.in, c.out, c.bias, c.relu ? Act::relu : Act::none);
+        ws.check_all_used();
+        Ctx ctx;
+        Tensor y = lin.forward(x, ctx);
+        std::remove(path.c_str());
+        Shape es = c.x;
+        es.d[es.nd - 1] = c.out;
+        REQUIRE(y.shape() == es);
+        std::vector<float> e = naive_linear(x, w, c.bias ? b.data() : nullptr, c.in, c.out, c.relu);
+        CHECK(test::all_close(y.data(), e.data(), y.numel(), 1e-5, 1e-5, "linear"));
+    }
+}
+
+TEST_CASE("Linear rejects wrong weight shapes and inputs", "[layer]") {
+    std::string path = test::temp_path("linear_bad");
+    TensorWriter tw;
+    tw.add("fc.weight", test::rand_tensor({4, 3}, 9));
+    tw.save(path);
+    TensorFile f = TensorFile::open(path);
+    WeightStore ws(f);
+    Linear lin;
+    // Transposed expectation: [out=3, in=4] is not in the file ([4, 3]).
+    CHECK_THROWS_AS(lin.load(ws, "fc", 4, 3, false), InputError);
+    // Missing bias.
+    CHECK_THROWS_AS(lin.load(ws, "fc", 3, 4, true), InputError);
+    lin.load(ws, "fc", 3, 4, false);
+    Ctx ctx;
+    CHECK_THROWS_AS(lin.forward(Tensor::zeros({2, 4}), ctx), ShapeError);
+    std::remove(path.c_str());
+}
