@@ -20,6 +20,7 @@ file(GLOB P3D_TEST_SH CONFIGURE_DEPENDS *.sh)
 foreach(sh ${P3D_TEST_SH})
   get_filename_component(name ${sh} NAME_WE)
   add_test(NAME ${name} COMMAND bash ${sh} WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  set_tests_properties(${name} PROPERTIES LABELS script)
   set_tests_properties(${name} PROPERTIES ENVIRONMENT
     "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR};P3D_CLI=$<TARGET_FILE:pro3d>")
 endforeach()

@@ -99,12 +99,24 @@ TensorFile TensorFile::open(const std::string& path) {
     if (hlen > size - 8)
         throw_input(path, ": header length ", hlen, " runs past the end of the file (", size, " bytes)");
     if (hlen < 2) throw_input(path, ": header of ", hlen, " bytes cannot hold a JSON object");
+    // One parse; the callback sees every top-level key, because nlohmann's object silently keeps
+    // only the last of duplicate keys.
     json h;
+    std::set<std::string> seen;
+    std::string dup;
+    json::parser_callback_t cb = [&](int depth, json::parse_event_t ev, json& parsed) {
+        if (ev == json::parse_event_t::key && depth == 1 && dup.empty()) {
+            std::string k = parsed.get<std::string>();
+            if (!seen.insert(k).second) dup = k;
+        }
+        return true;
+    };
     try {
-        h = json::parse(p + 8, p + 8 + hlen);
+        h = json::parse(p + 8, p + 8 + hlen, cb);
     } catch (const json::parse_error& e) {
         throw_input(path, ": header is not valid JSON (", e.what(), ")");
     }
+    if (!dup.empty()) throw_input(path, ": tensor '", dup, "': duplicate name");
     if (!h.is_object()) throw_input(path, ": header is not a JSON object");
     const uint64_t data_size = size - 8 - hlen;
     f.data_section_ = p + 8 + hlen;
@@ -161,33 +173,25 @@ TensorFile TensorFile::open(const std::string& path) {
         f.index_[name] = f.infos_.size();
         f.infos_.push_back(std::move(t));
     }
-    // nlohmann's object keeps the last of duplicate keys silently; detect duplicates by counting
-    // the key occurrences in the raw text (a name occurring twice as a top-level key).
-    {
-        // Re-parse with a callback that sees every key at depth 1.
-        std::set<std::string> seen;
-        std::string dup;
-        json::parser_callback_t cb = [&](int depth, json::parse_event_t ev, json& parsed) {
-            if (ev == json::parse_event_t::key && depth == 1 && dup.empty()) {
-                std::string k = parsed.get<std::string>();
-                if (!seen.insert(k).second) dup = k;
-            }
-            return true;
-        };
-        json::parse(p + 8, p + 8 + hlen, cb);
-        if (!dup.empty()) throw_input(path, ": tensor '", dup, "': duplicate name");
-    }
     // Ranges: sorted, without overlap (zero-size tensors may share a position).
     std::vector<const TensorInfo*> by_off;
     for (const auto& t : f.infos_) by_off.push_back(&t);
     std::sort(by_off.begin(), by_off.end(), [](auto a, auto b) {
         return a->begin != b->begin ? a->begin < b->begin : a->end < b->end;
     });
-    for (size_t i = 1; i < by_off.size(); ++i)
-        if (by_off[i]->begin < by_off[i - 1]->end)
-            throw_input(path, ": tensor '", by_off[i]->name, "': byte range [", by_off[i]->begin, ", ",
-                        by_off[i]->end, ") overlaps tensor '", by_off[i - 1]->name, "' [", by_off[i - 1]->begin,
-                        ", ", by_off[i - 1]->end, ")");
+    // ... and contiguous from 0 to the end of the file, as the safetensors library requires.
+    uint64_t pos = 0;
+    for (size_t i = 0; i < by_off.size(); ++i) {
+        const TensorInfo& t = *by_off[i];
+        if (i > 0 && t.begin < by_off[i - 1]->end)
+            throw_input(path, ": tensor '", t.name, "': byte range [", t.begin, ", ", t.end, ") overlaps tensor '",
+                        by_off[i - 1]->name, "' [", by_off[i - 1]->begin, ", ", by_off[i - 1]->end, ")");
+        if (t.begin > pos)
+            throw_input(path, ": tensor '", t.name, "': gap of ", t.begin - pos, " unused bytes before its data");
+        pos = t.end;
+    }
+    if (pos != data_size)
+        throw_input(path, ": data section has ", data_size - pos, " trailing bytes after the last tensor");
     return f;
 }
 
