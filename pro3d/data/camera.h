@@ -75,7 +75,7 @@ std::array<double, 4> read_denorm_file(const std::string& path);
 
 // CLI form of --calib (docs/bevheight-io.md):
 //   dair:   "INTR.json,L2C.json", or the path of calib/camera_intrinsic/ID.json (the sibling
-//           ../virtuallidar_to_camera/ID.json is used), or a calib/ folder plus ":ID"
+//           ../virtuallidar_to_camera/ID.json is used)
 //   kitti:  "CALIB.txt" or "CALIB.txt,DENORM.txt"
 //   rope3d: "CALIB.txt,DENORM.txt", or calib/NAME.txt with the sibling ../denorm/NAME.txt
 CameraModel load_camera(const std::string& spec, CalibFormat fmt);
