@@ -1,21 +1,181 @@
-// Baseline convolution: the naive loop, threaded over (n, co). The fast-kernel work replaces
-// conv2d_nchw_f32's internals (implicit GEMM, 1x1 path, Winograd) behind the same signature.
+// Convolution: implicit GEMM over the shared micro-kernel (gemm_kernel.h), Winograd dispatch, and
+// the naive twin. Per (image, group) the conv is C[cout_g, OH*OW] = W[cout_g, K] x B[K, OH*OW],
+// K = cin_g*kh*kw, B[k, n] = x[ci, oh*sh - ph + ki*dh, ow*sw - pw + kj*dw] (k = (ci*kh + ki)*kw + kj,
+// n = oh*OW + ow). B is never materialised: each job packs one K-block x column-block of it into
+// its thread's scratch (a plain row copy for 1x1 stride-1 convs), right before using it.
 #include "engine/kernels/conv2d.h"
 
 #include <cstring>
 
+#include "engine/check.h"
+#include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
+
+// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 namespace p3d {
 
-PackedConv conv2d_pack(const Conv2dGeom& g, const float* w) {
+template <class V>
+static Tensor pack_conv_a(const Conv2dGeom& g, const float* w) {
+    constexpr int MR = gk::Cfg<V>::MR;
+    const int opg = g.cout / g.groups;
+    const int64_t K = (int64_t)(g.cin / g.groups) * g.kh * g.kw;
+    const int64_t npan = (opg + MR - 1) / MR;
+    Tensor t = Tensor::zeros({(int64_t)g.groups * npan * std::max<int64_t>(K, 1) * MR});
+    float* d = t.data();
+    for (int gr = 0; gr < g.groups; ++gr)
+        for (int64_t p = 0; p < npan; ++p)
+            for (int i = 0; i < MR; ++i) {
+                const int64_t co = (int64_t)gr * opg + p * MR + i;
+                if (p * MR + i >= opg) break;
+                float* dp = d + ((int64_t)gr * npan + p) * K * MR + i;
+                for (int64_t k = 0; k < K; ++k) dp[k * MR] = w[co * K + k];
+            }
+    return t;
+}
+
+PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino) {
+    P3D_CHECK(g.cin > 0 && g.cout > 0 && g.groups > 0 && g.cin % g.groups == 0 && g.cout % g.groups == 0 &&
+                  g.kh > 0 && g.kw > 0 && g.sh > 0 && g.sw > 0 && g.dh > 0 && g.dw > 0 && g.ph >= 0 && g.pw >= 0,
+              "bad conv geometry");
     PackedConv p;
     p.g = g;
+    p.isa = resolve_isa(isa);
+    p.wino_mode = wino;
     p.w = Tensor::empty({g.cout, g.cin / g.groups, g.kh, g.kw});
     std::memcpy(p.w.data(), w, sizeof(float) * p.w.numel());
+    gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });
+    if (wino != WinoMode::never && winograd_qualifies(g)) p.wino = winograd_pack(g, w, p.isa);
     return p;
 }
 
+// Copies `len` columns starting at column `col` of one packed B row (k fixed) from src (stride
+// `st`; null = zeros). Row layout: panel p = col / NR at drow + p * pstride, lane col % NR.
+template <int NR>
+static inline void put_run(float* drow, int64_t pstride, int col, int len, const float* src, int st) {
+    while (len > 0) {
+        const int p = col / NR, l = col % NR, run = std::min(len, NR - l);
+        float* d = drow + p * pstride + l;
+        if (!src) {
+            for (int t = 0; t < run; ++t) d[t] = 0.f;
+        } else if (st == 1) {
+            for (int t = 0; t < run; ++t) d[t] = src[t];
+            src += run;
+        } else {
+            for (int t = 0; t < run; ++t) d[t] = src[(int64_t)t * st];
+            src += (int64_t)run * st;
+        }
+        col += run;
+        len -= run;
+    }
+}
+
+// Packs B[k0:k0+kc, n0:n0+nb] (see top) into [ceil(nb/NR)][kc][NR] panels, zero-padded.
+// xg: the group's first input channel of this image, [cin_g, H, W].
+template <class V>
+static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k0, int kc, float* dst) {
+    constexpr int NR = gk::Cfg<V>::NV * V::W;
+    const Conv2dGeom& g = s.g;
+    const int OW = s.ow(), H = s.h, W = s.w, khw = g.kh * g.kw;
+    const int64_t HW = (int64_t)H * W, pstride = (int64_t)kc * NR;
+    const int nbp = (nb + NR - 1) / NR * NR;
+    const bool plain = g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0;
+    for (int kk = 0; kk < kc; ++kk) {
+        const int64_t k = k0 + kk;
+        const int ci = (int)(k / khw), r = (int)(k % khw), ki = r / g.kw, kj = r % g.kw;
+        const float* xc = xg + ci * HW;
+        float* drow = dst + kk * NR;
+        if (plain) {
+            put_run<NR>(drow, pstride, 0, nb, xc + n0, 1);
+        } else {
+            int j = 0, oh = (int)(n0 / OW), ow = (int)(n0 % OW);
+            while (j < nb) {
+                const int seg = std::min(OW - ow, nb - j);
+                const int ih = oh * g.sh - g.ph + ki * g.dh;
+                if (ih < 0 || ih >= H) {
+                    put_run<NR>(drow, pstride, j, seg, nullptr, 0);
+                } else {
+                    // valid t: 0 <= iw0 + t*sw < W
+                    const int iw0 = ow * g.sw - g.pw + kj * g.dw;
+                    int lo = iw0 >= 0 ? 0 : (-iw0 + g.sw - 1) / g.sw;
+                    int hi = iw0 >= W ? 0 : (W - iw0 + g.sw - 1) / g.sw;
+                    lo = std::min(lo, seg);
+                    hi = std::clamp(hi, lo, seg);
+                    put_run<NR>(drow, pstride, j, lo, nullptr, 0);
+                    put_run<NR>(drow, pstride, j + lo, hi - lo, xc + (int64_t)ih * W + iw0 + lo * g.sw, g.sw);
+                    put_run<NR>(drow, pstride, j + hi, seg - hi, nullptr, 0);
+                }
+                j += seg;
+                ow = 0;
+                ++oh;
+            }
+        }
+        if (nbp > nb) put_run<NR>(drow, pstride, nb, nbp - nb, nullptr, 0);
+    }
+}
+
+template <class V>
+static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                               const float* residual, Act act, float* y, Arena& scratch) {
+    constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W;
+    const Conv2dGeom& g = s.g;
+    const int opg = g.cout / g.groups, cpg = g.cin / g.groups;
+    const int64_t K = (int64_t)cpg * g.kh * g.kw, N = (int64_t)s.oh() * s.ow(), HW = (int64_t)s.h * s.w;
+    const int64_t npan = (opg + MR - 1) / MR;
+    // Job grid over (image, group, row block, column block); row blocks shrink until every thread
+    // has a few jobs (each row block re-packs its B tiles, so they stay as tall as possible).
+    int64_t nb = NR * 8, mb = npan * MR;
+    const int64_t outer = (int64_t)s.n * g.groups, want = 4 * (int64_t)num_threads();
+    if (N < nb) nb = (N + NR - 1) / NR * NR;
+    auto jobs = [&] { return outer * ((opg + mb - 1) / mb) * ((N + nb - 1) / nb); };
+    while (jobs() < want && mb > MR) mb = std::max<int64_t>(MR, (mb / 2 + MR - 1) / MR * MR);
+    while (jobs() < want && nb > NR) nb = std::max<int64_t>(NR, nb / 2 / NR * NR);
+    const int64_t jm = (opg + mb - 1) / mb, jn = (N + nb - 1) / nb;
+    const int kcb = gk::kblock(K);
+    const int64_t bfl = (int64_t)kcb * nb, nt = num_threads();
+    Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
+    float* scr0 = scr.data();
+    const float* apk = w.packed.data();
+    parallel_for_dynamic(outer * jm * jn, [&](int64_t job) {
+        const int64_t ng = job / (jm * jn), rest = job % (jm * jn);
+        const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
+        const int64_t m0 = (rest / jn) * mb, n0 = (rest % jn) * nb;
+        const float* xg = x + ((int64_t)n * g.cin + (int64_t)gr * cpg) * HW;
+        const int64_t coff = ((int64_t)n * g.cout + (int64_t)gr * opg) * N;
+        const float* ag = apk + (int64_t)gr * npan * K * MR;
+        gk::Epi e;
+        e.bias_m = bias ? bias + (int64_t)gr * opg : nullptr;
+        e.res = residual ? residual + coff : nullptr;
+        e.ldr = N;
+        e.act = act;
+        auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + ((m / MR) * K + k0) * MR; };
+        auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
+            pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp);
+            return (const float*)sp;
+        };
+        gk::macro_tile<V>(m0, std::min<int64_t>(opg, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, y + coff, N,
+                          e, nullptr, scr0 + thread_index() * bfl);
+    });
+}
+
+bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact) {
+    if (exact || !w.wino.defined() || w.wino_mode == WinoMode::never) return false;
+    if (w.wino_mode == WinoMode::always) return true;
+    return winograd_pays(s);
+}
+
+void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                     const float* residual, Act act, float* y, Arena& scratch, bool exact) {
+    if (s.n <= 0 || s.oh() <= 0 || s.ow() <= 0) return;
+    if (conv2d_uses_winograd(s, w, exact)) {
+        conv2d_winograd_f43(s, x, w, bias, residual, act, y, scratch);
+        return;
+    }
+    gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
+}
+
+// Naive loop for one output channel of one image (summation order: ci, i, j).
 static void conv_one_channel(const Conv2dShape& s, const float* x, const float* w, const float* bias,
                              const float* residual, Act act, float* y, int n, int co) {
     const Conv2dGeom& g = s.g;
@@ -43,14 +203,6 @@ static void conv_one_channel(const Conv2dShape& s, const float* x, const float* 
             if (residual) v += residual[((int64_t)n * g.cout + co) * OH * OW + o];
             yo[o] = apply_act(v, act);
         }
-}
-
-void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
-                     const float* residual, Act act, float* y, Arena& scratch, bool exact) {
-    const int64_t jobs = (int64_t)s.n * s.g.cout;
-    parallel_for(jobs, [&](int64_t j) {
-        conv_one_channel(s, x, w.w.data(), bias, residual, act, y, (int)(j / s.g.cout), (int)(j % s.g.cout));
-    });
 }
 
 void conv2d_nchw_f32_ref(const Conv2dShape& s, const float* x, const float* w, const float* bias,

@@ -3,10 +3,16 @@
 //   y[n,co,oh,ow] = act( bias[co] + residual[n,co,oh,ow]
 //                        + sum_{ci in group(co), i, j} w[co, ci, i, j] * x[n, ci, oh*sh - ph + i*dh, ow*sw - pw + j*dw] )
 // (zero padding; bias and residual optional). Weights are packed once (conv2d_pack) at load.
+//
+// Fast path (conv2d.cpp): implicit GEMM per (image, group): C[cout_g, oh*ow] = W[cout_g, K] x X,
+// K = cin_g*kh*kw; W packed once into MR-row panels, X tiles packed on the fly (im2col of one
+// K-block x column block, contiguous copies for 1x1) into per-thread arena scratch. Winograd
+// F(4x4, 3x3) (winograd.cpp) for stride-1 3x3 convs where it pays, unless `exact`.
 #include <cstdint>
 
 #include "engine/arena.h"
 #include "engine/kernels/act.h"
+#include "engine/kernels/gemm.h"
 #include "engine/tensor.h"
 
 namespace p3d {
@@ -21,18 +27,27 @@ struct Conv2dShape {  // geometry plus the input size of one call
     int ow() const { return (w + 2 * g.pw - g.dw * (g.kw - 1) - 1) / g.sw + 1; }
 };
 
+// When Winograd is used for a qualifying geometry (stride 1, 3x3, dilation 1, groups 1).
+enum class WinoMode { auto_, never, always };
+
 // Weights in the layout(s) the fast kernels want; built once by conv2d_pack.
 struct PackedConv {
     Conv2dGeom g;
+    KernelIsa isa = KernelIsa::scalar;  // micro-kernel family `packed` is laid out for
+    WinoMode wino_mode = WinoMode::auto_;
     Tensor w;       // original [cout, cin/groups, kh, kw] (kept for the plain path)
-    Tensor packed;  // kernel-private layout
+    Tensor packed;  // [groups][ceil(cout_g/MR)][cin_g*kh*kw][MR], zero-padded rows
     Tensor wino;    // Winograd-transformed weights, if this geometry qualifies (else undefined)
 };
-PackedConv conv2d_pack(const Conv2dGeom& g, const float* w);
+PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
+                       WinoMode wino = WinoMode::auto_);
 
 // Fast path. `exact` forbids Winograd (direct summation order only).
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
                      const float* residual, Act act, float* y, Arena& scratch, bool exact);
+
+// Whether conv2d_nchw_f32 would run this call with Winograd (shape-based choice).
+bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact);
 
 // Naive twin (test oracle), w in [cout, cin/groups, kh, kw].
 void conv2d_nchw_f32_ref(const Conv2dShape& s, const float* x, const float* w, const float* bias,

@@ -1,56 +1,164 @@
-// Baseline implementation: correct and threaded over rows; the fast-kernel work replaces the
-// internals behind the same functions.
+// GEMM drivers over the shared micro-kernel (gemm_kernel.h): jobs are (row block x column block)
+// macro tiles, distributed dynamically over threads; each job runs all of K in a fixed order.
 #include "engine/kernels/gemm.h"
 
 #include <cstring>
 
+#include "engine/check.h"
 #include "engine/parallel.h"
+
+// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 namespace p3d {
 
-PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b) {
+KernelIsa resolve_isa(KernelIsa isa) {
+    if (isa != KernelIsa::best) return isa;
+#if defined(P3D_HAVE_VEC512)
+    return KernelIsa::avx512;
+#elif defined(P3D_HAVE_VEC256)
+    return KernelIsa::avx2;
+#else
+    return KernelIsa::scalar;
+#endif
+}
+
+bool isa_available(KernelIsa isa) {
+    switch (isa) {
+        case KernelIsa::best:
+        case KernelIsa::scalar: return true;
+#ifdef P3D_HAVE_VEC512
+        case KernelIsa::avx512: return true;
+#endif
+#ifdef P3D_HAVE_VEC256
+        case KernelIsa::avx2: return true;
+#endif
+        default: return false;
+    }
+}
+
+const char* isa_name(KernelIsa isa) {
+    switch (resolve_isa(isa)) {
+        case KernelIsa::avx512: return "avx512";
+        case KernelIsa::avx2: return "avx2";
+        default: return "scalar";
+    }
+}
+
+float* gemm_thread_scratch(int slot, int64_t floats) {
+    struct Buf {
+        float* p = nullptr;
+        int64_t n = 0;
+        ~Buf() { aligned_free64(p); }
+    };
+    thread_local Buf bufs[4];
+    Buf& b = bufs[slot];
+    if (b.n < floats) {
+        aligned_free64(b.p);
+        b.p = static_cast<float*>(aligned_alloc64((size_t)floats * sizeof(float)));
+        b.n = floats;
+    }
+    return b.p;
+}
+
+// Job grid: rows in blocks of mb (multiple of MR), columns in blocks of nb (multiple of NR),
+// shrunk until every thread has a few jobs.
+template <class V>
+static void job_grid(int64_t M, int64_t N, int64_t& mb, int64_t& nb) {
+    constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W;
+    mb = MR * 8;
+    nb = NR * 8;
+    const int64_t want = 4 * (int64_t)num_threads();
+    auto jobs = [&] { return ((M + mb - 1) / mb) * ((N + nb - 1) / nb); };
+    while (jobs() < want && (mb > MR || nb > NR)) {
+        if (nb > NR && (nb >= mb || mb <= MR)) nb = std::max<int64_t>(NR, nb / 2 / NR * NR);
+        else mb = std::max<int64_t>(MR, mb / 2 / MR * MR);
+    }
+}
+
+template <class V>
+static void pack_b_all(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b, float* dst) {
+    constexpr int NR = gk::Cfg<V>::NV * V::W;
+    const int64_t npad = (N + NR - 1) / NR * NR;
+    const int kcb = gk::kblock(K);
+    for (int64_t k0 = 0; k0 < K; k0 += kcb) {
+        const int kc = (int)std::min<int64_t>(kcb, K - k0);
+        gk::pack_b_block<V>(B, ldb, trans_b, 0, (int)N, k0, kc, dst + k0 * npad);
+    }
+}
+
+PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b, KernelIsa isa) {
     PackedB p;
     p.K = K;
     p.N = N;
-    p.panels = Tensor::empty({K, N});  // plain row-major [K, N]
-    float* d = p.panels.data();
-    for (int64_t k = 0; k < K; ++k)
-        for (int64_t n = 0; n < N; ++n) d[k * N + n] = trans_b ? B[n * ldb + k] : B[k * ldb + n];
+    p.isa = resolve_isa(isa);
+    gk::dispatch(p.isa, [&]<class V>() {
+        constexpr int NR = gk::Cfg<V>::NV * V::W;
+        const int64_t npad = (N + NR - 1) / NR * NR;
+        p.panels = Tensor::empty({std::max<int64_t>(K, 1), npad});
+        pack_b_all<V>(K, N, B, ldb, trans_b, p.panels.data());
+    });
     return p;
 }
 
 void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias,
                      Act act, float* C, int64_t ldc) {
     const int64_t N = B.N, K = B.K;
-    const float* b = B.panels.data();
-    parallel_for(M, [&](int64_t m) {
-        float* c = C + m * ldc;
-        for (int64_t n = 0; n < N; ++n) c[n] = bias ? bias[n] : 0.f;
-        const float* a = A + m * lda;
-        for (int64_t k = 0; k < K; ++k) {
-            const float av = a[k];
-            const float* br = b + k * N;
-            for (int64_t n = 0; n < N; ++n) c[n] += av * br[n];
-        }
-        if (act != Act::none)
-            for (int64_t n = 0; n < N; ++n) c[n] = apply_act(c[n], act);
+    if (M <= 0 || N <= 0) return;
+    gk::dispatch(B.isa, [&]<class V>() {
+        constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W;
+        const int64_t npad = (N + NR - 1) / NR * NR;
+        int64_t mb, nb;
+        job_grid<V>(M, N, mb, nb);
+        const int64_t jm = (M + mb - 1) / mb, jn = (N + nb - 1) / nb;
+        const int kcb = gk::kblock(K);
+        gk::Epi e;
+        e.bias_n = bias;
+        e.act = act;
+        const float* panels = B.panels.data();
+        parallel_for_dynamic(jm * jn, [&](int64_t j) {
+            const int64_t m0 = (j / jn) * mb, n0 = (j % jn) * nb;
+            float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
+            auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
+                gk::pack_a_panel<V>(A, lda, false, m, mr, k0, kc, s);
+                return (const float*)s;
+            };
+            auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) {
+                return panels + k0 * npad + (n / NR) * kc * NR;
+            };
+            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, C, ldc, e, as,
+                              nullptr);
+        });
     });
 }
 
 void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool trans_a,
-              const float* B, int64_t ldb, bool trans_b, float beta, float* C, int64_t ldc) {
-    parallel_for(M, [&](int64_t m) {
-        float* c = C + m * ldc;
-        for (int64_t n = 0; n < N; ++n) c[n] = beta == 0.f ? 0.f : beta * c[n];
-        for (int64_t k = 0; k < K; ++k) {
-            const float av = trans_a ? A[k * lda + m] : A[m * lda + k];
-            if (trans_b) {
-                for (int64_t n = 0; n < N; ++n) c[n] += av * B[n * ldb + k];
-            } else {
-                const float* br = B + k * ldb;
-                for (int64_t n = 0; n < N; ++n) c[n] += av * br[n];
-            }
-        }
+              const float* B, int64_t ldb, bool trans_b, float beta, float* C, int64_t ldc, KernelIsa isa) {
+    if (M <= 0 || N <= 0) return;
+    gk::dispatch(resolve_isa(isa), [&]<class V>() {
+        constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W;
+        int64_t mb, nb;
+        job_grid<V>(M, N, mb, nb);
+        const int64_t jm = (M + mb - 1) / mb, jn = (N + nb - 1) / nb;
+        const int kcb = gk::kblock(K);
+        gk::Epi e;
+        e.beta = beta;
+        // Column-block-major job order: consecutive jobs share the packed-B block's source.
+        parallel_for_dynamic(jm * jn, [&](int64_t j) {
+            const int64_t m0 = (j % jm) * mb, n0 = (j / jm) * nb;
+            float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
+            float* bs = gemm_thread_scratch(1, (int64_t)kcb * ((nb + NR - 1) / NR * NR));
+            auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
+                gk::pack_a_panel<V>(A, lda, trans_a, m, mr, k0, kc, s);
+                return (const float*)s;
+            };
+            auto get_b = [&](int64_t n, int nbb, int64_t k0, int kc, float* s) {
+                gk::pack_b_block<V>(B, ldb, trans_b, n, nbb, k0, kc, s);
+                return (const float*)s;
+            };
+            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, C, ldc, e, as,
+                              bs);
+        });
     });
 }
 

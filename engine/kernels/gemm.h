@@ -3,28 +3,43 @@
 //   gemm_f32:        C[m,n] = beta*C[m,n] + sum_k A[m,k] B[k,n]   (op(A), op(B) optionally transposed)
 //   gemm_f32_packed: C[m,n] = act(bias[n] + sum_k A[m,k] B[k,n]) with B packed once (weights).
 // Each C element is produced by one thread with a k-order that does not depend on the thread count.
+// Fast paths: packed, cache-blocked, register-tiled micro-kernels (engine/kernels/gemm_kernel.h)
+// for AVX-512 (14x32), AVX2 (6x16) and scalar (4x4); `isa` picks one (tests run all of them).
 #include <cstdint>
 
 #include "engine/kernels/act.h"
+#include "engine/kernels/gemm_kernel.h"
 #include "engine/tensor.h"
 
 namespace p3d {
 
+// The ISA `best` resolves to in this build, and whether a given one is compiled in.
+KernelIsa resolve_isa(KernelIsa isa);
+bool isa_available(KernelIsa isa);
+const char* isa_name(KernelIsa isa);
+
 // B [K, N] (or, with trans_b, B^T given as [N, K]) packed into the micro-kernel's panel layout.
 struct PackedB {
     int64_t K = 0, N = 0;
-    Tensor panels;  // layout private to gemm.cpp
+    KernelIsa isa = KernelIsa::scalar;  // kernel family the panels are laid out for
+    Tensor panels;                      // per k-block: [N/NR][kc][NR], zero-padded (gemm.cpp)
 };
-PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b);
+PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b,
+                    KernelIsa isa = KernelIsa::best);
 
 void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias,
                      Act act, float* C, int64_t ldc);
 
 void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool trans_a,
-              const float* B, int64_t ldb, bool trans_b, float beta, float* C, int64_t ldc);
+              const float* B, int64_t ldb, bool trans_b, float beta, float* C, int64_t ldc,
+              KernelIsa isa = KernelIsa::best);
 
 // Naive twins (test oracles).
 void gemm_f32_ref(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool trans_a,
                   const float* B, int64_t ldb, bool trans_b, float beta, float* C, int64_t ldc);
+
+// Per-thread scratch for kernels without an Arena argument: grows (heap) only when a larger size
+// is first requested, then is reused, so steady-state frames make no allocation.
+float* gemm_thread_scratch(int slot, int64_t floats);
 
 }  // namespace p3d

@@ -1,0 +1,224 @@
+#pragma once
+// Internal: the register-tiled GEMM micro-kernel and the cache-blocked driver shared by gemm.cpp,
+// conv2d.cpp and winograd.cpp. Written against engine/simd.h's Vec types, so the same template is
+// instantiated for AVX-512 (14x32 tile), AVX2 (6x16) and the scalar fallback (4x4).
+//
+// Packed operand layouts (all zero-padded, so the kernel always runs a full NR-wide tile):
+//   A micro-panel: [kc][MR]   (MR rows of A interleaved per k)  -- broadcast operand
+//   B micro-panel: [kc][NR]   (NR columns of B per k)           -- vector operand
+// C[m, n] for one tile is produced by one call sequence over k-blocks in increasing k order, so
+// the result never depends on how tiles are distributed over threads.
+#include <algorithm>
+#include <array>
+#include <cstdint>
+#include <utility>
+
+#include "engine/check.h"
+#include "engine/kernels/act.h"
+#include "engine/simd.h"
+
+namespace p3d {
+
+// Which micro-kernel family to run. `best` = the widest one this build has.
+enum class KernelIsa { best, avx512, avx2, scalar };
+
+namespace gk {
+
+template <class V>
+struct Cfg;
+template <>
+struct Cfg<simd::VecScalar> {
+    static constexpr int MR = 4, NV = 4;
+};
+#ifdef P3D_HAVE_VEC256
+template <>
+struct Cfg<simd::Vec256> {
+    static constexpr int MR = 6, NV = 2;
+};
+#endif
+#ifdef P3D_HAVE_VEC512
+template <>
+struct Cfg<simd::Vec512> {
+    static constexpr int MR = 14, NV = 2;
+};
+#endif
+
+// Epilogue of the last k-block: v = act(acc + bias_m[row] + bias_n[col] + res[row, col]).
+// beta: the first k-block starts from beta * C instead of 0 (gemm_f32's C += semantics).
+struct Epi {
+    const float* bias_m = nullptr;  // [M] per row, or null
+    const float* bias_n = nullptr;  // [N] per column, or null
+    const float* res = nullptr;     // [M, ldr] residual aligned with C, or null
+    int64_t ldr = 0;
+    float beta = 0.f;
+    Act act = Act::none;
+};
+
+// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width).
+// nvalid: columns of the tile that exist in C (the rest is padding, never stored).
+template <class V, int MRT>
+void ukernel(int kc, const float* __restrict a, const float* __restrict b, float* __restrict c, int64_t ldc,
+             int nvalid, bool first, bool last, const Epi& e, int64_t m0, int64_t n0) {
+    constexpr int MR = Cfg<V>::MR, NV = Cfg<V>::NV, W = V::W, NR = NV * W;
+    V acc[MRT][NV];
+    auto lanes = [&](int v) { return std::clamp(nvalid - v * W, 0, W); };
+    if (first && e.beta == 0.f) {
+#pragma GCC unroll 16
+        for (int i = 0; i < MRT; ++i)
+#pragma GCC unroll 4
+            for (int v = 0; v < NV; ++v) acc[i][v] = V::zero();
+    } else {
+        const V bt = V::set1(first ? e.beta : 1.f);
+        for (int i = 0; i < MRT; ++i)
+            for (int v = 0; v < NV; ++v) {
+                int l = lanes(v);
+                V x = l == W ? V::load(c + i * ldc + v * W) : V::load_n(c + i * ldc + v * W, l);
+                acc[i][v] = first ? x * bt : x;
+            }
+    }
+    for (int k = 0; k < kc; ++k) {
+        V bv[NV];
+#pragma GCC unroll 4
+        for (int v = 0; v < NV; ++v) bv[v] = V::load(b + k * NR + v * W);
+#pragma GCC unroll 16
+        for (int i = 0; i < MRT; ++i) {
+            const V ai = V::set1(a[k * MR + i]);
+#pragma GCC unroll 4
+            for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
+        }
+    }
+    if (last) {
+        for (int i = 0; i < MRT; ++i) {
+            const V bm = V::set1(e.bias_m ? e.bias_m[m0 + i] : 0.f);
+            for (int v = 0; v < NV; ++v) {
+                int l = lanes(v);
+                if (l == 0) continue;
+                V x = acc[i][v];
+                if (e.bias_m) x = x + bm;
+                if (e.bias_n) x = x + (l == W ? V::load(e.bias_n + n0 + v * W) : V::load_n(e.bias_n + n0 + v * W, l));
+                if (e.res) {
+                    const float* r = e.res + (m0 + i) * e.ldr + n0 + v * W;
+                    x = x + (l == W ? V::load(r) : V::load_n(r, l));
+                }
+                if (e.act == Act::relu) x = max(x, V::zero());
+                acc[i][v] = x;
+            }
+        }
+    }
+    for (int i = 0; i < MRT; ++i)
+        for (int v = 0; v < NV; ++v) {
+            int l = lanes(v);
+            if (l == W)
+                acc[i][v].store(c + i * ldc + v * W);
+            else if (l > 0)
+                acc[i][v].store_n(c + i * ldc + v * W, l);
+        }
+}
+
+template <class V>
+using UkFn = void (*)(int, const float*, const float*, float*, int64_t, int, bool, bool, const Epi&, int64_t, int64_t);
+
+template <class V, int... I>
+constexpr auto make_table(std::integer_sequence<int, I...>) {
+    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1>...};
+}
+// table[mr - 1] runs an mr-row tile.
+template <class V>
+inline const auto& ukernels() {
+    static constexpr auto t = make_table<V>(std::make_integer_sequence<int, Cfg<V>::MR>{});
+    return t;
+}
+
+// Packs rows [m0, m0+mr) x k [k0, k0+kc) of a row-major (or transposed) A into an [kc][MR] panel.
+template <class V>
+void pack_a_panel(const float* A, int64_t lda, bool trans, int64_t m0, int mr, int64_t k0, int kc, float* dst) {
+    constexpr int MR = Cfg<V>::MR;
+    for (int k = 0; k < kc; ++k) {
+        float* d = dst + k * MR;
+        if (trans) {
+            const float* s = A + (k0 + k) * lda + m0;
+            for (int i = 0; i < mr; ++i) d[i] = s[i];
+        } else {
+            for (int i = 0; i < mr; ++i) d[i] = A[(m0 + i) * lda + k0 + k];
+        }
+        for (int i = mr; i < MR; ++i) d[i] = 0.f;
+    }
+}
+
+// Packs columns [n0, n0+nb) x k [k0, k0+kc) of a row-major (or transposed) B into nb/NR panels
+// [kc][NR] (zero-padded to a multiple of NR).
+template <class V>
+void pack_b_block(const float* B, int64_t ldb, bool trans, int64_t n0, int nb, int64_t k0, int kc, float* dst) {
+    constexpr int NR = Cfg<V>::NV * V::W;
+    const int np = (nb + NR - 1) / NR;
+    for (int p = 0; p < np; ++p) {
+        const int cols = std::min(NR, nb - p * NR);
+        float* d = dst + (int64_t)p * kc * NR;
+        if (trans) {
+            for (int j = 0; j < cols; ++j) {
+                const float* s = B + (n0 + p * NR + j) * ldb + k0;
+                for (int k = 0; k < kc; ++k) d[k * NR + j] = s[k];
+            }
+            for (int k = 0; k < kc; ++k)
+                for (int j = cols; j < NR; ++j) d[k * NR + j] = 0.f;
+        } else {
+            for (int k = 0; k < kc; ++k) {
+                const float* s = B + (k0 + k) * ldb + n0 + p * NR;
+                for (int j = 0; j < cols; ++j) d[k * NR + j] = s[j];
+                for (int j = cols; j < NR; ++j) d[k * NR + j] = 0.f;
+            }
+        }
+    }
+}
+
+// K-block length: one block up to 384, else equal blocks of ~256 (balanced, deterministic).
+inline int kblock(int64_t K) {
+    if (K <= 384) return (int)std::max<int64_t>(K, 1);
+    int64_t nb = (K + 255) / 256;
+    return (int)((K + nb - 1) / nb);
+}
+
+// One job's macro tile: C[m0:m1, n0:n1] over all K.
+//   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> panels.
+// C points at element (0, 0); rows stride ldc.
+template <class V, class GetA, class GetB>
+void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, GetA&& get_a, GetB&& get_b, float* C,
+                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch) {
+    constexpr int MR = Cfg<V>::MR, NR = Cfg<V>::NV * V::W;
+    const auto& uk = ukernels<V>();
+    const int kcb = kblock(K);
+    const int nb = (int)(n1 - n0);
+    for (int64_t k0 = 0; k0 < std::max<int64_t>(K, 1); k0 += kcb) {
+        const int kc = (int)std::min<int64_t>(kcb, K - k0);
+        const bool first = k0 == 0, last = k0 + kcb >= K;
+        const float* bp = get_b(n0, nb, k0, kc, b_scratch);
+        for (int64_t m = m0; m < m1; m += MR) {
+            const int mr = (int)std::min<int64_t>(MR, m1 - m);
+            const float* ap = get_a(m, mr, k0, kc, a_scratch);
+            for (int p = 0; p * NR < nb; ++p) {
+                const int64_t n = n0 + p * NR;
+                uk[mr - 1](kc, ap, bp + (int64_t)p * kc * NR, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
+                           first, last, e, m, n);
+            }
+        }
+    }
+}
+
+// Calls fn.template operator()<V>() for the Vec type of `isa`.
+// isa must be resolved (not best).
+template <class F>
+void dispatch(KernelIsa isa, F&& fn) {
+    switch (isa) {
+#ifdef P3D_HAVE_VEC512
+        case KernelIsa::avx512: fn.template operator()<simd::Vec512>(); return;
+#endif
+#ifdef P3D_HAVE_VEC256
+        case KernelIsa::avx2: fn.template operator()<simd::Vec256>(); return;
+#endif
+        case KernelIsa::scalar: fn.template operator()<simd::VecScalar>(); return;
+        default: P3D_CHECK(false, "kernel ISA ", (int)isa, " not compiled into this build");
+    }
+}
+
+}  // namespace gk
+}  // namespace p3d

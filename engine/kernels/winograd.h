@@ -1,0 +1,19 @@
+#pragma once
+// Winograd F(4x4, 3x3) convolution for stride-1, dilation-1, ungrouped 3x3 convs (any padding).
+//   Y = A^T [ sum_ci (G g G^T) .* (B^T d B) ] A  per 6x6 input tile d -> 4x4 output tile,
+// as 36 GEMMs M[xi][co, tile] = U[xi][co, ci] x V[xi][ci, tile] on the shared micro-kernel.
+// Not bit-exact with the direct sum (different arithmetic): see docs/perf.md for its error.
+#include "engine/kernels/conv2d.h"
+
+namespace p3d {
+
+bool winograd_qualifies(const Conv2dGeom& g);
+// Whether Winograd is expected to beat the implicit GEMM for this call (by measured shapes).
+bool winograd_pays(const Conv2dShape& s);
+// U = G g G^T for every (co, ci), packed as micro-kernel A panels: [36][ceil(cout/MR)][cin][MR].
+Tensor winograd_pack(const Conv2dGeom& g, const float* w, KernelIsa isa);
+// y = act(conv(x, w) + bias + residual) using w.wino (w.packed unused).
+void conv2d_winograd_f43(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                         const float* residual, Act act, float* y, Arena& scratch);
+
+}  // namespace p3d

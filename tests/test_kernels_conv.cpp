@@ -1,0 +1,237 @@
+// conv2d_nchw_f32 (implicit GEMM, 1x1 path, Winograd F(4x4,3x3)) against its naive twin
+// conv2d_nchw_f32_ref, for every micro-kernel family compiled into this build (scalar always).
+#include <catch.hpp>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "alloc_counter.h"
+#include "engine/kernels/conv2d.h"
+#include "engine/kernels/winograd.h"
+#include "engine/parallel.h"
+
+using namespace p3d;
+
+namespace {
+
+std::vector<float> rnd(size_t n, uint32_t seed) {
+    std::mt19937 g(seed);
+    std::uniform_real_distribution<float> d(-1.f, 1.f);
+    std::vector<float> v(n);
+    for (auto& x : v) x = d(g);
+    return v;
+}
+
+std::vector<KernelIsa> isas() {
+    std::vector<KernelIsa> v{KernelIsa::scalar};
+    if (isa_available(KernelIsa::avx2)) v.push_back(KernelIsa::avx2);
+    if (isa_available(KernelIsa::avx512)) v.push_back(KernelIsa::avx512);
+    return v;
+}
+
+struct Case {
+    Conv2dGeom g;
+    int n, h, w;
+};
+
+// Max |a - b| over max |b| (b: the reference).
+double rel_err(const std::vector<float>& a, const std::vector<float>& b) {
+    double m = 0, s = 1e-30;
+    for (size_t i = 0; i < a.size(); ++i) {
+        m = std::max(m, (double)std::fabs(a[i] - b[i]));
+        s = std::max(s, (double)std::fabs(b[i]));
+    }
+    return m / s;
+}
+
+struct Run {
+    std::vector<float> x, w, bias, res, ref;
+};
+
+Run make_run(const Case& c, bool use_bias, bool use_res, Act act, uint32_t seed) {
+    Conv2dShape s{c.g, c.n, c.h, c.w};
+    Run r;
+    r.x = rnd((size_t)c.n * c.g.cin * c.h * c.w, seed);
+    r.w = rnd((size_t)c.g.cout * (c.g.cin / c.g.groups) * c.g.kh * c.g.kw, seed + 1);
+    const size_t ny = (size_t)c.n * c.g.cout * s.oh() * s.ow();
+    if (use_bias) r.bias = rnd(c.g.cout, seed + 2);
+    if (use_res) r.res = rnd(ny, seed + 3);
+    r.ref.assign(ny, 0.f);
+    conv2d_nchw_f32_ref(s, r.x.data(), r.w.data(), use_bias ? r.bias.data() : nullptr,
+                        use_res ? r.res.data() : nullptr, act, r.ref.data());
+    return r;
+}
+
+std::vector<float> run_fast(const Case& c, const Run& r, const PackedConv& pc, Act act, bool exact, Arena& arena) {
+    Conv2dShape s{c.g, c.n, c.h, c.w};
+    std::vector<float> y(r.ref.size(), std::nanf(""));
+    conv2d_nchw_f32(s, r.x.data(), pc, r.bias.empty() ? nullptr : r.bias.data(), r.res.empty() ? nullptr : r.res.data(),
+                    act, y.data(), arena, exact);
+    return y;
+}
+
+Conv2dGeom geom(int cin, int cout, int k, int s, int p, int d = 1, int groups = 1) {
+    Conv2dGeom g;
+    g.cin = cin, g.cout = cout, g.kh = g.kw = k, g.sh = g.sw = s, g.ph = g.pw = p, g.dh = g.dw = d, g.groups = groups;
+    return g;
+}
+
+// Awkward shapes: channels not multiples of 16, 1-pixel maps and outputs, odd sizes, stride 2,
+// dilation 2, padding, groups (DCN's 4) and depthwise, batch 2, K above one K-block (384).
+std::vector<Case> sweep() {
+    std::vector<Case> v;
+    v.push_back({geom(3, 17, 7, 2, 3), 1, 23, 19});  // stem-like 7x7/2
+    v.push_back({geom(19, 33, 3, 1, 1), 2, 9, 11});
+    v.push_back({geom(16, 20, 1, 1, 0), 1, 1, 1});   // 1-pixel map
+    v.push_back({geom(24, 40, 1, 2, 0), 2, 7, 9});   // strided 1x1
+    v.push_back({geom(17, 15, 3, 2, 1), 2, 8, 8});   // stride 2
+    v.push_back({geom(8, 12, 3, 1, 2, 2), 1, 10, 7});  // dilation 2
+    v.push_back({geom(16, 16, 3, 1, 1, 1, 4), 1, 6, 6});  // groups 4
+    v.push_back({geom(12, 12, 3, 1, 1, 1, 12), 2, 5, 5});  // depthwise
+    v.push_back({geom(5, 7, 3, 1, 0), 1, 3, 3});     // 1-pixel output
+    v.push_back({geom(50, 30, 3, 1, 1), 1, 8, 8});   // K = 450: two K-blocks
+    v.push_back({geom(400, 29, 1, 1, 0), 1, 6, 5});  // 1x1, K = 400
+    v.push_back({geom(33, 47, 3, 1, 1), 1, 37, 3});  // more columns than one block, odd
+    Conv2dGeom a = geom(9, 13, 1, 1, 0);
+    a.kh = 5, a.kw = 3, a.sh = 1, a.sw = 2, a.ph = 2, a.pw = 1;  // asymmetric kernel/stride/pad
+    v.push_back({a, 1, 13, 6});
+    return v;
+}
+
+struct Epilogue {
+    bool bias, res;
+    Act act;
+};
+const Epilogue kEpis[] = {{false, false, Act::none}, {true, false, Act::none}, {true, true, Act::relu},
+                          {false, true, Act::relu}};
+
+}  // namespace
+
+TEST_CASE("conv2d fast path matches the naive twin on awkward shapes, every ISA", "[kernel][conv]") {
+    set_num_threads(2);
+    Arena arena;
+    const auto cases = sweep();
+    for (size_t ci = 0; ci < cases.size(); ++ci) {
+        const Case& c = cases[ci];
+        for (int ei = 0; ei < 4; ++ei) {
+            const Epilogue& ep = kEpis[ei];
+            Run r = make_run(c, ep.bias, ep.res, ep.act, 100 + (uint32_t)ci * 10 + ei);
+            for (KernelIsa isa : isas()) {
+                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, WinoMode::never);
+                auto y = run_fast(c, r, pc, ep.act, false, arena);
+                INFO("case " << ci << " epilogue " << ei << " isa " << isa_name(isa));
+                CHECK(rel_err(y, r.ref) < 2e-6);
+            }
+        }
+    }
+}
+
+TEST_CASE("conv2d: weights with a zero-padded last panel and cout < MR", "[kernel][conv]") {
+    Arena arena;
+    Case c{geom(7, 1, 3, 1, 1), 1, 4, 4};
+    Run r = make_run(c, true, false, Act::relu, 7);
+    for (KernelIsa isa : isas()) {
+        auto y = run_fast(c, r, conv2d_pack(c.g, r.w.data(), isa, WinoMode::never), Act::relu, false, arena);
+        CHECK(rel_err(y, r.ref) < 2e-6);
+    }
+}
+
+// Winograd F(4x4,3x3) is a different arithmetic: its error vs the exact sum grows with the tile
+// transform's constants (up to 8 and 1/24) and with cin. Documented bound (docs/perf.md): max
+// abs error <= 2e-5 of the output's max |value| for cin up to 128 with inputs in [-1, 1].
+TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[kernel][conv][winograd]") {
+    set_num_threads(2);
+    Arena arena;
+    std::vector<Case> cases = {
+        {geom(32, 40, 3, 1, 1), 1, 16, 16},  // exact tiles
+        {geom(33, 35, 3, 1, 1), 2, 11, 13},  // partial tiles, batch 2
+        {geom(17, 19, 3, 1, 0), 1, 9, 6},    // no padding
+        {geom(8, 5, 3, 1, 2), 1, 1, 1},      // 1-pixel input, big padding
+        {geom(128, 64, 3, 1, 1), 1, 12, 20},
+        {geom(400, 16, 3, 1, 1), 1, 5, 7},   // K-blocked input transform
+    };
+    for (size_t ci = 0; ci < cases.size(); ++ci) {
+        const Case& c = cases[ci];
+        REQUIRE(winograd_qualifies(c.g));
+        for (int ei = 0; ei < 4; ++ei) {
+            const Epilogue& ep = kEpis[ei];
+            Run r = make_run(c, ep.bias, ep.res, ep.act, 500 + (uint32_t)ci * 10 + ei);
+            for (KernelIsa isa : isas()) {
+                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, WinoMode::always);
+                Conv2dShape s{c.g, c.n, c.h, c.w};
+                REQUIRE(conv2d_uses_winograd(s, pc, false));
+                auto y = run_fast(c, r, pc, ep.act, false, arena);
+                INFO("case " << ci << " epilogue " << ei << " isa " << isa_name(isa));
+                double e = rel_err(y, r.ref);
+                CHECK(e < (c.g.cin > 128 ? 6e-5 : 2e-5));
+                // and it is a real approximation of the same conv, not the direct path in disguise
+                // (the direct path is within 2e-6; Winograd's error is measurably above rounding)
+                if (c.g.cin >= 32) CHECK(e > 1e-8);
+            }
+        }
+    }
+}
+
+TEST_CASE("exact forbids winograd: bit-identical to the direct path", "[kernel][conv][winograd]") {
+    set_num_threads(2);
+    Arena arena;
+    Case c{geom(64, 64, 3, 1, 1), 1, 24, 24};
+    Run r = make_run(c, true, true, Act::relu, 77);
+    PackedConv aut = conv2d_pack(c.g, r.w.data(), KernelIsa::best, WinoMode::auto_);
+    PackedConv nev = conv2d_pack(c.g, r.w.data(), KernelIsa::best, WinoMode::never);
+    Conv2dShape s{c.g, c.n, c.h, c.w};
+    REQUIRE(conv2d_uses_winograd(s, aut, false));  // this shape pays, so auto picks Winograd
+    CHECK_FALSE(conv2d_uses_winograd(s, aut, true));
+    auto ye = run_fast(c, r, aut, Act::relu, true, arena);
+    auto yd = run_fast(c, r, nev, Act::relu, false, arena);
+    auto yw = run_fast(c, r, aut, Act::relu, false, arena);
+    CHECK(std::memcmp(ye.data(), yd.data(), ye.size() * 4) == 0);
+    CHECK(std::memcmp(yw.data(), yd.data(), yw.size() * 4) != 0);
+    CHECK(rel_err(ye, r.ref) < 2e-6);
+}
+
+TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][conv][threads]") {
+    Arena arena;
+    std::vector<Case> cases = {{geom(35, 70, 3, 1, 1), 2, 19, 23},  // direct + winograd
+                               {geom(64, 96, 1, 1, 0), 1, 17, 31},
+                               {geom(16, 16, 3, 2, 1, 1, 4), 1, 15, 15}};
+    for (size_t ci = 0; ci < cases.size(); ++ci) {
+        const Case& c = cases[ci];
+        Run r = make_run(c, true, true, Act::relu, 900 + (uint32_t)ci);
+        for (KernelIsa isa : isas())
+            for (WinoMode wm : {WinoMode::never, WinoMode::always}) {
+                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, wm);
+                std::vector<float> y1;
+                for (int t : {1, 2, 3}) {
+                    set_num_threads(t);
+                    auto y = run_fast(c, r, pc, Act::relu, false, arena);
+                    if (t == 1)
+                        y1 = y;
+                    else
+                        CHECK(std::memcmp(y.data(), y1.data(), y.size() * 4) == 0);
+                }
+            }
+    }
+    set_num_threads(2);
+}
+
+TEST_CASE("conv2d makes no heap allocation after the first call", "[kernel][conv][alloc]") {
+    set_num_threads(2);
+    Arena arena;
+    for (WinoMode wm : {WinoMode::never, WinoMode::always}) {
+        Case c{geom(40, 48, 3, 1, 1), 1, 20, 20};
+        Run r = make_run(c, true, false, Act::relu, 5);
+        PackedConv pc = conv2d_pack(c.g, r.w.data(), KernelIsa::best, wm);
+        std::vector<float> y(r.ref.size());
+        Conv2dShape s{c.g, c.n, c.h, c.w};
+        auto call = [&] { conv2d_nchw_f32(s, r.x.data(), pc, r.bias.data(), nullptr, Act::relu, y.data(), arena, false); };
+        call();
+        long n = count_allocations([&] {
+            call();
+            call();
+        });
+        CHECK(n == 0);
+    }
+}
