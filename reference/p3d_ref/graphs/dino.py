@@ -1,0 +1,60 @@
+"""Golden graphs of the DINO detector (reference/p3d_ref/dino.py).
+
+  dino        : the whole detector on a normalised image, random weights (dino.random_init(seed)),
+                with per-stage outputs: backbone{l} (C3..), src{l} (after input_proj), memory,
+                enc_class_max, query_ref_unsig (selected boxes, unsigmoided; +inf at border
+                proposals), dec{l}_hs (normed), dec{l}_ref (refined boxes), pred_logits, pred_boxes,
+                dets ([K, 6] x0 y0 x1 y1 score label, pixels of in/orig_hw; compared as a set).
+The config is any DINO config (dino.DEFAULT_CONFIG keys); the defaults are a small model."""
+import torch
+
+from p3d_ref import dino as D
+from p3d_ref.graphs import Graph
+
+SMALL = {"num_classes": 7, "d_model": 32, "nheads": 4, "num_levels": 4, "enc_points": 2, "dec_points": 3,
+         "enc_layers": 2, "dec_layers": 3, "dim_feedforward": 48, "num_queries": 40, "num_select": 30,
+         "backbone_depth": 50, "backbone_width": 4,
+         "return_interm_indices": [1, 2, 3], "gn_groups": 8, "pe_temperature": 20.0, "dn_labelbook_size": 7,
+         "resize_short": 64, "resize_max": 420, "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225],
+         "orig_scale": 1.5}
+
+
+def run_dino(cfg, shape, seed):
+    cfg = dict(cfg)
+    orig_scale = float(cfg.pop("orig_scale"))
+    model = D.DINO(cfg).eval()
+    D.random_init(model, seed)
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(seed + 1))
+    taps = {}
+    logits, boxes = model(x, taps=taps)
+    n, _, h, w = shape
+    orig = torch.tensor([[round(h * orig_scale), round(w * orig_scale)]] * n, dtype=torch.int64)
+    dets = D.post_process(logits, boxes, orig, model.cfg["num_select"])
+    out = {k: v for k, v in taps.items() if not k.endswith("_tgt") and k not in ("lvl_pos", "topk_idx")}
+    out["pred_logits"] = logits
+    out["pred_boxes"] = boxes
+    out["dets"] = torch.stack(dets)
+    weights = {k: v.clone() for k, v in model.state_dict().items()}
+    return weights, {"image": x, "orig_hw": orig}, out
+
+
+# Tolerances: fp32 through a deep random network; the engine sums in a different order than
+# PyTorch (GEMM blocking), so deeper stages get looser absolute bounds. dets: a set of rows,
+# box coordinates within 0.05 px, score within 1e-4, label exact.
+TOL = {"atol": 2e-4, "rtol": 2e-4, "nmse": 1e-8,
+       "outputs": {
+           "memory": {"atol": 5e-4, "rtol": 5e-4},
+           "enc_class_max": {"atol": 5e-4, "rtol": 5e-4},
+           "query_ref_unsig": {"atol": 1e-3, "rtol": 1e-3},
+           "pred_logits": {"atol": 1e-3, "rtol": 1e-3},
+           "dets": {"mode": "rows", "rtol": 0.0, "row_atol": [0.05, 0.05, 0.05, 0.05, 1e-4, 0.0], "nmse": 1e-8}}}
+for _l in range(16):
+    TOL["outputs"][f"dec{_l}_hs"] = {"atol": 1e-3, "rtol": 1e-3, "nmse": 1e-7}
+    TOL["outputs"][f"dec{_l}_ref"] = {"atol": 2e-4, "rtol": 2e-4}
+    TOL["outputs"][f"dec{_l}_boxes"] = {"atol": 2e-4, "rtol": 2e-4}
+    TOL["outputs"][f"dec{_l}_logits"] = {"atol": 1e-3, "rtol": 1e-3, "nmse": 1e-7}
+
+GRAPHS = {
+    "dino": Graph(defaults=SMALL, run=run_dino, tolerance=TOL, input_shape="1,3,64,416",
+                  doc="DINO detector, per-stage taps + final detections (config: dino.DEFAULT_CONFIG keys + orig_scale)"),
+}
