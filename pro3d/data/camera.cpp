@@ -371,23 +371,27 @@ CameraModel read_kitti_camera(const std::string& calib, const std::string& denor
     return make_camera(K, l2c, &dn, denorm_path);
 }
 
-CameraModel read_rope3d_camera(const std::string& calib, const std::string& denorm_path) {
-    auto kv = read_kv_numbers(calib);
-    const auto& p2 = kv_get(kv, calib, "P2", 12, "3x4");
-    Mat3 K = k_from_p2(p2);  // BEVHeight's load_calib keeps P2[:3, :3] only
-    if (!(K[0] > 0 && K[4] > 0) || std::fabs(mat3_det(K)) < 1e-9 || K[6] != 0 || K[7] != 0 || K[8] != 1)
-        make_camera(K, mat4_identity(), nullptr, calib);
-    std::array<double, 4> dn = read_denorm_file(denorm_path);
+CameraModel make_rope3d_camera(const Mat3& K, const std::array<double, 4>& dn, const std::string& where) {
+    check_finite(dn.data(), 4, where, "ground plane");
     Vec3 n{dn[0], dn[1], dn[2]};
     double l = norm(n);
-    if (!(l > 1e-9)) throw_input(denorm_path, ": ground plane normal is zero");
+    if (!(l > 1e-9)) throw_input(where, ": ground plane normal is zero");
     // gen_info_rope3d.get_cam2lidar: R = Rz * Rx * Rodrigues(n_down -> e_y), t = (0, 0, |d| / |n|)
     Vec3 down{-n[0] / l, -n[1] / l, -n[2] / l};
     Mat3 rv = rotation_between(down, {0.0, 1.0, 0.0});
     const Mat3 Rx{1, 0, 0, 0, 0, 1, 0, -1, 0}, Rz{0, 1, 0, -1, 0, 0, 0, 0, 1};
     Mat3 c2l_r = mat3_mul(Rz, mat3_mul(Rx, rv));
     Mat4 c2l = mat4_from_rt(c2l_r, {0.0, 0.0, std::fabs(dn[3]) / l});
-    return make_camera(K, mat4_inverse(c2l), &dn, denorm_path);
+    return make_camera(K, mat4_inverse(c2l), &dn, where);
+}
+
+CameraModel read_rope3d_camera(const std::string& calib, const std::string& denorm_path) {
+    auto kv = read_kv_numbers(calib);
+    const auto& p2 = kv_get(kv, calib, "P2", 12, "3x4");
+    Mat3 K = k_from_p2(p2);  // BEVHeight's load_calib keeps P2[:3, :3] only
+    if (!(K[0] > 0 && K[4] > 0) || std::fabs(mat3_det(K)) < 1e-9 || K[6] != 0 || K[7] != 0 || K[8] != 1)
+        make_camera(K, mat4_identity(), nullptr, calib);
+    return make_rope3d_camera(K, read_denorm_file(denorm_path), denorm_path);
 }
 
 static std::vector<std::string> split_commas(const std::string& s) {

@@ -70,6 +70,8 @@ CameraModel read_kitti_camera(const std::string& calib_txt, const std::string& d
 // Rope3D: calib/NAME.txt ("P2:" 12 numbers) + denorm/NAME.txt ("a b c d"). The ego frame is
 // synthesised from the ground plane exactly as BEVHeight's gen_info_rope3d.get_cam2lidar.
 CameraModel read_rope3d_camera(const std::string& calib_txt, const std::string& denorm_txt);
+// The Rope3D construction from K and a ground plane (camera frame, up normal); `where` for messages.
+CameraModel make_rope3d_camera(const Mat3& K, const std::array<double, 4>& denorm, const std::string& where);
 // Reads a 4-number ground plane file ("a b c d" on the first line).
 std::array<double, 4> read_denorm_file(const std::string& path);
 
