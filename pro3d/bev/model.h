@@ -18,11 +18,12 @@
 
 #include "engine/ctx.h"
 #include "engine/tensor.h"
+#include "pro3d/bev/decode.h"
+#include "pro3d/bev/geometry.h"
+#include "pro3d/bev/voxel_pool.h"
 #include "weights_io/weight_store.h"
 
 namespace p3d {
-
-struct FrustumPlan;  // pro3d/bev/voxel_pool.h: per-calibration voxel ids of every frustum point
 
 // All sizes of the graph. JSON keys = member names (flat object); missing keys keep the
 // preset's value, unknown keys are an error. from_json validates every value and throws
@@ -69,6 +70,10 @@ struct BevHeightConfig {
     std::vector<double> min_radius = {4, 12, 10, 1, 0.85, 0.175};  // squared m, per task
     int post_max_size = 83;
 
+    // The geometry half's views of this config (frustum plan, decoder).
+    BevGridConfig grid() const;
+    DecodeConfig decode() const;
+
     // derived
     int feat_h() const { return final_h / downsample; }
     int feat_w() const { return final_w / downsample; }
@@ -85,18 +90,13 @@ struct BevHeightConfig {
     nlohmann::json to_json() const;
 };
 
-// One CenterHead task's raw outputs, each [B, k, Y, X] (Y = bev_y / out stride... = neck output size).
-struct BevTaskOutput {
-    Tensor reg;      // [B, 2, Y, X] sub-cell centre offset (x, y)
-    Tensor height;   // [B, 1, Y, X] gravity-centre z
-    Tensor dim;      // [B, 3, Y, X] log(dx, dy, dz)
-    Tensor rot;      // [B, 2, Y, X] (sin, cos) yaw
-    Tensor vel;      // [B, 2, Y, X]
-    Tensor heatmap;  // [B, n_cls, Y, X] logits (no sigmoid)
-};
+// One CenterHead task's raw outputs (decode.h's type), each [B, k, Y', X'] at the BEV neck's
+// resolution: reg 2 (sub-cell centre offset x, y), height 1 (gravity-centre z), dim 3
+// (log dx, dy, dz), rot 2 (sin, cos), vel 2, heatmap n_cls (logits, no sigmoid).
+using BevTaskOutput = TaskHeadOutputs;
 struct BevHeadOutputs {
     int num_tasks = 0;
-    std::array<BevTaskOutput, BevHeightConfig::kMaxTasks> tasks;
+    std::vector<TaskHeadOutputs> tasks;  // [num_tasks]; reused across frames by forward(..., out)
 };
 
 // Optional stage taps (goldens, debugging). Filled only when a pointer is passed to forward.
@@ -132,6 +132,9 @@ class BevHeightModel {
     // img     [B, 3, final_h, final_w] preprocessed (normalised, channel order as trained)
     // cam_vec [B, 27] the HeightNet camera vector (§4.1; pro3d/bev/geometry.h computes it)
     // plan    the frustum -> voxel table of the camera (shared by the batch)
+    // Per-frame path: writes into `out` (its vector is sized once, then reused: no allocation).
+    void forward(const Tensor& img, const Tensor& cam_vec, const FrustumPlan& plan, Ctx& ctx, BevHeadOutputs& out,
+                 BevHeightTaps* taps = nullptr) const;
     BevHeadOutputs forward(const Tensor& img, const Tensor& cam_vec, const FrustumPlan& plan, Ctx& ctx,
                            BevHeightTaps* taps = nullptr) const;
 
@@ -141,7 +144,7 @@ class BevHeightModel {
     // x [B, in, fH, fW] -> [B, D + C, fH, fW] (logits then context, like the reference)
     Tensor forward_height_net(const Tensor& x, const Tensor& cam_vec, Ctx& ctx) const;
     // BEV [B, C, Y, X] -> head outputs (trunk, neck, shared conv, task heads)
-    BevHeadOutputs forward_bev(const Tensor& bev, Ctx& ctx, BevHeightTaps* taps = nullptr) const;
+    void forward_bev(const Tensor& bev, Ctx& ctx, BevHeadOutputs& out, BevHeightTaps* taps = nullptr) const;
 
   private:
     std::unique_ptr<BevHeightModelImpl> impl_;
