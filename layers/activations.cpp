@@ -7,12 +7,6 @@
 
 namespace p3d {
 
-Tensor relu(const Tensor& x, Ctx& ctx) {
-    Tensor y = ctx.arena.alloc(x.shape());
-    relu_f32(x.numel(), x.data(), y.data());
-    return y;
-}
-
 Tensor gelu(const Tensor& x, Ctx& ctx) {
     Tensor y = ctx.arena.alloc(x.shape());
     gelu_f32(x.numel(), x.data(), y.data());

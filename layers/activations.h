@@ -1,10 +1,10 @@
 #pragma once
 // Elementwise activations and the last-dim softmax as layer-level functions (outputs from the arena).
+// The layer-level relu(x, ctx) is in layers/eltwise.h (it calls relu_f32 of engine/kernels/activations.h).
 #include "engine/ctx.h"
 
 namespace p3d {
 
-Tensor relu(const Tensor& x, Ctx& ctx);
 Tensor gelu(const Tensor& x, Ctx& ctx);  // exact erf GELU (nn.GELU() default)
 
 // How a softmax / attention mask is read: additive (added to the logits, -inf = masked out) or

@@ -19,7 +19,8 @@ void MSDeformAttn::load(WeightStore& ws, const std::string& prefix, int64_t d_, 
 }
 
 Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tensor& input, const MsdaLevels& lv,
-                             const Tensor* padding_mask, Ctx& ctx, SeqLayout q_layout, SeqLayout v_layout) const {
+                             const Tensor* padding_mask, Ctx& ctx, SeqLayout q_layout, SeqLayout v_layout,
+                             Tensor* sampled) const {
     const bool qbf = q_layout == SeqLayout::batch_first, vbf = v_layout == SeqLayout::batch_first;
     P3D_CHECK(query.ndim() == 3 && query.dim(2) == d, "MSDeformAttn query ", query.shape().to_string(),
               ", expected [.., .., ", d, "]");
@@ -63,6 +64,7 @@ Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tenso
     s.v_sb = vbf ? N : 1;
     s.v_st = vbf ? 1 : B;
     ms_deform_attn_f32(s, lv, v.data(), ref.data(), off.data(), logits.data(), core.data());
+    if (sampled) *sampled = core;
     return output_proj.forward(core, ctx);
 }
 

@@ -30,9 +30,10 @@ struct MSDeformAttn {
     // N = lv.tokens(); padding_mask [B, N] nonzero = padding, or null. -> [B, Lq, d].
     // q_layout seq_first: query [Lq, B, d], ref [Lq, B, L, r], output [Lq, B, d];
     // v_layout seq_first: input [N, B, d] (the mask stays [B, N]).
+    // sampled (optional, for golden stage checks): receives the core output before output_proj.
     Tensor forward(const Tensor& query, const Tensor& ref, const Tensor& input, const MsdaLevels& lv,
                    const Tensor* padding_mask, Ctx& ctx, SeqLayout q_layout = SeqLayout::batch_first,
-                   SeqLayout v_layout = SeqLayout::batch_first) const;
+                   SeqLayout v_layout = SeqLayout::batch_first, Tensor* sampled = nullptr) const;
 };
 
 }  // namespace p3d

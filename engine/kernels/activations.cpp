@@ -14,13 +14,14 @@ void relu_f32(int64_t n, const float* x, float* y) {
     parallel_for_range(n, 1 << 14, [&](int64_t b, int64_t e) {
         const Vec z = Vec::zero();
         int64_t i = b;
-        for (; i + Vec::W <= e; i += Vec::W) max(Vec::load(x + i), z).store(y + i);
-        for (; i < e; ++i) y[i] = x[i] > 0.f ? x[i] : 0.f;
+        // max(0, x): x86 max returns its second operand when either is NaN, so NaN is kept (torch.relu)
+        for (; i + Vec::W <= e; i += Vec::W) max(z, Vec::load(x + i)).store(y + i);
+        for (; i < e; ++i) y[i] = (x[i] > 0.f || x[i] != x[i]) ? x[i] : 0.f;
     });
 }
 
 void relu_f32_ref(int64_t n, const float* x, float* y) {
-    for (int64_t i = 0; i < n; ++i) y[i] = x[i] > 0.f ? x[i] : 0.f;
+    for (int64_t i = 0; i < n; ++i) y[i] = (x[i] > 0.f || std::isnan(x[i])) ? x[i] : 0.f;
 }
 
 void gelu_f32(int64_t n, const float* x, float* y) {
