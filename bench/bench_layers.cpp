@@ -1,8 +1,129 @@
-// bench_layers: the machine's FMA peak, then the conv shapes of ResNet-101 at 864x1536.
-// (placeholder main until the conv bench is written)
+// bench_layers: the machine's FMA peak, then every distinct conv shape of ResNet-101 at 864x1536
+// (stem, each stage's 1x1 and 3x3, the downsample 1x1s): direct (implicit GEMM, as --exact runs
+// it) and Winograd F(4x4,3x3) where it applies, 1 and 2 threads. Per case: median ms, GFLOP/s
+// (direct-conv FLOPs / time, also for Winograd), fraction of the measured FMA peak; Winograd's
+// max error vs the direct output. Last line: JSON summary.
+// Usage: bench_layers [--depth 101] [--h 864] [--w 1536] [--reps 5] [--threads 1,2]
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <random>
+#include <string>
+#include <vector>
+
 #include "bench/common.h"
-int main() {
-    std::printf("fma peak 1 thread: %.1f GFLOP/s\n", p3d::bench::measure_fma_peak_gflops(1));
+#include "engine/arena.h"
+#include "engine/kernels/conv2d.h"
+#include "engine/parallel.h"
+
+using namespace p3d;
+using namespace p3d::bench;
+
+int main(int argc, char** argv) {
+    int depth = 101, H = 864, W = 1536, reps = 5;
+    std::vector<int> threads = {1, 2};
+    for (int i = 1; i + 1 < argc; i += 2) {
+        std::string a = argv[i];
+        if (a == "--depth") depth = std::atoi(argv[i + 1]);
+        else if (a == "--h") H = std::atoi(argv[i + 1]);
+        else if (a == "--w") W = std::atoi(argv[i + 1]);
+        else if (a == "--reps") reps = std::atoi(argv[i + 1]);
+        else if (a == "--threads") {
+            threads.clear();
+            for (char* t = std::strtok(argv[i + 1], ","); t; t = std::strtok(nullptr, ",")) threads.push_back(std::atoi(t));
+        } else {
+            std::fprintf(stderr, "unknown option %s\n", argv[i]);
+            return 2;
+        }
+    }
+    std::printf("%s\n", machine_line().c_str());
+    double peak[8] = {0};
+    for (int t : threads) {
+        peak[t] = measure_fma_peak_gflops(t);
+        std::printf("fma peak %d thread(s): %.1f GFLOP/s\n", t, peak[t]);
+    }
+    const auto cases = resnet_conv_cases(depth, H, W);
+    std::printf("%-22s %-26s %4s %7s %3s %-6s %9s %8s %6s %9s\n", "case", "shape(cin>cout,k,s,HxW)", "cnt", "GFLOP",
+                "thr", "algo", "median_ms", "GFLOP/s", "%peak", "wino_err");
+    std::string json = "{\"bench\":\"bench_layers\",\"depth\":" + std::to_string(depth) + ",\"h\":" + std::to_string(H) +
+                       ",\"w\":" + std::to_string(W) + ",\"cases\":[";
+    double net_ms[8][2] = {{0}};  // [threads][0 direct only, 1 auto choice]
+    bool first_json = true;
+    Arena arena;
+    std::mt19937 rng(1);
+    std::uniform_real_distribution<float> ud(-1.f, 1.f);
+    for (const ConvCase& c : cases) {
+        Conv2dShape s{c.g, 1, c.h, c.w};
+        std::vector<float> x((size_t)c.g.cin * c.h * c.w), wt((size_t)c.g.cout * c.g.cin * c.g.kh * c.g.kw), b(c.g.cout);
+        for (auto& v : x) v = ud(rng);
+        // He-style scale so outputs stay O(1), like a trained net's activations
+        const float ws = std::sqrt(2.f / (c.g.cin * c.g.kh * c.g.kw));
+        for (auto& v : wt) v = ud(rng) * ws;
+        for (auto& v : b) v = ud(rng) * 0.1f;
+        PackedConv pc = conv2d_pack(c.g, wt.data(), KernelIsa::best, WinoMode::auto_);
+        const size_t ny = (size_t)c.g.cout * s.oh() * s.ow();
+        Tensor yd = arena.alloc({(int64_t)ny}), yw = arena.alloc({(int64_t)ny});
+        const bool can_wino = pc.wino.defined();
+        const bool auto_wino = conv2d_uses_winograd(s, pc, false);
+        double werr = -1;
+        char shape[64];
+        std::snprintf(shape, sizeof shape, "%d>%d,k%d,s%d,%dx%d", c.g.cin, c.g.cout, c.g.kh, c.g.sh, c.h, c.w);
+        for (int t : threads) {
+            set_num_threads(t);
+            for (int algo = 0; algo < (can_wino ? 2 : 1); ++algo) {
+                float* y = algo ? yw.data() : yd.data();
+                PackedConv& p = pc;
+                const WinoMode saved = p.wino_mode;
+                p.wino_mode = algo ? WinoMode::always : WinoMode::never;
+                double ms = median_ms([&] { conv2d_nchw_f32(s, x.data(), p, b.data(), nullptr, Act::relu, y, arena, algo == 0); },
+                                      1, reps);
+                p.wino_mode = saved;
+                if (algo == 1 && werr < 0) {
+                    double e = 0, m = 1e-30;
+                    for (size_t i = 0; i < ny; ++i) {
+                        e = std::max(e, (double)std::fabs(yw.data()[i] - yd.data()[i]));
+                        m = std::max(m, (double)std::fabs(yd.data()[i]));
+                    }
+                    werr = e / m;
+                }
+                const double gf = c.gflop() / (ms / 1e3);
+                net_ms[t][0] += algo == 0 ? ms * c.count : 0;
+                if ((algo == 1) == auto_wino) net_ms[t][1] += ms * c.count;
+                char err[32] = "-";
+                if (algo == 1) std::snprintf(err, sizeof err, "%.2e", werr);
+                std::printf("%-22s %-26s %4d %7.3f %3d %-6s %9.3f %8.1f %5.1f%% %9s\n", c.name.c_str(), shape, c.count,
+                            c.gflop(), t, algo ? "wino" : "direct", ms, gf, 100 * gf / peak[t], err);
+                std::fflush(stdout);
+                char js[512];
+                std::snprintf(js, sizeof js,
+                              "%s{\"name\":\"%s\",\"shape\":\"%s\",\"count\":%d,\"gflop\":%.4f,\"threads\":%d,"
+                              "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_peak\":%.4f%s}",
+                              first_json ? "" : ",", c.name.c_str(), shape, c.count, c.gflop(), t,
+                              algo ? "wino" : "direct", ms, gf, gf / peak[t],
+                              algo ? (",\"wino_rel_err\":" + std::to_string(werr)).c_str() : "");
+                json += js;
+                first_json = false;
+            }
+        }
+    }
+    double total_gflop = 0;
+    for (const auto& c : cases) total_gflop += c.gflop() * c.count;
+    std::printf("network convs: %.1f GFLOP\n", total_gflop);
+    json += "],\"peak_gflops\":{";
+    for (size_t i = 0; i < threads.size(); ++i) {
+        int t = threads[i];
+        std::printf("sum of conv medians x count, %d thread(s): direct only %.1f ms, auto (winograd where chosen) %.1f ms\n",
+                    t, net_ms[t][0], net_ms[t][1]);
+        json += (i ? ",\"" : "\"") + std::to_string(t) + "\":" + std::to_string(peak[t]);
+    }
+    json += "},\"net_conv_ms\":{";
+    for (size_t i = 0; i < threads.size(); ++i) {
+        int t = threads[i];
+        json += (i ? ",\"" : "\"") + std::to_string(t) + "\":{\"direct\":" + std::to_string(net_ms[t][0]) +
+                ",\"auto\":" + std::to_string(net_ms[t][1]) + "}";
+    }
+    json += "}}";
+    std::printf("%s\n", json.c_str());
     return 0;
 }

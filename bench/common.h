@@ -1,7 +1,10 @@
 #pragma once
-// Shared bench helpers: FMA peak measurement, medians, peak RSS.
+// Shared bench helpers: FMA peak measurement, medians, peak RSS, the ResNet conv shape table.
 #include <functional>
+#include <string>
 #include <vector>
+
+#include "engine/kernels/conv2d.h"
 
 namespace p3d::bench {
 
@@ -10,5 +13,18 @@ double measure_fma_peak_gflops(int threads);
 // Runs fn `warmup` times, then `reps` times; returns the median wall time in ms.
 double median_ms(const std::function<void()>& fn, int warmup, int reps);
 double peak_rss_mb();
+// Prints "machine: <cpu model>, <n> cpus, load <1-min load>" (other engineers share the box).
+std::string machine_line();
+
+// One conv of a torchvision ResNet (v1.5: stride on the 3x3) and how often it occurs.
+struct ConvCase {
+    std::string name;
+    Conv2dGeom g;
+    int h = 0, w = 0;  // input size
+    int count = 1;     // occurrences in the network
+    double gflop() const;
+};
+// Every distinct conv shape of ResNet-{18,34,50,101,152} (depth) at input h x w, batch 1.
+std::vector<ConvCase> resnet_conv_cases(int depth, int h, int w);
 
 }  // namespace p3d::bench

@@ -88,6 +88,10 @@ static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int n
         float* drow = dst + kk * NR;
         if (plain) {
             put_run<NR>(drow, pstride, 0, nb, xc + n0, 1);
+            // The next column block of this row is the next job's input: start fetching it now
+            // (each row is its own DRAM stream; there are more rows than hardware prefetchers).
+            const int64_t nx = std::min<int64_t>(nb, HW - n0 - nb);
+            for (int64_t o = 0; o < nx; o += 16) __builtin_prefetch(xc + n0 + nb + o, 0, 2);
         } else {
             int j = 0, oh = (int)(n0 / OW), ow = (int)(n0 % OW);
             while (j < nb) {

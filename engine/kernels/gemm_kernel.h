@@ -69,7 +69,9 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, float
             for (int v = 0; v < NV; ++v) acc[i][v] = V::zero();
     } else {
         const V bt = V::set1(first ? e.beta : 1.f);
+#pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i)
+#pragma GCC unroll 16
             for (int v = 0; v < NV; ++v) {
                 int l = lanes(v);
                 V x = l == W ? V::load(c + i * ldc + v * W) : V::load_n(c + i * ldc + v * W, l);
@@ -88,8 +90,10 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, float
         }
     }
     if (last) {
+#pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
             const V bm = V::set1(e.bias_m ? e.bias_m[m0 + i] : 0.f);
+#pragma GCC unroll 16
             for (int v = 0; v < NV; ++v) {
                 int l = lanes(v);
                 if (l == 0) continue;
@@ -105,7 +109,9 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, float
             }
         }
     }
+#pragma GCC unroll 16
     for (int i = 0; i < MRT; ++i)
+#pragma GCC unroll 16
         for (int v = 0; v < NV; ++v) {
             int l = lanes(v);
             if (l == W)
