@@ -204,7 +204,7 @@ RESNET = {"depth": 18, "base_width": 8, "bn_eps": 1e-5, "num_stages": 4, "maxpoo
 EXACT = {"atol": 0.0, "rtol": 0.0, "nmse": 0.0}
 SUMS = {"atol": 1e-4, "rtol": 1e-4, "nmse": 1e-9}
 INTERP = {"atol": 1e-6, "rtol": 1e-5, "nmse": 1e-12}
-DEEP = {"atol": 5e-4, "rtol": 5e-4, "nmse": 1e-8}
+DEEP = {"atol": 2e-4, "rtol": 2e-4, "nmse": 1e-9}
 
 GRAPHS = {
     "layers_linear": Graph(defaults={"out": 16, "bias": True, "act": "none"}, run=run_linear, tolerance=SUMS,
