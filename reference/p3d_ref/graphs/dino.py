@@ -41,18 +41,19 @@ def run_dino(cfg, shape, seed):
 # Tolerances: fp32 through a deep random network; the engine sums in a different order than
 # PyTorch (GEMM blocking), so deeper stages get looser absolute bounds. dets: a set of rows,
 # box coordinates within 0.05 px, score within 1e-4, label exact.
-TOL = {"atol": 2e-4, "rtol": 2e-4, "nmse": 1e-8,
+# Measured (AVX-512 build): max-abs <= 1.1e-5 on every stage, boxes <= 1e-6, dets <= 6e-4 px.
+TOL = {"atol": 1e-4, "rtol": 1e-4, "nmse": 1e-9,
        "outputs": {
-           "memory": {"atol": 5e-4, "rtol": 5e-4},
-           "enc_class_max": {"atol": 5e-4, "rtol": 5e-4},
-           "query_ref_unsig": {"atol": 1e-3, "rtol": 1e-3},
-           "pred_logits": {"atol": 1e-3, "rtol": 1e-3},
+           "memory": {"atol": 2e-4, "rtol": 2e-4},
+           "enc_class_max": {"atol": 2e-4, "rtol": 2e-4},
+           "query_ref_unsig": {"atol": 2e-4, "rtol": 2e-4},
+           "pred_logits": {"atol": 2e-4, "rtol": 2e-4},
            "dets": {"mode": "rows", "rtol": 0.0, "row_atol": [0.05, 0.05, 0.05, 0.05, 1e-4, 0.0], "nmse": 1e-8}}}
 for _l in range(16):
-    TOL["outputs"][f"dec{_l}_hs"] = {"atol": 1e-3, "rtol": 1e-3, "nmse": 1e-7}
-    TOL["outputs"][f"dec{_l}_ref"] = {"atol": 2e-4, "rtol": 2e-4}
-    TOL["outputs"][f"dec{_l}_boxes"] = {"atol": 2e-4, "rtol": 2e-4}
-    TOL["outputs"][f"dec{_l}_logits"] = {"atol": 1e-3, "rtol": 1e-3, "nmse": 1e-7}
+    TOL["outputs"][f"dec{_l}_hs"] = {"atol": 2e-4, "rtol": 2e-4}
+    TOL["outputs"][f"dec{_l}_ref"] = {"atol": 2e-5, "rtol": 1e-4}
+    TOL["outputs"][f"dec{_l}_boxes"] = {"atol": 2e-5, "rtol": 1e-4}
+    TOL["outputs"][f"dec{_l}_logits"] = {"atol": 2e-4, "rtol": 2e-4}
 
 GRAPHS = {
     "dino": Graph(defaults=SMALL, run=run_dino, tolerance=TOL, input_shape="1,3,64,416",
