@@ -3,8 +3,8 @@ BEVHeight Lightning checkpoints (keys under "model."; 1167 entries for R101, 861
 
 Spec: /work/shared/specs/bevheight.md §1, §3, §4, §6, §7.1-7.3, §11. Every size comes from a flat
 config dict (keys = BevHeightConfig members in pro3d/bev/model.h); PRESETS holds the two DAIR
-configs. Geometry / pooling come from p3d_ref.bev_geom (the geometry half) when it provides them,
-else from the local fallbacks below that follow §5-§6 of the spec."""
+configs. Geometry / voxel ids / pooling / the camera vector come from p3d_ref.bev_geom (the
+geometry half's reference)."""
 import copy
 import math
 
@@ -12,6 +12,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import torchvision
+
+from p3d_ref import bev_geom
 
 R101_256 = {
     "img_depth": 101, "img_base_width": 64,
@@ -268,72 +270,25 @@ class HeightNet(nn.Module):
 
 
 def camera_vector(mats):
-    """The 27-value HeightNet input (§4.1) from the mats dict (shapes as in §2.3) -> [B, 27]."""
-    K = mats["intrin_mats"][:, 0, 0]
-    ida = mats["ida_mats"][:, 0, 0]
-    s2e = mats["sensor2ego_mats"][:, 0, 0, :3, :]
-    bda = mats["bda_mat"]
-    B = K.shape[0]
-    v = torch.stack([K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2],
-                     ida[:, 0, 0], ida[:, 0, 1], ida[:, 0, 3], ida[:, 1, 0], ida[:, 1, 1], ida[:, 1, 3],
-                     bda[:, 0, 0], bda[:, 0, 1], bda[:, 1, 0], bda[:, 1, 1], bda[:, 2, 2]], dim=-1)
-    return torch.cat([v, s2e.reshape(B, 12)], dim=-1)
+    """The 27-value HeightNet input (§4.1) of camera 0 from the mats dict (§2.3) -> [B, 27]."""
+    m = mats_4x4(mats)
+    return bev_geom.camera_mlp_input(m["sensor2ego"], m["intrin"], m["ida"], m["bda"])[:, 0]
 
 
 # ---------------------------------------------------------------------------------------------
-# Geometry / pooling: the geometry half's functions when available, else §5-§6 fallbacks.
+# Geometry / pooling: the geometry half's reference (p3d_ref.bev_geom, §5-§6 of the spec).
 
-def _frustum_fallback(cfg):
-    fH, fW = cfg["final_h"] // cfg["downsample"], cfg["final_w"] // cfg["downsample"]
-    dmin, dmax, D = cfg["d_bound"][0], cfg["d_bound"][1], int(cfg["d_bound"][2])
-    k = torch.arange(D, dtype=torch.float64)
-    d = (dmin + (dmax - dmin) * (k / D) ** 1.5).float().view(-1, 1, 1).expand(-1, fH, fW)
-    xs = torch.linspace(0, cfg["final_w"] - 1, fW, dtype=torch.float).view(1, 1, fW).expand(D, fH, fW)
-    ys = torch.linspace(0, cfg["final_h"] - 1, fH, dtype=torch.float).view(1, fH, 1).expand(D, fH, fW)
-    return torch.stack((xs, ys, d, torch.ones_like(d)), -1)
+def mats_4x4(mats):
+    """BEVHeight's mats dict (B, S=1, N, 4, 4) / reference_heights (B, S=1, N) -> bev_geom's (B, N, ...)."""
+    return dict(sensor2ego=mats["sensor2ego_mats"][:, 0], intrin=mats["intrin_mats"][:, 0],
+                ida=mats["ida_mats"][:, 0], sensor2virtual=mats["sensor2virtual_mats"][:, 0],
+                reference_heights=mats["reference_heights"][:, 0], bda=mats["bda_mat"])
 
 
-def _geometry_fallback(frustum, mats):
-    """-> xyz [B, N, D, fH, fW, 3] in the (bda-transformed) ego frame, float32 (§5.2 step by step)."""
-    s2e, K, ida = mats["sensor2ego_mats"][:, 0], mats["intrin_mats"][:, 0], mats["ida_mats"][:, 0]
-    s2v, href, bda = mats["sensor2virtual_mats"][:, 0], mats["reference_heights"][:, 0], mats["bda_mat"]
-    B, N = s2e.shape[:2]
-    pts = torch.inverse(ida).view(B, N, 1, 1, 1, 4, 4).matmul(frustum.unsqueeze(-1))
-    height = -pts[..., 2, :] + href.view(B, N, 1, 1, 1, 1)
-    pc = pts.clone()
-    pc[..., 2, :] = 10
-    pc = torch.cat((pc[..., :2, :] * pc[..., 2:3, :], pc[..., 2:, :]), 5)
-    comb_v = s2v.matmul(torch.inverse(K))
-    pv = comb_v.view(B, N, 1, 1, 1, 4, 4).matmul(pc)
-    ratio = (height[..., 0] / pv[..., 1, 0]).unsqueeze(-1).unsqueeze(-1)
-    p = pv * ratio
-    p[..., 3, :] = 1
-    comb_e = s2e.matmul(torch.inverse(s2v))
-    p = comb_e.view(B, N, 1, 1, 1, 4, 4).matmul(p)
-    p = bda.view(B, 1, 1, 1, 1, 4, 4).matmul(p)
-    return p[..., :3, 0]
-
-
-def _voxel_pool_fallback(geom_idx, feat, voxel_num):
-    """geom_idx int [B, N, D, H, W, 3], feat [B, N, D, H, W, C] -> [B, C, Y, X] (sum per cell)."""
-    B, C = feat.shape[0], feat.shape[-1]
-    X, Y, Z = [int(v) for v in voxel_num]
-    g = geom_idx.reshape(B, -1, 3).long()
-    f = feat.reshape(B, -1, C)
-    out = torch.zeros(B, Y * X, C, dtype=feat.dtype)
-    for b in range(B):
-        gx, gy, gz = g[b, :, 0], g[b, :, 1], g[b, :, 2]
-        keep = (gx >= 0) & (gx < X) & (gy >= 0) & (gy < Y) & (gz >= 0) & (gz < Z)
-        out[b].index_add_(0, (gy * X + gx)[keep], f[b][keep])
-    return out.view(B, Y, X, C).permute(0, 3, 1, 2).contiguous()
-
-
-def _geom_impl():
-    try:
-        from p3d_ref import bev_geom  # noqa: F401
-    except ImportError:
-        return None
-    return bev_geom
+def geometry(frustum, mats):
+    m = mats_4x4(mats)
+    return bev_geom.get_geometry(frustum, m["sensor2ego"], m["sensor2virtual"], m["intrin"], m["ida"],
+                                 m["reference_heights"], m["bda"])
 
 
 class LSSFPN(nn.Module):
@@ -346,10 +301,12 @@ class LSSFPN(nn.Module):
         self.height_net = HeightNet(cfg["img_neck_out"] * len(cfg["img_neck_strides"]), cfg["height_mid"],
                                     cfg["context_channels"], int(cfg["d_bound"][2]), cfg["dcn_groups"])
         xb, yb, zb = cfg["x_bound"], cfg["y_bound"], cfg["z_bound"]
-        self.register_buffer("voxel_size", torch.Tensor([r[2] for r in [xb, yb, zb]]))
-        self.register_buffer("voxel_coord", torch.Tensor([r[0] + r[2] / 2.0 for r in [xb, yb, zb]]))
-        self.register_buffer("voxel_num", torch.LongTensor([(r[1] - r[0]) / r[2] for r in [xb, yb, zb]]))
-        self.register_buffer("frustum", _frustum_fallback(cfg))
+        size, coord, num = bev_geom.voxel_params(xb, yb, zb)
+        self.register_buffer("voxel_size", size)
+        self.register_buffer("voxel_coord", coord)
+        self.register_buffer("voxel_num", num)
+        self.register_buffer("frustum", bev_geom.create_frustum((cfg["final_h"], cfg["final_w"]), cfg["downsample"],
+                                                               cfg["d_bound"]))
         self.D = int(cfg["d_bound"][2])
         self.C = cfg["context_channels"]
 
@@ -357,21 +314,20 @@ class LSSFPN(nn.Module):
         feats = self.img_backbone(img)
         return feats, self.img_neck(feats)
 
-    def lift_pool(self, height_logits, context, mats):
-        """height_logits [B, D, fH, fW], context [B, C, fH, fW] -> BEV [B, C, Y, X] (§4.3, §6)."""
+    def lift_pool(self, height_logits, context, mats, geom=None):
+        """height_logits [B, D, fH, fW], context [B, C, fH, fW] -> BEV [B, C, Y, X] (§4.3, §6).
+        geom: ego xyz [B, 1, D, fH, fW, 3] (default: from mats)."""
         prob = height_logits.softmax(1)
-        B, D, H, W = prob.shape
-        feat = prob.unsqueeze(1) * context.unsqueeze(2)  # [B, C, D, H, W]
-        feat = feat.view(B, 1, self.C, D, H, W).permute(0, 1, 3, 4, 5, 2)
-        geom = _geometry_fallback(self.frustum, mats)
-        idx = ((geom - (self.voxel_coord - self.voxel_size / 2.0)) / self.voxel_size).int()
-        return prob, _voxel_pool_fallback(idx, feat.contiguous(), self.voxel_num)
+        if geom is None:
+            geom = geometry(self.frustum, mats)
+        ids = bev_geom.voxel_ids(geom, self.voxel_size, self.voxel_coord)
+        return prob, bev_geom.lift_and_pool(prob, context, ids, self.voxel_num)
 
-    def forward(self, img, mats, taps=None):
+    def forward(self, img, mats, taps=None, geom=None):
         feats, neck = self.image_features(img)
         out = self.height_net(neck, camera_vector(mats))
         logits, context = out[:, :self.D], out[:, self.D:self.D + self.C]
-        prob, bev = self.lift_pool(logits, context, mats)
+        prob, bev = self.lift_pool(logits, context, mats, geom)
         if taps is not None:
             taps.update({f"c{i + 2}": f for i, f in enumerate(feats)})
             taps.update(img_neck=neck, height_logits=logits, context=context, height_prob=prob, bev=bev)
@@ -435,14 +391,15 @@ class BEVHeight(nn.Module):
         self.backbone = LSSFPN(cfg)
         self.head = BEVHeightHead(cfg)
 
-    def forward(self, img, mats, taps=None):
+    def forward(self, img, mats, taps=None, geom=None):
         """img [B, 3, H, W] (S = N = 1 squeezed), mats as in §2.3 -> list per task of dicts."""
-        return self.head(self.backbone(img, mats, taps), taps)
+        return self.head(self.backbone(img, mats, taps, geom), taps)
 
 
-def randomize_(model, seed, std_scale=1.0):
+def randomize_(model, seed, std_scale=1.0, bn_gamma=0.5):
     """Deterministic random weights with O(1) activations: He-scaled conv/linear weights, BN
-    running stats and affine drawn around identity (randomised so that folding is tested)."""
+    running stats and affine randomised (so that folding is tested), BN gamma around bn_gamma
+    (< 1 keeps residual stacks from growing)."""
     g = torch.Generator().manual_seed(seed)
     for name, m in model.named_modules():
         if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d, nn.Linear)) or isinstance(m, DCN):
@@ -456,7 +413,7 @@ def randomize_(model, seed, std_scale=1.0):
                 m.bias.data.copy_(torch.randn(m.bias.shape, generator=g) * 0.1)
         if isinstance(m, (nn.BatchNorm1d, nn.BatchNorm2d)):
             c = m.num_features
-            m.weight.data.copy_(1.0 + 0.2 * torch.randn(c, generator=g))
+            m.weight.data.copy_(bn_gamma * (1.0 + 0.2 * torch.randn(c, generator=g)))
             m.bias.data.copy_(0.1 * torch.randn(c, generator=g))
             m.running_mean.copy_(0.1 * torch.randn(c, generator=g))
             m.running_var.copy_(0.5 + torch.rand(c, generator=g))

@@ -1,0 +1,60 @@
+// Every bundled bev_ golden (tests/golden/manifest.json) must PASS through run_golden, in the
+// default mode and with --exact; the report is printed on failure.
+#include <catch.hpp>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "pro3d/golden/golden.h"
+
+using namespace p3d;
+
+namespace {
+
+std::string source_dir() {
+    const char* s = std::getenv("P3D_SOURCE_DIR");
+    return s ? s : ".";
+}
+
+std::vector<std::string> bev_goldens() {
+    std::ifstream f(source_dir() + "/tests/golden/manifest.json");
+    REQUIRE(f.good());
+    nlohmann::json j = nlohmann::json::parse(f);
+    std::vector<std::string> files;
+    for (const auto& e : j["goldens"]) {
+        const std::string file = e["file"].get<std::string>();
+        if (file.rfind("bev_", 0) == 0) files.push_back(source_dir() + "/tests/golden/" + file);
+    }
+    return files;
+}
+
+std::string report(const GoldenReport& r) {
+    std::string s = r.file + " [" + r.graph + "]" + (r.error.empty() ? "" : " ERROR: " + r.error) + "\n";
+    for (const CompareResult& o : r.outputs) {
+        char line[256];
+        std::snprintf(line, sizeof line, "  %-24s max_abs %.3e max_rel %.3e nmse %.3e %s\n", o.name.c_str(), o.max_abs,
+                      o.max_rel, o.nmse, o.pass ? "PASS" : "FAIL");
+        s += line;
+        if (!o.pass) s += o.detail;
+    }
+    return s;
+}
+
+}  // namespace
+
+TEST_CASE("bundled bev goldens pass", "[golden]") {
+    auto files = bev_goldens();
+    REQUIRE(files.size() >= 4);
+    for (bool exact : {false, true}) {
+        for (const std::string& f : files) {
+            GoldenReport r = run_golden(f, GoldenOptions{exact});
+            INFO((exact ? "--exact " : "") << report(r));
+            CHECK(r.error.empty());
+            CHECK(r.pass);
+            CHECK(r.outputs.size() >= 2);
+        }
+    }
+}
