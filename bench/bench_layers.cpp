@@ -3,7 +3,7 @@
 // it) and Winograd F(4x4,3x3) where it applies, 1 and 2 threads. Per case: median ms, GFLOP/s
 // (direct-conv FLOPs / time, also for Winograd), fraction of the measured FMA peak; Winograd's
 // max error vs the direct output. Last line: JSON summary.
-// Usage: bench_layers [--depth 101] [--h 864] [--w 1536] [--reps 5] [--threads 1,2]
+// Usage: bench_layers --peak-only | [--depth 101] [--h 864] [--w 1536] [--reps 5] [--threads 1,2]
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -23,6 +23,11 @@ using namespace p3d::bench;
 int main(int argc, char** argv) {
     int depth = 101, H = 864, W = 1536, reps = 5;
     std::vector<int> threads = {1, 2};
+    if (argc == 2 && std::string(argv[1]) == "--peak-only") {  // bench/compare's peak line
+        const double p1 = measure_fma_peak_gflops(1), p2 = measure_fma_peak_gflops(2);
+        std::printf("{\"peak_gflops\":{\"1\":%.1f,\"2\":%.1f}}\n", p1, p2);
+        return 0;
+    }
     for (int i = 1; i + 1 < argc; i += 2) {
         std::string a = argv[i];
         if (a == "--depth") depth = std::atoi(argv[i + 1]);

@@ -82,10 +82,12 @@ double model_gflop(int depth, int h, int w) {
 }
 
 struct Runner {
-    TensorFile file;
     ResNet net;
     Ctx ctx;
-    Runner(const std::string& path, int depth, bool exact) : file(TensorFile::open(path)) {
+    // The file is closed after loading (the layers hold packed copies), so its mapping does not
+    // count in the peak RSS.
+    Runner(const std::string& path, int depth, bool exact) {
+        TensorFile file = TensorFile::open(path);
         WeightStore ws(file);
         ResNetConfig cfg;
         cfg.depth = depth;

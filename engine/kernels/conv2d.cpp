@@ -43,10 +43,11 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoM
     p.g = g;
     p.isa = resolve_isa(isa);
     p.wino_mode = wino;
-    p.w = Tensor::empty({g.cout, g.cin / g.groups, g.kh, g.kw});
-    std::memcpy(p.w.data(), w, sizeof(float) * p.w.numel());
+    // No copy of the original weights is kept (memory: peak RSS is a target); Winograd weights
+    // (4x the size) only where the channel counts can make it pay.
     gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });
-    if (wino != WinoMode::never && winograd_qualifies(g)) p.wino = winograd_pack(g, w, p.isa);
+    if (winograd_qualifies(g) && (wino == WinoMode::always || (wino == WinoMode::auto_ && winograd_pays_channels(g))))
+        p.wino = winograd_pack(g, w, p.isa);
     return p;
 }
 

@@ -35,7 +35,7 @@ struct PackedConv {
     Conv2dGeom g;
     KernelIsa isa = KernelIsa::scalar;  // micro-kernel family `packed` is laid out for
     WinoMode wino_mode = WinoMode::auto_;
-    Tensor w;       // original [cout, cin/groups, kh, kw] (kept for the plain path)
+    Tensor w;       // unused (left undefined: the original weights are not kept, to save memory)
     Tensor packed;  // [groups][ceil(cout_g/MR)][cin_g*kh*kw][MR], zero-padded rows
     Tensor wino;    // Winograd-transformed weights, if this geometry qualifies (else undefined)
 };

@@ -23,8 +23,10 @@ bool winograd_qualifies(const Conv2dGeom& g) {
 bool winograd_pays(const Conv2dShape& s) {
     // Measured (bench_layers, docs/perf.md): the transforms cost ~O(cin + cout) per tile against
     // the GEMM's 36*cin*cout/16 saved FMAs, so thin convs and tiny maps stay on the direct path.
-    return s.g.cin >= 32 && s.g.cout >= 32 && (int64_t)s.oh() * s.ow() >= 64;
+    return winograd_pays_channels(s.g) && (int64_t)s.oh() * s.ow() >= 64;
 }
+
+bool winograd_pays_channels(const Conv2dGeom& g) { return g.cin >= 32 && g.cout >= 32; }
 
 Tensor winograd_pack(const Conv2dGeom& g, const float* w, KernelIsa isa) {
     P3D_CHECK(winograd_qualifies(g), "winograd: geometry does not qualify");

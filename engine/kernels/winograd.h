@@ -10,6 +10,8 @@ namespace p3d {
 bool winograd_qualifies(const Conv2dGeom& g);
 // Whether Winograd is expected to beat the implicit GEMM for this call (by measured shapes).
 bool winograd_pays(const Conv2dShape& s);
+// The channel part of winograd_pays: conv2d_pack only builds Winograd weights (4x the size) then.
+bool winograd_pays_channels(const Conv2dGeom& g);
 // U = G g G^T for every (co, ci), packed as micro-kernel A panels: [36][ceil(cout/MR)][cin][MR].
 Tensor winograd_pack(const Conv2dGeom& g, const float* w, KernelIsa isa);
 // y = act(conv(x, w) + bias + residual) using w.wino (w.packed unused).

@@ -1,0 +1,38 @@
+#!/bin/bash
+# Engine vs PyTorch (default allocator and jemalloc) vs ONNX Runtime on the same ResNet weights.
+#   bash bench/compare/run.sh
+# Env: DEPTHS (18,50,101) SIZES (224x224,432x768,864x1536) THREADS (1,2) REPS (5 timed runs after
+# 2 warm-ups, per runner process) P3D_BUILD_DIR (build-compare) P3D_COMPARE_DIR (/tmp/p3d_compare:
+# exported weights/ONNX, node_modules). Installs what it needs: libjemalloc2 (apt), python3-torch
+# and python3-torchvision (apt, if missing), onnxruntime-node (npm, ONNXRUNTIME_NODE_INSTALL=skip:
+# its linux-x64 CPU library ships inside the package).
+set -euo pipefail
+SRC=$(cd "$(dirname "$0")/../.." && pwd)
+BUILD=${P3D_BUILD_DIR:-$SRC/build-compare}
+WORK=${P3D_COMPARE_DIR:-/tmp/p3d_compare}
+export DEPTHS=${DEPTHS:-18,50,101} SIZES=${SIZES:-224x224,432x768,864x1536} THREADS=${THREADS:-1,2} REPS=${REPS:-5}
+mkdir -p "$WORK"
+
+need_apt=()
+[ -e /usr/lib/x86_64-linux-gnu/libjemalloc.so.2 ] || need_apt+=(libjemalloc2)
+/usr/bin/python3 -c "import torch, torchvision" 2>/dev/null || need_apt+=(python3-torch python3-torchvision)
+command -v node >/dev/null || need_apt+=(nodejs npm)
+if [ ${#need_apt[@]} -gt 0 ]; then
+    echo "installing ${need_apt[*]}" >&2
+    apt-get update -qq && apt-get install -y -qq "${need_apt[@]}" >&2
+fi
+if [ ! -d "$WORK/node_modules/onnxruntime-node" ]; then
+    echo "installing onnxruntime-node" >&2
+    (cd "$WORK" && { [ -f package.json ] || echo '{"name":"p3d-compare","private":true}' >package.json; } &&
+        ONNXRUNTIME_NODE_INSTALL=skip npm install --no-audit --no-fund onnxruntime-node >&2)
+fi
+
+echo "building bench_resnet in $BUILD" >&2
+cmake -S "$SRC" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$BUILD" -j2 --target bench_resnet bench_layers >&2
+
+echo "exporting weights to $WORK" >&2
+/usr/bin/python3 "$SRC/bench/compare/export.py" "$WORK" "$DEPTHS" "$SIZES" >&2
+
+exec /usr/bin/python3 "$SRC/bench/compare/compare.py" --engine "$BUILD/bench/bench_resnet" --work "$WORK" \
+    --depths "$DEPTHS" --sizes "$SIZES" --threads "$THREADS" --reps "$REPS"
