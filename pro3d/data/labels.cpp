@@ -282,43 +282,13 @@ std::array<double, 3> Lidar2Cam::apply(const std::array<double, 3>& p) const {
             r[6] * p[0] + r[7] * p[1] + r[8] * p[2] + t[2]};
 }
 
-Lidar2Cam read_dair_lidar2cam(const std::string& path) {
-    json j = parse_json_file(path);
-    if (j.is_object() && j.contains("transform") && j["transform"].is_object()) j = j["transform"];
-    if (!j.is_object()) throw_input(path, ": expected a JSON object with 'rotation' and 'translation'");
+Lidar2Cam lidar2cam_from_mat4(const std::array<double, 16>& m) {
     Lidar2Cam c;
-    const json& r = key_of(j, "rotation", path, "calib");
-    const json& t = key_of(j, "translation", path, "calib");
-    if (!r.is_array() || r.size() != 3) throw_input(path, ": rotation: expected 3 rows");
     for (int i = 0; i < 3; ++i) {
-        if (!r[i].is_array() || r[i].size() != 3) throw_input(path, ": rotation: expected a 3x3 matrix");
-        for (int k = 0; k < 3; ++k) c.r[i * 3 + k] = num_of(r[i][k], path, "rotation");
+        for (int k = 0; k < 3; ++k) c.r[i * 3 + k] = m[i * 4 + k];
+        c.t[i] = m[i * 4 + 3];
     }
-    if (!t.is_array() || t.size() != 3) throw_input(path, ": translation: expected 3 values");
-    for (int i = 0; i < 3; ++i) {
-        const json& e = t[i].is_array() ? (t[i].size() == 1 ? t[i][0] : json()) : t[i];
-        if (e.is_null()) throw_input(path, ": translation: expected a 3x1 vector");
-        c.t[i] = num_of(e, path, "translation");
-    }
-    // A rotation must be orthonormal; a garbage matrix would silently move every box.
-    for (int i = 0; i < 3; ++i)
-        for (int k = 0; k < 3; ++k) {
-            double d = 0;
-            for (int m = 0; m < 3; ++m) d += c.r[i * 3 + m] * c.r[k * 3 + m];
-            if (std::fabs(d - (i == k ? 1.0 : 0.0)) > 1e-3) throw_input(path, ": rotation is not orthonormal");
-        }
     return c;
-}
-
-std::array<double, 9> read_dair_cam_k(const std::string& path) {
-    json j = parse_json_file(path);
-    if (!j.is_object()) throw_input(path, ": expected a JSON object with 'cam_K'");
-    const json& k = key_of(j, "cam_K", path, "calib");
-    if (!k.is_array() || k.size() != 9) throw_input(path, ": cam_K: expected 9 numbers");
-    std::array<double, 9> out{};
-    for (int i = 0; i < 9; ++i) out[i] = num_of(k[i], path, "cam_K");
-    if (!(out[0] > 0 && out[4] > 0)) throw_input(path, ": cam_K: focal lengths must be > 0");
-    return out;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -56,9 +56,8 @@ struct Lidar2Cam {
     std::array<double, 3> apply(const std::array<double, 3>& p) const;
 };
 
-// Small local readers (the shared camera module may replace them): DAIR calib JSONs.
-Lidar2Cam read_dair_lidar2cam(const std::string& path);
-std::array<double, 9> read_dair_cam_k(const std::string& path);
+// From a row-major 4x4 [R t; 0 1] (CameraModel::lidar2cam of pro3d/data/camera.h).
+Lidar2Cam lidar2cam_from_mat4(const std::array<double, 16>& m);
 
 // BEVHeight dair2kitti for one object (§2.1): bottom centre to camera, alpha recomputed with
 // normalize_angle, ry = -pi/2 - rotation, h w l order, type title-cased then merged

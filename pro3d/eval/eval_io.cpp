@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
+#include "pro3d/data/camera.h"
 
 namespace p3d::eval {
 
@@ -56,9 +57,10 @@ std::vector<EvalFrame> load_eval_frames(const std::string& gt_dir, const std::st
         if (dair) {
             fs::path lab = g / "label" / "camera" / (id + ".json");
             fs::path cal = g / "calib" / "virtuallidar_to_camera" / (id + ".json");
+            fs::path intr = g / "calib" / "camera_intrinsic" / (id + ".json");
             if (!fs::exists(lab, ec)) throw_input(lab.string(), ": ground-truth label missing for prediction ", id);
-            if (!fs::exists(cal, ec)) throw_input(cal.string(), ": calibration missing for frame ", id);
-            f.gt = dair_to_kitti(read_dair_label(lab.string()), read_dair_lidar2cam(cal.string()));
+            CameraModel cam = read_dair_camera(intr.string(), cal.string());
+            f.gt = dair_to_kitti(read_dair_label(lab.string()), lidar2cam_from_mat4(cam.lidar2cam));
         } else {
             fs::path lab = label_dir / (id + ".txt");
             if (!fs::exists(lab, ec)) throw_input(lab.string(), ": ground-truth label missing for prediction ", id);

@@ -1,0 +1,27 @@
+#pragma once
+// `pro3d synth`: writes a SynRoad dataset in the DAIR-V2X-I single-infrastructure layout plus
+// BEVHeight's KITTI-style conversion and each camera's empty background (docs/synroad.md).
+#include <cstdint>
+#include <string>
+
+namespace p3d::synth {
+
+struct SynthOptions {
+    std::string out;
+    int cameras = 2, frames = 10;
+    uint64_t seed = 0;
+    int width = 1920, height = 1080;
+    double night = 0.25;   // fraction of night frames
+    double val = 0.3;      // fraction of frames in the val split
+    bool progress = true;  // progress bar on stderr
+};
+
+struct SynthSummary {
+    int frames = 0, objects = 0;
+    double seconds = 0;
+};
+
+// Validates the options (InputError on bad values) and writes the dataset.
+SynthSummary run_synth(const SynthOptions& opt);
+
+}  // namespace p3d::synth
