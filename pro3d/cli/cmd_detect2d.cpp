@@ -53,7 +53,7 @@ void add_detect2d_cmd(CLI::App& app) {
         j["detections"] = nlohmann::json::array();
         for (int64_t r = 0; r < dets.dim(0); ++r) {
             const float* d = dets.data() + r * 6;
-            if (d[4] < thresh) continue;
+            if (d[4] < (float)thresh) continue;  // the threshold as a float32 score
             const int c = (int)d[5];
             j["detections"].push_back({{"box", {d[0], d[1], d[2], d[3]}}, {"class_id", c},
                                        {"class_name", cfg.class_name(c)}, {"score", d[4]}});

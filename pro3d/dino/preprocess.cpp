@@ -1,14 +1,41 @@
 #include "pro3d/dino/preprocess.h"
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include "engine/check.h"
 
 namespace p3d::dino {
+
+namespace {
+
+// cv::imread with the codec libraries' own stderr chatter (libpng "Read Error", libjpeg warnings)
+// silenced, so a bad image gives exactly our one-line error.
+cv::Mat imread_quiet(const std::string& path) {
+    std::fflush(stderr);
+    const int saved = ::dup(2);
+    const int null_fd = ::open("/dev/null", O_WRONLY);
+    if (saved >= 0 && null_fd >= 0) ::dup2(null_fd, 2);
+    cv::Mat img;
+    try {
+        img = cv::imread(path, cv::IMREAD_COLOR);
+    } catch (const cv::Exception&) {
+        img = cv::Mat();
+    }
+    if (saved >= 0 && null_fd >= 0) ::dup2(saved, 2);
+    if (null_fd >= 0) ::close(null_fd);
+    if (saved >= 0) ::close(saved);
+    return img;
+}
+
+}  // namespace
 
 void dino_resize_hw(int h, int w, int size, int max_size, int& oh, int& ow) {
     if (max_size > 0) {
@@ -33,7 +60,7 @@ DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& c
         std::ifstream f(path, std::ios::binary);
         if (!f) throw_input(path, ": cannot open the image file");
     }
-    cv::Mat img = cv::imread(path, cv::IMREAD_COLOR);
+    cv::Mat img = imread_quiet(path);
     if (img.empty()) throw_input(path, ": not a readable image (OpenCV could not decode it)");
     if (img.depth() != CV_8U || img.channels() != 3) throw_input(path, ": image must decode to 8-bit colour");
     if (img.rows < 2 || img.cols < 2) throw_input(path, ": image is too small (", img.cols, "x", img.rows, ")");
