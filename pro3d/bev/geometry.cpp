@@ -70,25 +70,50 @@ std::vector<float> height_bins(const BevGridConfig& g) {
     return d;
 }
 
-float linspace_f32(float start, float end, int64_t n, int64_t i) {
-    if (n == 1) return start;
-    // ATen's CPU linspace: step = (end - start) / (n - 1) in float; the first half counts from
-    // start, the second half back from end.
+static inline float opaque(float v) {
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+    asm volatile("" : "+x"(v));
+#endif
+    return v;
+}
+
+void linspace_f32(float start, float end, int64_t n, float* out) {
+    if (n == 1) {
+        out[0] = start;
+        return;
+    }
+    // ATen linspace_kernel: step = (end - start) / (n - 1); the first half counts up from start,
+    // the second half down from end; contiguous output goes through cpu_serial_kernel_vec, which
+    // fills two 8-lane vectors at a time as arange(base, step) = base + k*step (k*step rounded,
+    // then added), and the tail element by element. GCC fused the scalar a + b*c into an fma.
     const float step = (end - start) / (float)(n - 1);
     const int64_t half = n / 2;
-    return i < half ? start + step * (float)i : end - step * (float)(n - 1 - i);
+    auto scalar = [&](int64_t i) {
+        return i < half ? std::fma(step, (float)i, start) : std::fma(-step, (float)(n - 1 - i), end);
+    };
+    constexpr int64_t kLanes = 8;
+    int64_t i = 0;
+    for (; i + 2 * kLanes <= n; i += 2 * kLanes)
+        for (int64_t c = i; c < i + 2 * kLanes; c += kLanes) {
+            const float base = scalar(c);
+            for (int64_t k = 0; k < kLanes; ++k) out[c + k] = base + opaque((float)k * step);
+        }
+    for (; i < n; ++i) out[i] = scalar(i);
 }
 
 Tensor create_frustum(const BevGridConfig& g) {
     const int D = g.depth(), H = g.fh(), W = g.fw();
     std::vector<float> d = height_bins(g);
+    std::vector<float> us(W), vs(H);
+    linspace_f32(0.f, (float)(g.final_w - 1), W, us.data());
+    linspace_f32(0.f, (float)(g.final_h - 1), H, vs.data());
     Tensor f = Tensor::empty({D, H, W, 4});
     float* p = f.data();
     for (int k = 0; k < D; ++k)
         for (int i = 0; i < H; ++i)
             for (int j = 0; j < W; ++j, p += 4) {
-                p[0] = linspace_f32(0.f, (float)(g.final_w - 1), W, j);
-                p[1] = linspace_f32(0.f, (float)(g.final_h - 1), H, i);
+                p[0] = us[j];
+                p[1] = vs[i];
                 p[2] = d[k];
                 p[3] = 1.f;
             }
@@ -111,13 +136,14 @@ void compute_geometry(const CameraModel& cam, const Mat4& ida_in, const Mat4& bd
     const Mat3 Rv = round_f32(cam.sensor2virtual);
     const Mat4 c2e = mat4_mul(bda, round_f32(cam.cam2lidar));
     const double href = (double)(float)cam.ref_height;
-    std::vector<float> d = height_bins(g);
+    std::vector<float> d = height_bins(g), us(W), vs(H);
+    linspace_f32(0.f, (float)(g.final_w - 1), W, us.data());
+    linspace_f32(0.f, (float)(g.final_h - 1), H, vs.data());
     parallel_for(D, [&](int64_t k) {
         float* o = out + k * (int64_t)H * W * 3;
         for (int i = 0; i < H; ++i)
             for (int j = 0; j < W; ++j, o += 3) {
-                Vec3 f{linspace_f32(0.f, (float)(g.final_w - 1), W, j), linspace_f32(0.f, (float)(g.final_h - 1), H, i),
-                       d[k]};
+                Vec3 f{us[j], vs[i], d[k]};
                 Vec3 uvd = mat4_apply_point(ida_inv, f);
                 Vec3 r = mat3_apply(Kinv, {uvd[0], uvd[1], 1.0});
                 Vec3 q = mat3_apply(Rv, r);

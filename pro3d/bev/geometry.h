@@ -40,8 +40,10 @@ struct BevGridConfig {
 
 // Height bins d_k = dmin + (dmax - dmin) * (k / D)^1.5, k = 0..D-1, in double, stored as float.
 std::vector<float> height_bins(const BevGridConfig& g);
-// torch.linspace(start, end, n) in float32, element i (torch's two-sided formula).
-float linspace_f32(float start, float end, int64_t n, int64_t i);
+// torch.linspace(start, end, n) in float32, bit-exact with torch 1.13's CPU kernel (AVX2 build:
+// 8-lane vector chunks, fused multiply-add in the scalar path and the chunk base). Other torch
+// builds may differ by 1 ulp. out: [n].
+void linspace_f32(float start, float end, int64_t n, float* out);
 // The frustum buffer [D, fH, fW, 4] = (u', v', d_k, 1) (u' = linspace(0, final_w - 1, fW)).
 Tensor create_frustum(const BevGridConfig& g);
 

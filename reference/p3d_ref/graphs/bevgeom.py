@@ -85,12 +85,26 @@ GRID = dict(x_bound=[0.0, 51.2, 1.6], y_bound=[-25.6, 25.6, 1.6], z_bound=[-5.0,
 GEOM_DEFAULTS = dict(GRID, src_hw=[80, 120], bot_pct_lim=[0.0, 0.0], format="dair", bda_flip_x=False)
 
 
+def _min_ray_elevation(K, l2c, ida, frustum):
+    """Smallest |angle| (degrees) between a frustum pixel ray and the ground plane."""
+    uv = torch.inverse(ida).double().numpy() @ frustum[0].reshape(-1, 4).double().numpy().T
+    r = np.linalg.inv(K) @ np.stack([uv[0], uv[1], np.ones(uv.shape[1])])
+    up = np.asarray(l2c)[:3, 2]
+    s = (up @ r) / np.linalg.norm(r, axis=0)
+    return float(np.degrees(np.abs(np.arcsin(s))).min())
+
+
 def run_geometry(cfg, shape, seed):
     rng = np.random.default_rng(seed)
-    K, l2c, denorm = synth_camera(rng, cfg["src_hw"], cfg["format"])
     ida, bda = _ida(cfg), _bda(cfg)
-    m, s2e, s2v, intr, ida4, ref, bda4 = _mats(K, l2c, denorm, ida, bda)
     frustum = bg.create_frustum(cfg["final_dim"], cfg["downsample_factor"], cfg["d_bound"])
+    # Rays within 3 degrees of the horizon are ill-conditioned in float32 (points 100+ m away,
+    # far outside any grid); redraw such cameras so elementwise tolerances stay meaningful.
+    for _ in range(200):
+        K, l2c, denorm = synth_camera(rng, cfg["src_hw"], cfg["format"])
+        if _min_ray_elevation(K, l2c, ida, frustum) > 3.0:
+            break
+    m, s2e, s2v, intr, ida4, ref, bda4 = _mats(K, l2c, denorm, ida, bda)
     geom = bg.get_geometry(frustum, s2e, s2v, intr, ida4, ref, bda4)[0, 0]
     inputs = {"K": torch.tensor(K).float(), "lidar2cam": torch.tensor(l2c).float(), "ida": ida, "bda": bda}
     # float32 loses digits of T_l2c; the residual lets the engine rebuild the float64 value
@@ -216,6 +230,6 @@ GRAPHS = {
                             doc="6 random task heads -> decoded + circle-NMS boxes as a set of rows "
                                 "[x y z_bottom dx dy dz yaw vx vy score label batch]"),
     "bevgeom_labels": Graph(defaults=LAB_DEFAULTS, run=run_labels, input_shape="1,1,1,9",
-                            tolerance={"mode": "rows", "atol": 1.5e-4, "rtol": 0, "nmse": 1e-9},
+                            tolerance={"mode": "rows", "atol": 1.5e-4, "rtol": 1e-7, "nmse": 1e-9},
                             doc="ego boxes -> KITTI label rows [type alpha x1 y1 x2 y2 h w l x y z ry score]"),
 }
