@@ -79,6 +79,30 @@ static inline void at6(const V* m, V* o) {
     o[3] = fma(c8, d34, d12) + m[5];
 }
 
+// d[l] = mask bit l ? p[idx[l]] : 0 for the W lanes (tiles) of a vector.
+template <class V>
+static inline V wino_gather(const float* p, const int32_t* idx, uint32_t m);
+template <>
+inline simd::VecScalar wino_gather<simd::VecScalar>(const float* p, const int32_t* idx, uint32_t m) {
+    return {(m & 1u) ? p[idx[0]] : 0.f};
+}
+#ifdef P3D_HAVE_VEC256
+template <>
+inline simd::Vec256 wino_gather<simd::Vec256>(const float* p, const int32_t* idx, uint32_t m) {
+    const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    const __m256i on = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32((int)m), bits), bits);
+    const __m256i vi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx));
+    return {_mm256_mask_i32gather_ps(_mm256_setzero_ps(), p, vi, _mm256_castsi256_ps(on), 4)};
+}
+#endif
+#ifdef P3D_HAVE_VEC512
+template <>
+inline simd::Vec512 wino_gather<simd::Vec512>(const float* p, const int32_t* idx, uint32_t m) {
+    const __m512i vi = _mm512_loadu_si512(idx);
+    return {_mm512_mask_i32gather_ps(_mm512_setzero_ps(), (__mmask16)m, vi, p, 4)};
+}
+#endif
+
 template <class V>
 static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
                      const float* residual, Act act, float* y, Arena& scratch) {
@@ -87,52 +111,79 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     const int H = s.h, Wd = s.w, OH = s.oh(), OW = s.ow(), TH = (OH + 3) / 4, TW = (OW + 3) / 4;
     const int64_t cin = g.cin, cout = g.cout, HW = (int64_t)H * Wd, OHW = (int64_t)OH * OW;
     const int64_t tiles = (int64_t)s.n * TH * TW, npan = (cout + MR - 1) / MR;
-    // Job grid: T tiles (multiple of NR) x mb output channels, enough jobs for every thread.
-    const int64_t want = 4 * (int64_t)num_threads();
-    int64_t T = NR * 2, mb = npan * MR;
-    if (tiles <= NR) T = NR;
+    // Job grid: blocks of T tiles x mb output channels. U (36*cout*cin floats, up to 38 MB) is
+    // streamed once per job, so T is large (up to 128-256 tiles: each U panel feeds T/NR kernel calls)
+    // and parallelism comes from splitting cout (which repeats the cheap input transform).
+    const int64_t nthr = num_threads(), want = 2 * nthr;
+    // Up to 128 tiles per job; 256 when U is large (the 512-channel convs: 38 MB streamed per job).
+    const int64_t tmax = 36 * cout * cin * 4 > (8 << 20) ? 256 : 128;
+    const int64_t tblk = (tiles + tmax - 1) / tmax;
+    int64_t T = ((tiles + tblk - 1) / tblk + NR - 1) / NR * NR, mb = npan * MR;
     auto jobs = [&] { return ((tiles + T - 1) / T) * ((cout + mb - 1) / mb); };
-    if (jobs() < want) T = NR;
-    while (jobs() < want && mb > MR) mb = std::max<int64_t>(MR, (mb / 2 + MR - 1) / MR * MR);
+    while (jobs() < want && mb > 4 * MR) mb = std::max<int64_t>(MR, (mb / 2 + MR - 1) / MR * MR);
+    while (jobs() < want && T > NR) T = std::max<int64_t>(NR, (T / 2 + NR - 1) / NR * NR);
     const int64_t jt = (tiles + T - 1) / T, jm = (cout + mb - 1) / mb;
     const int kcb = gk::kblock(cin);
-    // Per thread: V [36][T*cin] (k-blocked panel layout), M [36][mb][T], gather buffer [36][W].
-    const int64_t vfl = 36 * T * cin, mfl = 36 * mb * T, per = vfl + mfl + 36 * W + 16;
-    const int64_t nt = num_threads();
-    Tensor scr = scratch.alloc({nt * per});
+    // Per thread: V [36][T*cin] (k-blocked panel layout), M [36][mb][T], per-group gather
+    // offsets [T] and lane masks [T/W][12].
+    // The 36 per-xi slices are padded by 48 floats (192 B) so the transforms' 36 loads/stores
+    // per tile group do not all fall into one cache set (slice sizes are multiples of 4 KiB).
+    const int64_t vxs = T * cin + 48, mxs = mb * T + 48;
+    const int64_t vfl = 36 * vxs, mfl = 36 * mxs, per = vfl + mfl + T + 12 * (T / W) + 16;
+    Tensor scr = scratch.alloc({nthr * per});
     float* scr0 = scr.data();
     const float* U = w.wino.data();
+    const bool idx32 = (int64_t)s.n * cin * HW < (int64_t(1) << 31);
     parallel_for_dynamic(jt * jm, [&](int64_t job) {
         const int64_t t0 = (job / jm) * T, c0 = (job % jm) * mb;
         const int nt_ = (int)std::min<int64_t>(T, tiles - t0);
         const int64_t c1 = std::min<int64_t>(cout, c0 + mb);
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
-        float* gb = Mb + mfl;
-        // 1. input transform, W tiles at a time; padding tiles (>= nt_) become zeros.
+        int32_t* offs = reinterpret_cast<int32_t*>(Mb + mfl);
+        uint32_t* masks = reinterpret_cast<uint32_t*>(offs + T);  // [group][rows 0..5, cols 0..5]
+        // Lane geometry, shared by every input channel: tile -> offset of its top-left input
+        // pixel (may be negative: padding) and which of its 6 rows / 6 columns exist.
+        for (int tw0 = 0; tw0 < T; tw0 += W) {
+            uint32_t* m = masks + (tw0 / W) * 12;
+            for (int e = 0; e < 12; ++e) m[e] = 0;
+            for (int l = 0; l < W; ++l) {
+                offs[tw0 + l] = 0;
+                if (tw0 + l >= nt_) continue;  // padding lane: all masks off -> zeros
+                const int64_t t = t0 + tw0 + l;
+                const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
+                const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
+                offs[tw0 + l] = idx32 ? (int32_t)((int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0) : 0;
+                for (int i = 0; i < 6; ++i) {
+                    if (ih0 + i >= 0 && ih0 + i < H) m[i] |= 1u << l;
+                    if (iw0 + i >= 0 && iw0 + i < Wd) m[6 + i] |= 1u << l;
+                }
+            }
+        }
+        // 1. input transform, W tiles at a time (masked gathers; padding reads as zero).
         for (int64_t ci = 0; ci < cin; ++ci) {
             const int64_t k0 = ci / kcb * kcb, kc = std::min<int64_t>(kcb, cin - k0);
+            const float* xc = x + ci * HW;
             for (int tw0 = 0; tw0 < T; tw0 += W) {
-                for (int l = 0; l < W; ++l) {
-                    const int64_t t = t0 + tw0 + l;
-                    if (tw0 + l >= nt_) {
-                        for (int e = 0; e < 36; ++e) gb[e * W + l] = 0.f;
-                        continue;
-                    }
-                    const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
-                    const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
-                    const float* xc = x + ((int64_t)n * cin + ci) * HW;
-                    for (int i = 0; i < 6; ++i) {
-                        const int ih = ih0 + i;
-                        const bool rowok = ih >= 0 && ih < H;
-                        for (int j = 0; j < 6; ++j) {
-                            const int iw = iw0 + j;
-                            gb[(i * 6 + j) * W + l] = rowok && iw >= 0 && iw < Wd ? xc[(int64_t)ih * Wd + iw] : 0.f;
-                        }
-                    }
-                }
+                const uint32_t* m = masks + (tw0 / W) * 12;
                 V d[6][6], t1[6][6];
-                for (int e = 0; e < 36; ++e) d[e / 6][e % 6] = V::load(gb + e * W);
+                if (idx32) {
+                    for (int i = 0; i < 6; ++i)
+                        for (int j = 0; j < 6; ++j)
+                            d[i][j] = wino_gather<V>(xc + (int64_t)i * Wd + j, offs + tw0, m[i] & m[6 + j]);
+                } else {
+                    alignas(64) float gb[36][W];
+                    for (int l = 0; l < W; ++l) {
+                        const int64_t t = t0 + tw0 + l;
+                        const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
+                        const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
+                        const float* xl = xc + (int64_t)n * cin * HW;
+                        for (int i = 0; i < 6; ++i)
+                            for (int j = 0; j < 6; ++j)
+                                gb[i * 6 + j][l] = (m[i] & m[6 + j] & (1u << l)) ? xl[(int64_t)(ih0 + i) * Wd + iw0 + j] : 0.f;
+                    }
+                    for (int e = 0; e < 36; ++e) d[e / 6][e % 6] = V::load(gb[e]);
+                }
                 for (int j = 0; j < 6; ++j) {  // columns: B^T d
                     V col[6], o[6];
                     for (int i = 0; i < 6; ++i) col[i] = d[i][j];
@@ -144,7 +195,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                     V o[6];
                     bt6(t1[i], o);
                     for (int j = 0; j < 6; ++j) {
-                        float* dst = Vb + (i * 6 + j) * T * cin + k0 * T + ((int64_t)p * kc + (ci - k0)) * NR + lane;
+                        float* dst = Vb + (i * 6 + j) * vxs + k0 * T + ((int64_t)p * kc + (ci - k0)) * NR + lane;
                         o[j].store(dst);
                     }
                 }
@@ -154,8 +205,8 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         gk::Epi e0;
         for (int xi = 0; xi < 36; ++xi) {
             const float* Ux = U + (int64_t)xi * npan * cin * MR;
-            const float* Vx = Vb + (int64_t)xi * T * cin;
-            float* Mx = Mb + (int64_t)xi * mb * T - c0 * T;
+            const float* Vx = Vb + (int64_t)xi * vxs;
+            float* Mx = Mb + (int64_t)xi * mxs - c0 * T;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return Ux + ((m / MR) * cin + k0) * MR; };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
             gk::macro_tile<V>(c0, c1, 0, T, cin, get_a, get_b, Mx, T, e0, nullptr, nullptr);
@@ -164,7 +215,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         for (int64_t co = c0; co < c1; ++co) {
             for (int tw0 = 0; tw0 < nt_; tw0 += W) {
                 V m[6][6], t1[4][6], o[4][4];
-                for (int e = 0; e < 36; ++e) m[e / 6][e % 6] = V::load(Mb + ((int64_t)e * mb + (co - c0)) * T + tw0);
+                for (int e = 0; e < 36; ++e) m[e / 6][e % 6] = V::load(Mb + (int64_t)e * mxs + (co - c0) * T + tw0);
                 for (int j = 0; j < 6; ++j) {
                     V col[6], r4[4];
                     for (int i = 0; i < 6; ++i) col[i] = m[i][j];
