@@ -158,6 +158,14 @@ void compute_geometry(const CameraModel& cam, const Mat4& ida_in, const Mat4& bd
     });
 }
 
+Vec3 lift_pixel(const CameraModel& cam, const Mat4& ida, const Mat4& bda, double u_aug, double v_aug, double d) {
+    Vec3 uvd = mat4_apply_point(mat4_inverse(ida), {u_aug, v_aug, d});
+    Vec3 r = mat3_apply(mat3_inverse(cam.K), {uvd[0], uvd[1], 1.0});
+    Vec3 q = mat3_apply(cam.sensor2virtual, r);
+    double lam = (cam.ref_height - uvd[2]) / q[1];
+    return mat4_apply_point(mat4_mul(bda, cam.cam2lidar), {lam * r[0], lam * r[1], lam * r[2]});
+}
+
 std::array<float, 27> camera_mlp_input(const CameraModel& cam, const Mat4& ida, const Mat4& bda) {
     const Mat3& K = cam.K;
     const Mat4& s = cam.cam2lidar;

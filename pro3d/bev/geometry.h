@@ -54,6 +54,10 @@ Tensor create_frustum(const BevGridConfig& g);
 void compute_geometry(const CameraModel& cam, const Mat4& ida, const Mat4& bda, const BevGridConfig& g,
                       float* out_xyz);
 
+// One point of the same mapping, in double without float32 rounding of the matrices: the
+// augmented-image pixel (u', v') at height d above the reference plane -> ego xyz.
+Vec3 lift_pixel(const CameraModel& cam, const Mat4& ida, const Mat4& bda, double u_aug, double v_aug, double d);
+
 // HeightNet's 27-value camera vector (spec §4.1), float32:
 //   fx fy cx cy | ida00 ida01 ida03 ida10 ida11 ida13 | bda00 bda01 bda10 bda11 bda22 | sensor2ego[:3,:4]
 std::array<float, 27> camera_mlp_input(const CameraModel& cam, const Mat4& ida, const Mat4& bda);
