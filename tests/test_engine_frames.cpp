@@ -3,6 +3,7 @@
 //  - outputs are bit-identical for 1, 2 and 3 threads.
 #include <catch.hpp>
 
+#include <cmath>
 #include <cstring>
 
 #include "alloc_counter.h"
@@ -59,5 +60,47 @@ TEST_CASE("conv stack: bit-identical output for 1, 2 and 3 threads", "[engine][t
             ref = v;
         else
             CHECK(std::memcmp(ref.data(), v.data(), v.size() * 4) == 0);
+    }
+}
+
+// The same two properties on a whole ResNet-101 (full depth, reduced width) loaded from its
+// bundled golden, which also pins the result to the reference.
+#include "layers/resnet.h"
+
+TEST_CASE("ResNet-101: no allocation after frame 1, bit-identical across threads, matches golden",
+          "[engine][alloc][threads]") {
+    TensorFile f = TensorFile::open("tests/golden/layers_resnet101_w4.safetensors");
+    WeightStore ws(f);
+    ResNetConfig cfg;
+    cfg.depth = 101;
+    cfg.base_width = 4;
+    ResNet net;
+    net.load(ws, "", cfg);
+    ws.check_all_used();
+    Tensor x = f.read_f32(*f.find("in/x"));
+    Ctx ctx;
+    set_num_threads(2);
+    std::array<Tensor, 4> out;
+    auto frame = [&] { out = net.forward(x, ctx); };
+    frame();
+    out = {};
+    long n = count_allocations([&] {
+        frame();
+        out = {};
+        frame();
+    });
+    CHECK(n == 0);
+    Tensor c5 = f.read_f32(*f.find("out/c5"));
+    REQUIRE(out[3].shape() == c5.shape());
+    for (int64_t i = 0; i < c5.numel(); ++i) REQUIRE(std::fabs(out[3].data()[i] - c5.data()[i]) <= 2e-4f + 2e-4f * std::fabs(c5.data()[i]));
+    std::vector<float> ref(out[3].data(), out[3].data() + out[3].numel());
+    for (int t : {1, 3}) {
+        set_num_threads(t);
+        out = net.forward(x, ctx);
+        CHECK(std::memcmp(ref.data(), out[3].data(), ref.size() * 4) == 0);
+        std::vector<float> c2(out[0].data(), out[0].data() + out[0].numel());
+        set_num_threads(2);
+        out = net.forward(x, ctx);
+        CHECK(std::memcmp(c2.data(), out[0].data(), c2.size() * 4) == 0);
     }
 }
