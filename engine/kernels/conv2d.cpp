@@ -58,7 +58,10 @@ static inline void put_run(float* drow, int64_t pstride, int col, int len, const
     while (len > 0) {
         const int p = col / NR, l = col % NR, run = std::min(len, NR - l);
         float* d = drow + p * pstride + l;
-        if (!src) {
+        if (src && st == 1 && run == NR) {  // whole panel row: fixed-size copy (vectorised)
+            std::memcpy(d, src, NR * sizeof(float));
+            src += NR;
+        } else if (!src) {
             for (int t = 0; t < run; ++t) d[t] = 0.f;
         } else if (st == 1) {
             for (int t = 0; t < run; ++t) d[t] = src[t];
@@ -72,10 +75,29 @@ static inline void put_run(float* drow, int64_t pstride, int col, int len, const
     }
 }
 
-// Packs B[k0:k0+kc, n0:n0+nb] (see top) into [ceil(nb/NR)][kc][NR] panels, zero-padded.
-// xg: the group's first input channel of this image, [cin_g, H, W].
+// Software prefetch (into L2) of the input that packing row k of columns [n0, n0+nb) will read:
+// every K row is its own DRAM stream, far more than the hardware prefetchers track.
+static void prefetch_row(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k) {
+    const Conv2dGeom& g = s.g;
+    const int khw = g.kh * g.kw, OW = s.ow();
+    const int64_t HW = (int64_t)s.h * s.w;
+    if (g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0) {
+        const float* p = xg + k * HW + n0;
+        for (int o = 0; o < nb; o += 16) __builtin_prefetch(p + o, 0, 2);
+        return;
+    }
+    if (k % khw) return;  // once per input channel: the rows all its taps read
+    const int ih0 = std::max(0, (int)(n0 / OW) * g.sh - g.ph);
+    const int ih1 = std::min(s.h - 1, (int)((n0 + nb - 1) / OW) * g.sh - g.ph + (g.kh - 1) * g.dh);
+    const float* p = xg + (k / khw) * HW;
+    for (int64_t o = (int64_t)ih0 * s.w; o < (int64_t)(ih1 + 1) * s.w; o += 16) __builtin_prefetch(p + o, 0, 2);
+}
+
+// Packs B[k0:k0+kc, n0:n0+nb] (see top) into [ceil(nb/NR)][kc][NR] panels, zero-padded, and
+// prefetches the rows [pk0, pk0 + pkc) of columns [pn0, pn0 + pnb) that will be packed next.
 template <class V>
-static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k0, int kc, float* dst) {
+static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k0, int kc, float* dst,
+                        int64_t pn0, int pnb, int64_t pk0, int pkc) {
     constexpr int NR = gk::Cfg<V>::NV * V::W;
     const Conv2dGeom& g = s.g;
     const int OW = s.ow(), H = s.h, W = s.w, khw = g.kh * g.kw;
@@ -83,16 +105,13 @@ static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int n
     const int nbp = (nb + NR - 1) / NR * NR;
     const bool plain = g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0;
     for (int kk = 0; kk < kc; ++kk) {
+        if (kk < pkc) prefetch_row(s, xg, pn0, pnb, pk0 + kk);
         const int64_t k = k0 + kk;
         const int ci = (int)(k / khw), r = (int)(k % khw), ki = r / g.kw, kj = r % g.kw;
         const float* xc = xg + ci * HW;
         float* drow = dst + kk * NR;
         if (plain) {
             put_run<NR>(drow, pstride, 0, nb, xc + n0, 1);
-            // The next column block of this row is the next job's input: start fetching it now
-            // (each row is its own DRAM stream; there are more rows than hardware prefetchers).
-            const int64_t nx = std::min<int64_t>(nb, HW - n0 - nb);
-            for (int64_t o = 0; o < nx; o += 16) __builtin_prefetch(xc + n0 + nb + o, 0, 2);
         } else {
             int j = 0, oh = (int)(n0 / OW), ow = (int)(n0 % OW);
             while (j < nb) {
@@ -142,7 +161,7 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
     float* scr0 = scr.data();
     const float* apk = w.packed.data();
-    parallel_for_dynamic(outer * jm * jn, [&](int64_t job) {
+    parallel_for(outer * jm * jn, [&](int64_t job) {
         const int64_t ng = job / (jm * jn), rest = job % (jm * jn);
         const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
         const int64_t m0 = (rest / jn) * mb, n0 = (rest % jn) * nb;
@@ -156,7 +175,16 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
         e.act = act;
         auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + ((m / MR) * K + k0) * MR; };
         auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
-            pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp);
+            // next pack of this thread: the next K-block, else the next column block (jobs are
+            // statically split into contiguous ranges, so that is usually this thread's next job)
+            int64_t pn0 = nn, pk0 = k0 + kc;
+            int pnb = nbb, pkc = (int)std::min<int64_t>(kcb, K - pk0);
+            if (pk0 >= K) {
+                pn0 = nn + nb, pk0 = 0, pkc = (int)std::min<int64_t>(kcb, K);
+                pnb = (int)std::min<int64_t>(nb, N - pn0);
+                if (pnb <= 0) pkc = 0;
+            }
+            pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp, pn0, pnb, pk0, pkc);
             return (const float*)sp;
         };
         gk::macro_tile<V>(m0, std::min<int64_t>(opg, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, y + coff, N,
