@@ -53,39 +53,52 @@ inline void sample_pos(int ref_dim, const float* ref_l, const float* off, float 
     h_im = ly * Hl - 0.5f;
 }
 
+// Two passes per head. Pass 1 (scalar, branch-free so that the compiler can vectorise it and no
+// border test is mispredicted): for each of the L*P samples, its four taps' value offsets and
+// weights (attention weight x bilinear weight), weight 0 and offset 0 for a skipped sample or a
+// tap outside the map. Pass 2: 4*L*P independent gathers of Dh floats, FMA'd into NV vectors.
 template <int NV>
 void accumulate_head(const MsdaShape& s, const MsdaLevels& lv, const float* vbase, int64_t v_row, const float* ref,
                      const float* off, const float* a, int64_t m, float* out) {
-    const int64_t L = lv.n, P = s.points, dh = s.dh, C = s.heads * dh;
-    Vec acc[NV];
-    for (int c = 0; c < NV; ++c) acc[c] = Vec::zero();
-    const int last = (int)(dh - (int64_t)(NV - 1) * W);
+    const int64_t L = lv.n, P = s.points, dh = s.dh;
+    int64_t tap_off[4 * kMaxLP];
+    float tap_w[4 * kMaxLP];
+    const float Pf = (float)P;
     for (int64_t l = 0; l < L; ++l) {
-        const int64_t H = lv.h[l], Wd = lv.w[l];
+        const int64_t H = lv.h[l], Wd = lv.w[l], st = lv.start[l];
         const float Hf = (float)H, Wf = (float)Wd;
-        const float* lvl = vbase + lv.start[l] * v_row + m * dh;  // token t of the level: lvl + t * v_row
+        const float* rl = ref + l * s.ref_dim;
         for (int64_t p = 0; p < P; ++p) {
             const int64_t lp = l * P + p;
             float w_im, h_im;
-            sample_pos(s.ref_dim, ref + l * s.ref_dim, off + ((m * L + l) * P + p) * 2, (float)P, Wf, Hf, w_im, h_im);
-            if (!(h_im > -1.f && w_im > -1.f && h_im < Hf && w_im < Wf)) continue;  // also rejects NaN
-            const float h0f = std::floor(h_im), w0f = std::floor(w_im);
+            sample_pos(s.ref_dim, rl, off + ((m * L + l) * P + p) * 2, Pf, Wf, Hf, w_im, h_im);
+            const bool inside = h_im > -1.f && w_im > -1.f && h_im < Hf && w_im < Wf;  // false for NaN
+            const float h0f = inside ? std::floor(h_im) : 0.f, w0f = inside ? std::floor(w_im) : 0.f;
+            const float lh = inside ? h_im - h0f : 0.f, lw = inside ? w_im - w0f : 0.f;
+            const float aw = inside ? a[lp] : 0.f;
             const int64_t h0 = (int64_t)h0f, w0 = (int64_t)w0f;
-            const float lh = h_im - h0f, lw = w_im - w0f, hh = 1.f - lh, hw = 1.f - lw;
-            const float aw = a[lp];
-            const float wt[4] = {hh * hw * aw, hh * lw * aw, lh * hw * aw, lh * lw * aw};
-            const int64_t ys[2] = {h0, h0 + 1}, xs[2] = {w0, w0 + 1};
-            for (int tap = 0; tap < 4; ++tap) {
-                const int64_t y = ys[tap >> 1], x = xs[tap & 1];
-                if (y < 0 || y >= H || x < 0 || x >= Wd) continue;
-                const float* vp = lvl + (y * Wd + x) * v_row;
-                const Vec wv = Vec::set1(wt[tap]);
-                for (int c = 0; c < NV; ++c)
-                    acc[c] = fma(wv, c + 1 < NV ? Vec::load(vp + c * W) : Vec::load_n(vp + c * W, last), acc[c]);
+            const bool y0ok = h0 >= 0, y1ok = h0 + 1 < H, x0ok = w0 >= 0, x1ok = w0 + 1 < Wd;
+            const float wy[2] = {(1.f - lh) * aw, lh * aw}, wx[2] = {1.f - lw, lw};
+            const bool oky[2] = {y0ok, y1ok}, okx[2] = {x0ok, x1ok};
+            for (int t = 0; t < 4; ++t) {
+                const int dy = t >> 1, dx = t & 1;
+                const bool ok = oky[dy] && okx[dx];
+                tap_w[lp * 4 + t] = ok ? wy[dy] * wx[dx] : 0.f;
+                tap_off[lp * 4 + t] = ok ? (st + (h0 + dy) * Wd + (w0 + dx)) * v_row : 0;
             }
         }
     }
-    (void)C;
+    const float* vh = vbase + m * dh;
+    Vec acc[NV];
+    for (int c = 0; c < NV; ++c) acc[c] = Vec::zero();
+    const int last = (int)(dh - (int64_t)(NV - 1) * W);
+    const int64_t ntap = 4 * L * P;
+    for (int64_t k = 0; k < ntap; ++k) {
+        const float* vp = vh + tap_off[k];
+        const Vec wv = Vec::set1(tap_w[k]);
+        for (int c = 0; c < NV; ++c)
+            acc[c] = fma(wv, c + 1 < NV ? Vec::load(vp + c * W) : Vec::load_n(vp + c * W, last), acc[c]);
+    }
     for (int c = 0; c < NV; ++c) {
         if (c + 1 < NV)
             acc[c].store(out + m * dh + c * W);
