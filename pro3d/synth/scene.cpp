@@ -278,7 +278,10 @@ struct Builder {
                 mat(c[0] * k, c[1] * k, c[2] * k, kTexFacade, false, seed_counter++));
         finish(first, true);
     }
+    // Clutter right in front of the lens would hide the scene (the camera's own mast is not drawn).
+    bool too_close(double x, double y) const { return std::hypot(x - S.cam.pos.x, y - S.cam.pos.y) < 9.0; }
     void lamp(double x, double y, double side) {
+        if (too_close(x, y)) return;
         double h = rng.range(7.5, 10), arm = rng.range(1.5, 2.8);
         size_t first = S.statics.size();
         Material pole = mat(95, 98, 102, kTexPlain, false, seed_counter++);
@@ -291,6 +294,7 @@ struct Builder {
         S.lamps.push_back({{x, ya, h - 0.3}, {255, 205, 150}, 13.0});
     }
     void tree(double x, double y) {
+        if (too_close(x, y)) return;
         double th = rng.range(1.8, 3.0), r = rng.range(1.2, 2.3), ch = rng.range(2.5, 4.5);
         size_t first = S.statics.size();
         add_box(S.statics, Pose{}, x - 0.16, x + 0.16, y - 0.16, y + 0.16, 0, th + 0.5,
@@ -302,6 +306,7 @@ struct Builder {
         finish(first, true);
     }
     void clutter(double x, double y) {
+        if (too_close(x, y)) return;
         size_t first = S.statics.size();
         int kind = rng.below(4);
         double yaw = rng.range(-0.2, 0.2);
@@ -375,7 +380,7 @@ CameraScene make_camera_scene(uint64_t seed, int index, int W, int H) {
     for (int i = 0; i < 3; ++i) S.day.ambient[i] = ambient[i], S.day.sun_rgb[i] = sun_rgb[i], S.day.haze[i] = haze[i];
     S.night = S.day;
     S.night.night = true;
-    float na[3] = {0.09f, 0.10f, 0.15f}, nh[3] = {18, 20, 30};
+    float na[3] = {0.13f, 0.14f, 0.19f}, nh[3] = {18, 20, 30};
     for (int i = 0; i < 3; ++i) S.night.ambient[i] = na[i], S.night.sun_rgb[i] = 0, S.night.haze[i] = nh[i];
 
     // Static clutter.

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# pro3d synth end to end: same seed -> same bytes (any thread count), other seed -> different,
+# the DAIR/KITTI layout is complete, GT evaluated against itself scores every box, bad flags exit 2.
+set -u
+CLI=${P3D_CLI:?P3D_CLI not set}
+T=$(mktemp -d)
+trap 'rm -rf "$T"' EXIT
+fails=0
+fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+
+"$CLI" synth --out "$T/a" --cameras 2 --frames 5 --seed 42 --size 320x180 --night 0.4 --threads 1 -q >/dev/null || fail "synth a"
+"$CLI" synth --out "$T/b" --cameras 2 --frames 5 --seed 42 --size 320x180 --night 0.4 --threads 2 2>"$T/progress" >/dev/null || fail "synth b"
+"$CLI" synth --out "$T/c" --cameras 2 --frames 5 --seed 43 --size 320x180 --night 0.4 -q >/dev/null || fail "synth c"
+diff -r "$T/a" "$T/b" >/dev/null || fail "same seed, different bytes"
+cmp -s "$T/a/image/000000.jpg" "$T/c/image/000000.jpg" && fail "different seed, same image"
+grep -q '5/5 frames' "$T/progress" || fail "no progress bar on stderr"
+for f in image/000004.jpg calib/camera_intrinsic/000004.json calib/virtuallidar_to_camera/000004.json \
+         label/camera/000004.json label/virtuallidar/000004.json data_info.json \
+         single-infrastructure-split-data.json background/cam00_day.png background/cam01_night.png \
+         background/cameras.json kitti/training/image_2/000004.jpg kitti/training/calib/000004.txt \
+         kitti/training/label_2/000004.txt kitti/training/denorm/000004.txt kitti/ImageSets/trainval.txt; do
+  [ -f "$T/a/$f" ] || fail "missing $f"
+done
+grep -q '^Tr_velo_to_cam:' "$T/a/kitti/training/calib/000000.txt" || fail "kitti calib"
+[ "$(wc -l < "$T/a/kitti/ImageSets/trainval.txt")" -eq 5 ] || fail "ImageSets"
+
+out=$("$CLI" eval --gt "$T/a" --pred "$T/a/kitti/training/label_2" -q 2>&1) || fail "eval gt vs gt: $out"
+echo "$out" | grep -q 'GT: dair' || fail "eval kind"
+
+o=$("$CLI" synth --out "$T/d" --cameras 1 --frames 1 --seed 1 --size 320by180 2>&1); rc=$?
+[ $rc -eq 2 ] && echo "$o" | grep -q -- "--size: expected WxH" || fail "bad --size ($rc): $o"
+o=$("$CLI" synth --out "$T/d" --cameras 1 --frames 1 --seed 1 --night 1.5 2>&1); rc=$?
+[ $rc -eq 2 ] && echo "$o" | grep -q -- "--night: must be a fraction" || fail "bad --night ($rc): $o"
+o=$("$CLI" synth --out "$T/d" --cameras 0 --frames 1 --seed 1 2>&1); rc=$?
+[ $rc -eq 2 ] && echo "$o" | grep -q -- "--cameras: must be in 1..99" || fail "bad --cameras ($rc): $o"
+
+if [ $fails -eq 0 ]; then echo "synth_cli: all checks passed"; exit 0; fi
+echo "synth_cli: $fails checks failed"; exit 1
