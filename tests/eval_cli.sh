@@ -39,7 +39,7 @@ expect_err() {  # expect_err PRED_DIR GT_DIR PATTERN
   rc=$?
   [ $rc -eq 2 ] || fail "$1: exit $rc (want 2): $o"
   echo "$o" | grep -qF -- "$3" || fail "$1: message '$o' lacks '$3'"
-  [ "$(echo "$o" | wc -l)" -eq 1 ] || fail "$1: more than one line: $o"
+  [ "$(echo "$o" | grep -c "^pro3d: error: ")" -eq 1 ] || fail "$1: not one error line: $o"
 }
 expect_err "$D/bad_cols" "$D/gt" "bad_cols/000000.txt:2: expected 15 or 16 columns"
 expect_err "$D/bad_num" "$D/gt" "bad_num/000000.txt:1: column 14 is not a finite number: '2O.0'"

@@ -98,6 +98,14 @@ std::string format_kitti_report(const KittiResult& r) {
             }
             out += rows[m] + fmt("%.4f, %.4f, %.4f\n", v[0], v[1], v[2]);
         }
+        if (r.compute_aos) {
+            double v[3] = {0, 0, 0};
+            for (int d = 0; d < 3; ++d) {
+                for (size_t c = 0; c < r.classes.size(); ++c) v[d] += r.at(c, kBbox, kStrict, d).aos_ap;
+                v[d] /= (double)r.classes.size();
+            }
+            out += "aos  AP:" + fmt("%.2f, %.2f, %.2f\n", v[0], v[1], v[2]);
+        }
     }
     return out;
 }

@@ -185,12 +185,12 @@ KittiResult kitti_eval(const std::vector<EvalFrame>& frames, const std::vector<s
     KittiResult res;
     res.classes = classes;
     res.curves.resize(classes.size());
-    // AOS needs predicted alphas (any != -10) and a GT alpha: the original reads the first GT
-    // line of the first frame; we take the first GT line in frame order (no crash on an empty frame).
+    // AOS as BEVHeight's kitti_eval decides it: some frame has a detection (its alpha is not
+    // looked at) and the first GT alpha is not -10. The original reads the first line of the first
+    // frame (and crashes when that frame has no GT); we take the first GT line in frame order.
     bool pred_alpha = false, gt_alpha = false, seen_gt = false;
     for (const EvalFrame& f : frames) {
-        for (const KittiObject& d : f.dt)
-            if (d.alpha != -10) pred_alpha = true;
+        if (!f.dt.empty()) pred_alpha = true;
         if (!seen_gt && !f.gt.empty()) {
             seen_gt = true;
             gt_alpha = f.gt[0].alpha != -10;
