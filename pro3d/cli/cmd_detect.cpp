@@ -1,12 +1,149 @@
-// pro3d detect (being built; see the open issue for this command)
+// pro3d detect: BEVHeight 3D detection for one frame (--image/--calib) or many (--list), writing
+// per frame DIR/<image stem>.txt (KITTI label lines, BEVHeight's result2kitti format; written
+// even when empty) and DIR/<image stem>.json (ego + camera frame values). docs/bevheight-io.md.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
 #include "engine/check.h"
+#include "pro3d/bev/detector.h"
 #include "pro3d/cli/cli.h"
 
 namespace p3d::cli {
 
+namespace {
+
+struct FrameSpec {
+    std::string image, calib, where;
+};
+
+// List file: one frame per line, "IMAGE CALIB" (CALIB as --calib); '#' comments and blank lines
+// skipped; relative paths are relative to the list file's folder.
+std::vector<FrameSpec> read_list(const std::string& path) {
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    if (!fs::exists(path, ec)) throw_input(path, ": list file not found");
+    std::ifstream f(path);
+    if (!f) throw_input(path, ": cannot open list file");
+    const fs::path base = fs::path(path).parent_path();
+    auto resolve = [&](const std::string& p) {
+        std::string out;
+        std::stringstream ss(p);
+        std::string part;
+        while (std::getline(ss, part, ',')) {
+            fs::path q(part);
+            if (q.is_relative()) q = base / q;
+            out += (out.empty() ? "" : ",") + q.string();
+        }
+        return out;
+    };
+    std::vector<FrameSpec> frames;
+    std::string line;
+    int n = 0;
+    while (std::getline(f, line)) {
+        ++n;
+        if (!line.empty() && line.back() == '\r') line.pop_back();
+        size_t h = line.find('#');
+        if (h != std::string::npos) line.resize(h);
+        std::istringstream ls(line);
+        std::string img, cal, extra;
+        if (!(ls >> img)) continue;
+        if (!(ls >> cal) || (ls >> extra)) throw_input(path, ":", n, ": expected 'IMAGE CALIB'");
+        frames.push_back({resolve(img), resolve(cal), path + ":" + std::to_string(n)});
+    }
+    if (frames.empty()) throw_input(path, ": list file has no frames");
+    return frames;
+}
+
+void write_file(const std::string& path, const std::string& text) {
+    std::ofstream f(path, std::ios::binary);
+    if (!f || !(f << text)) throw_input(path, ": cannot write output file");
+}
+
+void progress(size_t done, size_t total, double ms) {
+    const int width = 30;
+    const int fill = (int)(width * done / std::max<size_t>(total, 1));
+    std::fprintf(stderr, "\r[%.*s%.*s] %zu/%zu  %.1f ms/frame", fill, "==============================", width - fill,
+                 "                              ", done, total, ms);
+    if (done == total) std::fputc('\n', stderr);
+    std::fflush(stderr);
+}
+
+}  // namespace
+
 void add_detect_cmd(CLI::App& app) {
-    auto* sub = app.add_subcommand("detect", "(not built yet)");
-    sub->callback([] { throw_input("pro3d detect: not built yet"); });
+    auto* sub = app.add_subcommand("detect", "BEVHeight 3D detection: KITTI label + JSON per frame");
+    static std::string weights, image, calib, list, format = "dair", out;
+    static int threads = 0;
+    static bool exact = false, quiet = false;
+    sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt")->required();
+    sub->add_option("--image", image, "image file (the model's source size, 1920x1080 for DAIR/Rope3D)");
+    sub->add_option("--calib", calib,
+                    "calibration: dair INTR.json[,L2C.json] | kitti CALIB.txt[,DENORM.txt] | rope3d CALIB.txt[,DENORM.txt]");
+    sub->add_option("--list", list, "file of 'IMAGE CALIB' lines (many frames)");
+    sub->add_option("--format", format, "calibration format: dair | kitti | rope3d");
+    sub->add_option("--out", out, "output folder")->required();
+    add_threads_option(sub, threads);
+    sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
+    sub->add_flag("-q,--quiet", quiet, "no progress bar");
+    sub->callback([] {
+        apply_threads(threads);
+        const CalibFormat fmt = parse_calib_format(format);
+        std::vector<FrameSpec> frames;
+        if (!list.empty()) {
+            if (!image.empty() || !calib.empty()) throw_input("pro3d detect: use either --list or --image/--calib");
+            frames = read_list(list);
+        } else {
+            if (image.empty() || calib.empty()) throw_input("pro3d detect: --image and --calib are required (or --list)");
+            frames.push_back({image, calib, image});
+        }
+        namespace fs = std::filesystem;
+        std::error_code ec;
+        fs::create_directories(out, ec);
+        if (!fs::is_directory(out, ec)) throw_input(out, ": cannot create output folder");
+        // Validate every frame's inputs up front: a bad list entry fails before minutes of work.
+        std::vector<CameraModel> cams;
+        for (const FrameSpec& f : frames) {
+            if (!fs::exists(f.image, ec)) throw_input(f.image, ": image file not found");
+            cams.push_back(load_camera(f.calib, fmt));
+        }
+        BevDetector det(weights, fmt, exact);
+        const PreprocessConfig& pc = det.preprocess_config();
+        std::vector<double> times;
+        BevFrameResult r;
+        for (size_t i = 0; i < frames.size(); ++i) {
+            auto t0 = std::chrono::steady_clock::now();
+            cv::Mat img = read_image_bgr(frames[i].image);
+            CameraModel& cam = cams[i];
+            cam.img_w = pc.src_w;  // 2D boxes are clipped to the source image
+            cam.img_h = pc.src_h;
+            det.run(img, cam, r, frames[i].image);
+            const std::string stem = fs::path(frames[i].image).stem().string();
+            write_file((fs::path(out) / (stem + ".txt")).string(), kitti_label_text(r.exported));
+            nlohmann::json j = detections_json(r.exported);
+            j["image"] = frames[i].image;
+            j["calib"] = frames[i].calib;
+            j["num_decoded"] = r.boxes.size();
+            write_file((fs::path(out) / (stem + ".json")).string(), j.dump(1) + "\n");
+            times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+            if (!quiet && frames.size() > 1) progress(i + 1, frames.size(), times.back());
+        }
+        std::vector<double> s = times;
+        std::sort(s.begin(), s.end());
+        double sum = 0;
+        for (double t : times) sum += t;
+        std::printf("%zu frame(s), %zu box(es) in the last; per frame ms: mean %.1f  median %.1f  min %.1f  max %.1f"
+                    "  (first frame %.1f, includes plan build and warm-up)\n",
+                    frames.size(), r.exported.size(), sum / times.size(), s[s.size() / 2], s.front(), s.back(), times[0]);
+        std::printf("last frame: preprocess %.1f ms, network %.1f ms, decode+export %.1f ms\n", r.ms_preprocess,
+                    r.ms_network, r.ms_decode);
+        exit_code = 0;
+    });
 }
 
 }  // namespace p3d::cli
