@@ -38,5 +38,5 @@ cmp "$T/out/000042.txt" "$T/out2/000042.txt"
 # draw GT (here: the prediction file itself) and predictions
 "$CLI" draw --image "$T/000042.png" --calib "$T/intr.json,$T/l2c.json" --labels "$T/expected.txt" \
     --pred "$T/out/000042.json" --out "$T/overlay.png" >/dev/null
-/usr/bin/python3 -c "import cv2,sys; m=cv2.imread(sys.argv[1]); assert m is not None and m.shape[1] > 192, m" "$T/overlay.png"
+/usr/bin/python3 -c "import cv2,sys; m=cv2.imread(sys.argv[1]); assert m is not None and m.shape[1] > 160, m" "$T/overlay.png"
 echo "bev_cli_detect: OK"

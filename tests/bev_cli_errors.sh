@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# pro3d detect / draw on bad input: exit status 2 and exactly one line on stderr naming the problem.
+set -uo pipefail
+CLI=${P3D_CLI:?}
+SRC=${P3D_SOURCE_DIR:-.}
+T=$(mktemp -d)
+trap 'rm -rf "$T"' EXIT
+fail=0
+C="$SRC/tests/data/calib"
+DAIR="$C/dair_intrinsic.json,$C/dair_l2c.json"
+# expect STATUS PATTERN -- command...
+expect() {
+    local want=$1 pat=$2
+    shift 3
+    "$@" >"$T/out.txt" 2>"$T/err.txt"
+    local rc=$?
+    local lines
+    lines=$(wc -l <"$T/err.txt")
+    if [ "$rc" != "$want" ] || [ "$lines" != 1 ] || ! grep -q -- "$pat" "$T/err.txt"; then
+        echo "FAIL (rc $rc, $lines stderr lines, want $want /$pat/): $*"
+        cat "$T/err.txt"
+        fail=1
+    fi
+}
+/usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T/case" >/dev/null
+W="$T/case/tiny.safetensors"
+IMG="$T/case/000042.png"
+CAL="$T/case/intr.json,$T/case/l2c.json"
+printf 'not an image' >"$T/bad.png"
+printf '{"cam_K": [1, 2, 3]}' >"$T/k3.json"
+printf 'x y z\n' >"$T/badlist.txt"
+printf 'Car 0 0 0 1 2 3 4 1.5 1.8\n' >"$T/badlabel.txt"
+printf 'junk' >"$T/bad.safetensors"
+cp "$SRC/tests/data/calib/dair_intrinsic.json" "$T/big.json"
+
+# detect
+expect 2 "weights" -- "$CLI" detect --image "$IMG" --calib "$CAL" --out "$T/o"
+expect 2 "nope.safetensors" -- "$CLI" detect --weights "$T/nope.safetensors" --image "$IMG" --calib "$CAL" --out "$T/o"
+expect 2 "bad.safetensors" -- "$CLI" detect --weights "$T/bad.safetensors" --image "$IMG" --calib "$CAL" --out "$T/o"
+expect 2 "missing.png: image file not found" -- "$CLI" detect --weights "$W" --image "$T/missing.png" --calib "$CAL" --out "$T/o"
+expect 2 "bad.png: cannot decode image" -- "$CLI" detect --weights "$W" --image "$T/bad.png" --calib "$CAL" --out "$T/o"
+/usr/bin/python3 -c "import cv2, numpy as np; cv2.imwrite('$T/wrong.png', np.zeros((50, 70, 3), np.uint8))"
+expect 2 "is 70x50 but the model config expects 160x80" -- "$CLI" detect --weights "$W" --image "$T/wrong.png" --calib "$CAL" --out "$T/o"
+expect 2 "k3.json: 'cam_K' must be 3x3" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/k3.json,$T/case/l2c.json" --out "$T/o"
+expect 2 "virtuallidar_to_camera" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/big.json" --out "$T/o"
+expect 2 "unknown calibration format 'nusc'" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --format nusc --out "$T/o"
+expect 2 "badlist.txt:1: expected 'IMAGE CALIB'" -- "$CLI" detect --weights "$W" --list "$T/badlist.txt" --out "$T/o"
+expect 2 "either --list or --image" -- "$CLI" detect --weights "$W" --list "$T/badlist.txt" --image "$IMG" --out "$T/o"
+expect 2 "are required" -- "$CLI" detect --weights "$W" --image "$IMG" --out "$T/o"
+expect 2 "threads" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --out "$T/o" --threads 0
+expect 2 "bogus" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --out "$T/o" --bogus
+# draw
+expect 2 "bad.png: cannot decode image" -- "$CLI" draw --image "$T/bad.png" --calib "$DAIR" --labels "$T/badlabel.txt" --out "$T/x.png"
+expect 2 "k3.json" -- "$CLI" draw --image "$IMG" --calib "$T/k3.json,$C/dair_l2c.json" --labels "$T/badlabel.txt" --out "$T/x.png"
+expect 2 "badlabel.txt:1" -- "$CLI" draw --image "$IMG" --calib "$CAL" --labels "$T/badlabel.txt" --out "$T/x.png"
+expect 2 "cannot write image" -- "$CLI" draw --image "$IMG" --calib "$CAL" --labels "$T/case/expected.txt" --out "$T/no/such/dir/x.png"
+expect 2 "bev-range" -- "$CLI" draw --image "$IMG" --calib "$CAL" --labels "$T/case/expected.txt" --bev-range 5 1 0 1 --out "$T/x.png"
+expect 2 "labels" -- "$CLI" draw --image "$IMG" --calib "$CAL" --out "$T/x.png"
+[ "$fail" = 0 ] && echo "bev_cli_errors: OK"
+exit $fail
