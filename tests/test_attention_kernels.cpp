@@ -316,7 +316,7 @@ TEST_CASE("ms_deform_attn_f32 matches its twin", "[kernel][attention]") {
     const std::vector<std::vector<int64_t>> levels = {
         {1, 1}, {5, 7, 1, 1}, {17, 23, 9, 12, 3, 1, 1, 1}, {2, 2, 4, 4, 8, 8, 16, 16, 1, 3}};
     for (const auto& hw : levels)
-        for (int64_t dh : {1, 5, 16, 17, 32, 48})
+        for (int64_t dh : {1, 5, 16, 17, 32, 48, 150})
             for (int ref_dim : {2, 4})
                 for (bool sf : {false, true}) {
                     MsdaData d = make_msda(sf ? 3 : 1, 7, dh > 32 ? 2 : 3, 3, dh, hw, ref_dim, sf, seed++);

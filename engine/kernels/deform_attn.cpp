@@ -53,16 +53,13 @@ inline void sample_pos(int ref_dim, const float* ref_l, const float* off, float 
     h_im = ly * Hl - 0.5f;
 }
 
-// Two passes per head. Pass 1 (scalar, branch-free so that the compiler can vectorise it and no
-// border test is mispredicted): for each of the L*P samples, its four taps' value offsets and
-// weights (attention weight x bilinear weight), weight 0 and offset 0 for a skipped sample or a
-// tap outside the map. Pass 2: 4*L*P independent gathers of Dh floats, FMA'd into NV vectors.
-template <int NV>
-void accumulate_head(const MsdaShape& s, const MsdaLevels& lv, const float* vbase, int64_t v_row, const float* ref,
-                     const float* off, const float* a, int64_t m, float* out) {
-    const int64_t L = lv.n, P = s.points, dh = s.dh;
-    int64_t tap_off[4 * kMaxLP];
-    float tap_w[4 * kMaxLP];
+// Two passes per head. Pass 1 (head_taps: scalar, branch-free so that no border test is
+// mispredicted): for each of the L*P samples, its four taps' value offsets and weights (attention
+// weight x bilinear weight); weight 0 and offset 0 for a skipped sample or a tap outside the map.
+// Pass 2 (gather_slice): 4*L*P independent gathers of a Dh slice, FMA'd into NV vectors.
+int64_t head_taps(const MsdaShape& s, const MsdaLevels& lv, int64_t v_row, const float* ref, const float* off,
+                  const float* a, int64_t m, int64_t* tap_off, float* tap_w) {
+    const int64_t L = lv.n, P = s.points;
     const float Pf = (float)P;
     for (int64_t l = 0; l < L; ++l) {
         const int64_t H = lv.h[l], Wd = lv.w[l], st = lv.start[l];
@@ -77,9 +74,8 @@ void accumulate_head(const MsdaShape& s, const MsdaLevels& lv, const float* vbas
             const float lh = inside ? h_im - h0f : 0.f, lw = inside ? w_im - w0f : 0.f;
             const float aw = inside ? a[lp] : 0.f;
             const int64_t h0 = (int64_t)h0f, w0 = (int64_t)w0f;
-            const bool y0ok = h0 >= 0, y1ok = h0 + 1 < H, x0ok = w0 >= 0, x1ok = w0 + 1 < Wd;
             const float wy[2] = {(1.f - lh) * aw, lh * aw}, wx[2] = {1.f - lw, lw};
-            const bool oky[2] = {y0ok, y1ok}, okx[2] = {x0ok, x1ok};
+            const bool oky[2] = {h0 >= 0, h0 + 1 < H}, okx[2] = {w0 >= 0, w0 + 1 < Wd};
             for (int t = 0; t < 4; ++t) {
                 const int dy = t >> 1, dx = t & 1;
                 const bool ok = oky[dy] && okx[dx];
@@ -88,11 +84,15 @@ void accumulate_head(const MsdaShape& s, const MsdaLevels& lv, const float* vbas
             }
         }
     }
-    const float* vh = vbase + m * dh;
+    return 4 * L * P;
+}
+
+// out[0..len) = sum_k tap_w[k] * vh[tap_off[k] + 0..len), len <= NV * W.
+template <int NV>
+void gather_slice(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
     Vec acc[NV];
     for (int c = 0; c < NV; ++c) acc[c] = Vec::zero();
-    const int last = (int)(dh - (int64_t)(NV - 1) * W);
-    const int64_t ntap = 4 * L * P;
+    const int last = (int)(len - (int64_t)(NV - 1) * W);
     for (int64_t k = 0; k < ntap; ++k) {
         const float* vp = vh + tap_off[k];
         const Vec wv = Vec::set1(tap_w[k]);
@@ -101,26 +101,24 @@ void accumulate_head(const MsdaShape& s, const MsdaLevels& lv, const float* vbas
     }
     for (int c = 0; c < NV; ++c) {
         if (c + 1 < NV)
-            acc[c].store(out + m * dh + c * W);
+            acc[c].store(out + c * W);
         else
-            acc[c].store_n(out + m * dh + c * W, last);
+            acc[c].store_n(out + c * W, last);
     }
 }
 
-using HeadFn = void (*)(const MsdaShape&, const MsdaLevels&, const float*, int64_t, const float*, const float*,
-                        const float*, int64_t, float*);
+using SliceFn = void (*)(const float*, const int64_t*, const float*, int64_t, int64_t, float*);
 
-HeadFn pick_head_fn(int64_t dh) {
-    switch ((dh + W - 1) / W) {
-        case 1: return accumulate_head<1>;
-        case 2: return accumulate_head<2>;
-        case 3: return accumulate_head<3>;
-        case 4: return accumulate_head<4>;
-        case 5: return accumulate_head<5>;
-        case 6: return accumulate_head<6>;
-        case 7: return accumulate_head<7>;
-        case 8: return accumulate_head<8>;
-        default: return nullptr;
+SliceFn pick_slice_fn(int64_t len) {
+    switch ((len + W - 1) / W) {
+        case 1: return gather_slice<1>;
+        case 2: return gather_slice<2>;
+        case 3: return gather_slice<3>;
+        case 4: return gather_slice<4>;
+        case 5: return gather_slice<5>;
+        case 6: return gather_slice<6>;
+        case 7: return gather_slice<7>;
+        default: return gather_slice<8>;
     }
 }
 
@@ -130,11 +128,16 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
                         const float* offsets, const float* logits, float* out) {
     const int64_t M = s.heads, L = lv.n, P = s.points, LP = L * P, C = M * s.dh;
     P3D_CHECK(LP <= kMaxLP, "deformable attention: levels*points = ", LP, " > ", kMaxLP);
-    HeadFn head = pick_head_fn(s.dh);
-    P3D_CHECK(head != nullptr && s.dh > 0, "deformable attention: head dim ", s.dh, " > ", kMaxNV * W);
+    P3D_CHECK(s.dh > 0, "deformable attention: head dim ", s.dh);
+    // Dh in slices of at most kMaxNV vectors (one slice for Dh <= 128 with AVX-512, 64 with AVX2)
+    const int64_t slice = kMaxNV * W;
+    const int64_t nslice = (s.dh + slice - 1) / slice;
+    const SliceFn full = pick_slice_fn(slice < s.dh ? slice : s.dh);
+    const SliceFn tail = pick_slice_fn(s.dh - (nslice - 1) * slice);
     const int64_t rows = s.batch * s.lq;
     parallel_for_range(rows, 8, [&](int64_t r0, int64_t r1) {
-        float a[kMaxLP];
+        float a[kMaxLP], tap_w[4 * kMaxLP];
+        int64_t tap_off[4 * kMaxLP];
         for (int64_t r = r0; r < r1; ++r) {
             const int64_t b = r / s.lq, i = r % s.lq;
             const int64_t row = b * s.q_sb + i * s.q_st;
@@ -146,7 +149,11 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
             for (int64_t m = 0; m < M; ++m) {
                 for (int64_t k = 0; k < LP; ++k) a[k] = lg[m * LP + k];
                 softmax_row_inplace_f32(LP, a);
-                head(s, lv, vb, s.v_st * C, rf, of, a, m, o);
+                const int64_t ntap = head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
+                for (int64_t j = 0; j < nslice; ++j) {
+                    const int64_t t0 = j * slice, len = j + 1 < nslice ? slice : s.dh - t0;
+                    (j + 1 < nslice ? full : tail)(vb + m * s.dh + t0, tap_off, tap_w, ntap, len, o + m * s.dh + t0);
+                }
             }
         }
     });
