@@ -43,23 +43,22 @@ Tensor box_rows(const std::vector<Box3D>& boxes) {
     return t;
 }
 
-std::map<std::string, Tensor> run_network(GoldenCase& c, Ctx& ctx) {
+// Runs a loaded model on in/img, in/cam_vec and the reference geometry in/geom_xyz; every stage
+// and the decoded boxes per sample as outputs.
+std::map<std::string, Tensor> run_model(const BevHeightModel& model, GoldenCase& c, Ctx& ctx) {
+    const BevHeightConfig& cfg = model.config();
     const Tensor& img = c.input("img");
     const Tensor& cam = c.input("cam_vec");
     const Tensor& geom = c.input("geom_xyz");
-    if (img.ndim() != 4 || img.dim(1) != 3) throw_input(c.file.path(), ": in/img must be [B, 3, H, W]");
-    nlohmann::json mj = c.config;
-    if (!mj.is_object()) throw_input(c.file.path(), ": config must be a JSON object");
-    for (const char* k : {"cam_height", "cam_pitch_deg", "cam_yaw_deg", "focal", "orig_scale"}) mj.erase(k);
-    mj["final_h"] = img.dim(2);
-    mj["final_w"] = img.dim(3);
-    const BevHeightConfig cfg = BevHeightConfig::from_json(mj, c.file.path());
+    if (img.shape() != Shape{img.dim(0), 3, cfg.final_h, cfg.final_w})
+        throw_input(c.file.path(), ": in/img is ", img.shape().to_string(), ", the config needs [B, 3, ", cfg.final_h,
+                    ", ", cfg.final_w, "]");
+    if (cam.shape() != Shape{img.dim(0), 27})
+        throw_input(c.file.path(), ": in/cam_vec is ", cam.shape().to_string(), ", expected [", img.dim(0), ", 27]");
     const int D = cfg.num_bins(), H = cfg.feat_h(), W = cfg.feat_w();
     if (geom.shape() != Shape{D, H, W, 3})
         throw_input(c.file.path(), ": in/geom_xyz is ", geom.shape().to_string(), ", the config needs [", D, ", ", H,
                     ", ", W, ", 3]");
-    BevHeightModel model;
-    model.load(c.ws, cfg);
     const FrustumPlan plan = build_frustum_plan_from_points(geom.data(), D, H, W, cfg.grid());
     BevHeightTaps taps;
     BevHeadOutputs heads;
@@ -94,8 +93,33 @@ std::map<std::string, Tensor> run_network(GoldenCase& c, Ctx& ctx) {
     return out;
 }
 
+// Graph bev_network: model config = golden config minus the camera keys, image size from in/img.
+std::map<std::string, Tensor> run_network(GoldenCase& c, Ctx& ctx) {
+    const Tensor& img = c.input("img");
+    if (img.ndim() != 4 || img.dim(1) != 3) throw_input(c.file.path(), ": in/img must be [B, 3, H, W]");
+    nlohmann::json mj = c.config;
+    if (!mj.is_object()) throw_input(c.file.path(), ": config must be a JSON object");
+    for (const char* k : {"cam_height", "cam_pitch_deg", "cam_yaw_deg", "focal", "orig_scale"}) mj.erase(k);
+    mj["final_h"] = img.dim(2);
+    mj["final_w"] = img.dim(3);
+    BevHeightModel model;
+    model.load(c.ws, BevHeightConfig::from_json(mj, c.file.path()));
+    return run_model(model, c, ctx);
+}
+
+// Graph bevheight: an exported weights file (reference/export.py --ckpt) with in/ and out/
+// tensors added; the model is built exactly as the CLI builds it (config from the metadata,
+// buffers checked, every tensor used).
+std::map<std::string, Tensor> run_bevheight(GoldenCase& c, Ctx& ctx) {
+    BevHeightModel model;
+    model.load(c.ws);
+    return run_model(model, c, ctx);
+}
+
 }  // namespace
 
-std::vector<GoldenGraph> golden_graphs_bev() { return {{"bev_dcn", run_dcn}, {"bev_network", run_network}}; }
+std::vector<GoldenGraph> golden_graphs_bev() {
+    return {{"bev_dcn", run_dcn}, {"bev_network", run_network}, {"bevheight", run_bevheight}};
+}
 
 }  // namespace p3d

@@ -102,21 +102,19 @@ def box_rows(boxes, scores, labels):
     return torch.cat([boxes, scores.view(-1, 1), labels.float().view(-1, 1)], 1)
 
 
-def run_network(cfg, shape, seed):
-    mc = model_config(cfg, shape)
-    B = int(shape[0])
-    model = bm.randomize_(bm.BEVHeight(mc), seed).eval()
-    mats = synthetic_camera(cfg, (mc["final_h"], mc["final_w"]), B)
+def calibrate_(model, mc, cam_cfg, batch, seed):
+    """Makes a randomised model look trained for the synthetic camera: BatchNorm1d(27) stats near
+    the camera vector (O(1) MLP inputs), and the head's output convs rescaled on a random image
+    so that regressions are O(1) and heatmap logits spread around -1 (a few dozen candidates over
+    the 0.1 score threshold). Returns (img, mats, cam_vec, geom) of that input."""
+    mats = synthetic_camera(cam_cfg, (mc["final_h"], mc["final_w"]), batch)
     cam = bm.camera_vector(mats)
-    # BatchNorm1d(27) stats near the camera vector (a trained net's are): O(1) MLP inputs
     g = _seeded(seed + 1)
     bn = model.backbone.height_net.bn
     bn.running_mean.copy_(cam[0] + torch.randn(27, generator=g) * (0.05 * cam[0].abs() + 0.05))
     bn.running_var.copy_((0.2 * cam[0].abs() + 0.5) ** 2)
-    img = torch.randn(B, 3, mc["final_h"], mc["final_w"], generator=g)
+    img = torch.randn(batch, 3, mc["final_h"], mc["final_w"], generator=g)
     geom = bm.geometry(model.backbone.frustum, mats)  # [B, 1, D, fH, fW, 3]
-    # Output convs rescaled on this input so the head looks like a trained one's: O(1)
-    # regressions, heatmap logits spread around -1 (a few dozen candidates over the 0.1 threshold).
     preds = model(img, mats, None, geom)
     for t, p in enumerate(preds):
         for k, v in p.items():
@@ -125,6 +123,11 @@ def run_network(cfg, shape, seed):
             want_std, want_mean = (1.5, -1.0) if k == "heatmap" else (0.5 if k == "dim" else 1.0, 0.0)
             conv.weight.data.mul_((want_std / std).view(-1, 1, 1, 1))
             conv.bias.data.copy_((conv.bias.data - mean) * want_std / std + want_mean)
+    return img, mats, cam, geom
+
+
+def reference_outputs(model, mc, img, mats, geom):
+    """Every stage tap, every task branch and the decoded boxes per sample."""
     taps = {}
     preds = model(img, mats, taps, geom)
     outs = dict(taps)
@@ -133,6 +136,14 @@ def run_network(cfg, shape, seed):
             outs[f"task{t}.{k}"] = v
     for b, (boxes, scores, labels) in enumerate(bev_geom.get_bboxes(preds, decode_cfg(mc))):
         outs[f"boxes{b}"] = box_rows(boxes, scores, labels)
+    return outs
+
+
+def run_network(cfg, shape, seed):
+    mc = model_config(cfg, shape)
+    model = bm.randomize_(bm.BEVHeight(mc), seed).eval()
+    img, mats, cam, geom = calibrate_(model, mc, cfg, int(shape[0]), seed)
+    outs = reference_outputs(model, mc, img, mats, geom)
     inputs = {"img": img, "cam_vec": cam, "geom_xyz": geom[0, 0].contiguous()}
     return dict(model.state_dict()), inputs, outs
 
