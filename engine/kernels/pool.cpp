@@ -60,14 +60,19 @@ static void maxpool_plane(const Pool2dShape& s, const float* x, float* y) {
             yr[ow] = m;
         };
         for (int ow = 0; ow < ow_lo && ow < OW; ++ow) border(ow);
-        for (int ow = ow_lo; ow < ow_hi; ++ow) {
-            float m = ninf;
-            const int iw0 = ow * s.sw - s.pw;
-            for (int i = i0; i < i1; ++i) {
-                const float* xr = x + (int64_t)(oh * s.sh - s.ph + i * s.dh) * s.w + iw0;
-                for (int j = 0; j < s.kw; ++j) m = max_update(m, xr[j * s.dw]);
+        // Interior: the output row itself accumulates, tap by tap, so the inner loop runs over
+        // output columns (vectorisable, also for stride 2) in the same (i, j) order per output.
+        for (int ow = ow_lo; ow < ow_hi; ++ow) yr[ow] = ninf;
+        for (int i = i0; i < i1; ++i) {
+            const float* xr = x + (int64_t)(oh * s.sh - s.ph + i * s.dh) * s.w;
+            for (int j = 0; j < s.kw; ++j) {
+                const int64_t off = (int64_t)j * s.dw - s.pw;  // ow*sw + off >= 0 for interior columns
+                const int sw = s.sw;
+                for (int ow = ow_lo; ow < ow_hi; ++ow) {
+                    const float v = xr[(int64_t)ow * sw + off], m = yr[ow];
+                    yr[ow] = (v > m || v != v) ? v : m;
+                }
             }
-            yr[ow] = m;
         }
         for (int ow = ow_hi > ow_lo ? ow_hi : ow_lo; ow < OW; ++ow) border(ow);
     }
