@@ -279,7 +279,9 @@ struct Builder {
         finish(first, true);
     }
     // Clutter right in front of the lens would hide the scene (the camera's own mast is not drawn).
-    bool too_close(double x, double y) const { return std::hypot(x - S.cam.pos.x, y - S.cam.pos.y) < 9.0; }
+    bool too_close(double x, double y, double r = 10.0) const {
+        return std::hypot(x - S.cam.pos.x, y - S.cam.pos.y) < r;
+    }
     void lamp(double x, double y, double side) {
         if (too_close(x, y)) return;
         double h = rng.range(7.5, 10), arm = rng.range(1.5, 2.8);
@@ -294,7 +296,7 @@ struct Builder {
         S.lamps.push_back({{x, ya, h - 0.3}, {255, 205, 150}, 13.0});
     }
     void tree(double x, double y) {
-        if (too_close(x, y)) return;
+        if (too_close(x, y, 18.0)) return;  // a crown near the lens would fill the frame
         double th = rng.range(1.8, 3.0), r = rng.range(1.2, 2.3), ch = rng.range(2.5, 4.5);
         size_t first = S.statics.size();
         add_box(S.statics, Pose{}, x - 0.16, x + 0.16, y - 0.16, y + 0.16, 0, th + 0.5,
@@ -470,7 +472,7 @@ CameraScene make_camera_scene(uint64_t seed, int index, int W, int H) {
                         V3 dl = l.pos - g;
                         double dd = norm(dl);
                         double f = (dl.z / dd) / (1.0 + dd * dd / (l.radius * l.radius));
-                        for (int i = 0; i < 3; ++i) kn[i] += (float)(1.6 * f) * l.rgb[i] / 255.0f;
+                        for (int i = 0; i < 3; ++i) kn[i] += (float)(1.1 * f) * l.rgb[i] / 255.0f;
                     }
                     for (int i = 0; i < 3; ++i) {
                         float kd = S.day.ambient[i] + S.day.sun_rgb[i] * lit;
