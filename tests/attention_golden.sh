@@ -25,44 +25,61 @@ goldens=$(ls "$src"/tests/golden/attention_*.safetensors)
 check "bundled attention goldens, 1 thread" 0 "" "$cli" golden --threads 1 $goldens
 check "bundled attention goldens, 2 threads" 0 "" "$cli" golden --threads 2 $goldens
 
-# mutate FILE OUT PYTHON: rewrites a golden with (tensors t, metadata m) edited by PYTHON
-mutate() {
-  local in=$1 out=$2 code=$3
-  PYTHONPATH="$src/reference" "$py" - "$in" "$out" <<PYEOF
-import json, sys
-from p3d_ref import st
-t, m = st.load(sys.argv[1])
-cfg = json.loads(m["config"])
-$code
-m["config"] = json.dumps(cfg)
-st.save(sys.argv[2], t, m)
-PYEOF
-}
+# All malformed variants are written by ONE Python run (start-up dominates on a loaded machine):
+# each entry = (source golden, output name, edit of the tensors t / metadata config cfg).
 g="$src/tests/golden"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/no_heads.safetensors" 'del cfg["heads"]'
+PYTHONPATH="$src/reference" "$py" - "$g" "$tmp" <<'PYEOF'
+import json, os, sys
+from p3d_ref import st
+g, out = sys.argv[1], sys.argv[2]
+def m_del(k):
+    return lambda t, c: c.pop(k)
+def m_set(k, v):
+    return lambda t, c: c.__setitem__(k, v)
+def m_ss(i, j, v):
+    def f(t, c): t["in/spatial_shapes"][i, j] = v
+    return f
+def m_drop(name):
+    return lambda t, c: t.pop(name)
+def m_trim(name):
+    def f(t, c): t[name] = t[name][:, :-1].copy()
+    return f
+def m_bump(t, c):
+    t["out/out"][0, 3, 1] += 1e-3
+msda = "attention_msda_points_pad.safetensors"
+cases = [
+    (msda, "no_heads", m_del("heads")),
+    (msda, "heads_str", m_set("heads", "two")),
+    (msda, "heads_3", m_set("heads", 3)),
+    (msda, "layout", m_set("layout", "sideways")),
+    (msda, "shapes", m_ss(0, 0, 16)),
+    (msda, "shapes0", m_ss(2, 1, 0)),
+    (msda, "noref", m_drop("in/ref")),
+    ("attention_mha_seqfirst_masks.safetensors", "kpm", m_trim("in/key_padding_mask")),
+    ("attention_layernorm_rows.safetensors", "eps", m_set("eps", None)),
+    ("attention_groupnorm.safetensors", "groups", m_set("groups", 5)),
+    (msda, "weight", m_trim("attn.value_proj.weight")),
+    ("attention_msda_border.safetensors", "wrong_out", m_bump),
+]
+for src, name, edit in cases:
+    t, m = st.load(os.path.join(g, src))
+    cfg = json.loads(m["config"])
+    edit(t, cfg)
+    m["config"] = json.dumps(cfg)
+    st.save(os.path.join(out, name + ".safetensors"), t, m)
+PYEOF
 check "missing config key" 2 "config has no key 'heads'" "$cli" golden "$tmp/no_heads.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/heads_str.safetensors" 'cfg["heads"] = "two"'
 check "config value of the wrong type" 2 "config 'heads' must be an integer" "$cli" golden "$tmp/heads_str.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/heads_3.safetensors" 'cfg["heads"] = 3'
 check "heads not dividing d" 2 "is not divisible by heads" "$cli" golden "$tmp/heads_3.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/layout.safetensors" 'cfg["layout"] = "sideways"'
 check "unknown enum value" 2 "config 'layout' must be one of batch_first|seq_first" "$cli" golden "$tmp/layout.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/shapes.safetensors" 't["in/spatial_shapes"][0, 0] = 16'
 check "spatial shapes not matching the tokens" 2 "input 'in/input' has shape" "$cli" golden "$tmp/shapes.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/shapes0.safetensors" 't["in/spatial_shapes"][2, 1] = 0'
 check "zero-sized level" 2 "expected positive integers" "$cli" golden "$tmp/shapes0.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/noref.safetensors" 'del t["in/ref"]'
 check "missing input tensor" 2 "golden input 'in/ref' is missing" "$cli" golden "$tmp/noref.safetensors"
-mutate "$g/attention_mha_seqfirst_masks.safetensors" "$tmp/kpm.safetensors" 't["in/key_padding_mask"] = t["in/key_padding_mask"][:, :-1].copy()'
 check "key padding mask of the wrong shape" 2 "input 'in/key_padding_mask' has shape" "$cli" golden "$tmp/kpm.safetensors"
-mutate "$g/attention_layernorm_rows.safetensors" "$tmp/eps.safetensors" 'cfg["eps"] = None'
 check "non-numeric eps" 2 "config 'eps' must be a finite number" "$cli" golden "$tmp/eps.safetensors"
-mutate "$g/attention_groupnorm.safetensors" "$tmp/groups.safetensors" 'cfg["groups"] = 5'
 check "channels not divisible by groups" 2 "not divisible by 5 groups" "$cli" golden "$tmp/groups.safetensors"
-mutate "$g/attention_msda_points_pad.safetensors" "$tmp/weight.safetensors" 't["attn.value_proj.weight"] = t["attn.value_proj.weight"][:, :-1].copy()'
 check "weight of the wrong shape" 2 "attn.value_proj.weight" "$cli" golden "$tmp/weight.safetensors"
 # a golden whose expected output was altered must fail (exit 1): the comparison is live
-mutate "$g/attention_msda_border.safetensors" "$tmp/wrong_out.safetensors" 't["out/out"][0, 3, 1] += 1e-3'
 check "altered expected output fails" 1 "" "$cli" golden "$tmp/wrong_out.safetensors"
 echo "$pass passed, $fail failed"
 [ "$fail" -eq 0 ]
