@@ -209,20 +209,22 @@ std::vector<std::string> plot_pr_curves(const KittiResult& r, Metric m, Set s, c
         for (int d = 0; d < 3; ++d) {
             const Curve& cv_ = r.at(c, m, s, d);
             size_t n = std::min<size_t>(cv_.thresholds.size(), kSamplePts);
-            // Step curve: interpolated precision holds until the next recall point.
+            // Interpolated precision (the curve AP_R40 sums) against the recall reached at each
+            // score threshold, as a step curve.
             for (size_t k = 0; k < n; ++k) {
-                double rec0 = k == 0 ? 0.0 : cv_.recall[k - 1];
-                cv::line(img, px(rec0, cv_.precision[k]), px(cv_.recall[k], cv_.precision[k]), colors[d], 2,
+                double rec0 = k == 0 ? 0.0 : cv_.raw_recall[k - 1];
+                cv::line(img, px(rec0, cv_.precision[k]), px(cv_.raw_recall[k], cv_.precision[k]), colors[d], 2,
                          cv::LINE_AA);
                 if (k + 1 < n)
-                    cv::line(img, px(cv_.recall[k], cv_.precision[k]), px(cv_.recall[k], cv_.precision[k + 1]),
-                             colors[d], 2, cv::LINE_AA);
+                    cv::line(img, px(cv_.raw_recall[k], cv_.precision[k]),
+                             px(cv_.raw_recall[k], cv_.precision[k + 1]), colors[d], 2, cv::LINE_AA);
             }
             char lab[96];
             std::snprintf(lab, sizeof lab, "%s  AP %.2f  (%d GT)", difficulty_name(d), cv_.ap, cv_.n_valid_gt);
-            cv::line(img, cv::Point(x1 - 210, y0 + 18 + 20 * d), cv::Point(x1 - 185, y0 + 18 + 20 * d), colors[d], 2);
-            cv::putText(img, lab, cv::Point(x1 - 180, y0 + 23 + 20 * d), cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                        cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+            cv::Point lp = px(0.03, 0.22 - 0.07 * d);
+            cv::line(img, lp, lp + cv::Point(25, 0), colors[d], 2);
+            cv::putText(img, lab, lp + cv::Point(32, 5), cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1,
+                        cv::LINE_AA);
         }
         std::string path = (fs::path(dir) / ("pr_" + r.classes[c] + "_" + metric_name(m) + "_" +
                                             (s == kStrict ? "strict" : "loose") + ".png"))

@@ -232,6 +232,7 @@ KittiResult kitti_eval(const std::vector<EvalFrame>& frames, const std::vector<s
                             if (st.similarity != -1) sim += st.similarity;
                         }
                         cv.recall[t] = tp + fn > 0 ? tp / (tp + fn) : 0;
+                        cv.raw_recall[t] = cv.recall[t];
                         cv.precision[t] = tp + fp > 0 ? tp / (tp + fp) : 0;
                         if (aos) cv.aos[t] = tp + fp > 0 ? sim / (tp + fp) : 0;
                     }

@@ -32,7 +32,8 @@ const char* difficulty_name(int d);  // "easy", "moderate", "hard"
 struct Curve {
     int n_valid_gt = 0;
     std::vector<double> thresholds;
-    std::array<double, kSamplePts> precision{}, recall{}, aos{};
+    std::array<double, kSamplePts> precision{}, recall{}, aos{};  // made monotone as the original
+    std::array<double, kSamplePts> raw_recall{};                     // recall at each threshold (plots)
     double ap = 0, aos_ap = 0;  // R40, in percent
 };
 
