@@ -168,6 +168,22 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 const uint32_t* m = masks + (tw0 / W) * 12;
                 V d[6][6], t1[6][6];
                 if (idx32) {
+                    // Prefetch this group's 6 input rows of the next channel (gathers are not
+                    // followed by the hardware prefetchers; each channel plane is a new stream).
+                    if (ci + 1 < cin) {
+                        const int32_t lo = offs[tw0], hi = offs[tw0 + std::min(W, nt_ - tw0 > 0 ? nt_ - tw0 : 1) - 1];
+                        const float* xn = xc + HW;
+                        for (int i = 0; i < 6; ++i) {
+                            const int64_t r = (int64_t)i * Wd;
+                            if (hi - lo < 256) {
+                                for (int32_t o = lo; o <= hi + 5; o += 16)
+                                    if (o + r >= 0) __builtin_prefetch(xn + o + r, 0, 3);
+                            } else {
+                                if (lo + r >= 0) __builtin_prefetch(xn + lo + r, 0, 3);
+                                if (hi + r >= 0) __builtin_prefetch(xn + hi + r, 0, 3);
+                            }
+                        }
+                    }
                     for (int i = 0; i < 6; ++i)
                         for (int j = 0; j < 6; ++j)
                             d[i][j] = wino_gather<V>(xc + (int64_t)i * Wd + j, offs + tw0, m[i] & m[6 + j]);
@@ -215,7 +231,11 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         for (int64_t co = c0; co < c1; ++co) {
             for (int tw0 = 0; tw0 < nt_; tw0 += W) {
                 V m[6][6], t1[4][6], o[4][4];
-                for (int e = 0; e < 36; ++e) m[e / 6][e % 6] = V::load(Mb + (int64_t)e * mxs + (co - c0) * T + tw0);
+                for (int e = 0; e < 36; ++e) {
+                    const float* mp = Mb + (int64_t)e * mxs + (co - c0) * T + tw0;
+                    __builtin_prefetch(mp + T, 0, 3);  // next channel's line of the same slice
+                    m[e / 6][e % 6] = V::load(mp);
+                }
                 for (int j = 0; j < 6; ++j) {
                     V col[6], r4[4];
                     for (int i = 0; i < 6; ++i) col[i] = m[i][j];
