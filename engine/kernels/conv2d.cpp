@@ -61,6 +61,17 @@ static inline void put_run(float* drow, int64_t pstride, int col, int len, const
         if (src && st == 1 && run == NR) {  // whole panel row: fixed-size copy (vectorised)
             std::memcpy(d, src, NR * sizeof(float));
             src += NR;
+#ifdef P3D_HAVE_VEC512
+        } else if (NR == 32 && src && st == 2 && run == NR) {
+            // stride-2 panel row: even lanes of src[0..62] via two 2-source permutes (the last
+            // load is masked to 15 lanes, so nothing past src[62] is touched)
+            const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+            const __m512 a0 = _mm512_loadu_ps(src), a1 = _mm512_loadu_ps(src + 16), a2 = _mm512_loadu_ps(src + 32);
+            const __m512 a3 = _mm512_maskz_loadu_ps(0x7fff, src + 48);
+            _mm512_storeu_ps(d, _mm512_permutex2var_ps(a0, ev, a1));
+            _mm512_storeu_ps(d + 16, _mm512_permutex2var_ps(a2, ev, a3));
+            src += 2 * NR;
+#endif
         } else if (!src) {
             for (int t = 0; t < run; ++t) d[t] = 0.f;
         } else if (st == 1) {
