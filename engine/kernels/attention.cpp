@@ -18,8 +18,11 @@ namespace p3d {
 
 using simd::Vec;
 static constexpr int W = Vec::W;
-static constexpr int kQB = 4;   // queries per block
-static constexpr int kNV = 4;   // vector accumulators per query in P V (head-dim slice kNV*W)
+// Queries per block and vectors per head-dim slice: kQB x kNV accumulators + kNV loads must fit
+// the register file (32 zmm with AVX-512, 16 ymm with AVX2). Loops run over the constant kQB
+// (tail blocks repeat a valid query and drop its result), so the accumulators stay in registers.
+static constexpr int kQB = W == 16 ? 8 : 6;
+static constexpr int kNV = 2;
 
 static int64_t pad_lk(int64_t lk) { return (lk + W - 1) / W * W; }
 
@@ -30,40 +33,40 @@ size_t mha_scratch_floats(const MhaShape& s, int threads) {
 
 namespace {
 
-// scores[r][0..lkp) = scale * sum_t q_r[t] * kt[t][.] for nq <= kQB queries.
-void qk_block(int nq, const float* const* qr, const float* kt, int64_t dh, int64_t lkp, float scale, float* sc) {
+// scores[r][0..lkp) = scale * sum_t q_r[t] * kt[t][.] for the kQB queries of a block.
+void qk_block(const float* const* qr, const float* kt, int64_t dh, int64_t lkp, float scale, float* sc) {
     const Vec sv = Vec::set1(scale);
     for (int64_t j = 0; j < lkp; j += W) {
         Vec acc[kQB];
         for (int r = 0; r < kQB; ++r) acc[r] = Vec::zero();
         for (int64_t t = 0; t < dh; ++t) {
             const Vec kv = Vec::load(kt + t * lkp + j);
-            for (int r = 0; r < nq; ++r) acc[r] = fma(Vec::set1(qr[r][t]), kv, acc[r]);
+            for (int r = 0; r < kQB; ++r) acc[r] = fma(Vec::set1(qr[r][t]), kv, acc[r]);
         }
-        for (int r = 0; r < nq; ++r) (acc[r] * sv).store(sc + r * lkp + j);
+        for (int r = 0; r < kQB; ++r) (acc[r] * sv).store(sc + r * lkp + j);
     }
 }
 
-// o_r[t0 .. t0+len) = sum_j p_r[j] * v[j][t0 ..] for nq queries; len <= kNV * W.
+// o_r[t0 .. t0+len) = sum_j p_r[j] * v[j][t0 ..] for the first nq queries; len <= NV * W.
+template <int NV>
 void pv_slice(int nq, const float* sc, int64_t lkp, const float* v, int64_t v_st, int64_t lk, int64_t t0,
               int64_t len, float* const* orow) {
-    Vec acc[kQB][kNV];
-    const int nv = (int)((len + W - 1) / W);
+    Vec acc[kQB][NV];
     for (int r = 0; r < kQB; ++r)
-        for (int c = 0; c < kNV; ++c) acc[r][c] = Vec::zero();
-    const int last = (int)(len - (int64_t)(nv - 1) * W);  // lanes of the last vector
+        for (int c = 0; c < NV; ++c) acc[r][c] = Vec::zero();
+    const int last = (int)(len - (int64_t)(NV - 1) * W);  // lanes of the last vector
     for (int64_t j = 0; j < lk; ++j) {
         const float* vr = v + j * v_st + t0;
-        Vec vv[kNV];
-        for (int c = 0; c < nv; ++c) vv[c] = c + 1 < nv ? Vec::load(vr + c * W) : Vec::load_n(vr + c * W, last);
-        for (int r = 0; r < nq; ++r) {
+        Vec vv[NV];
+        for (int c = 0; c < NV; ++c) vv[c] = c + 1 < NV ? Vec::load(vr + c * W) : Vec::load_n(vr + c * W, last);
+        for (int r = 0; r < kQB; ++r) {
             const Vec p = Vec::set1(sc[r * lkp + j]);
-            for (int c = 0; c < nv; ++c) acc[r][c] = fma(p, vv[c], acc[r][c]);
+            for (int c = 0; c < NV; ++c) acc[r][c] = fma(p, vv[c], acc[r][c]);
         }
     }
     for (int r = 0; r < nq; ++r)
-        for (int c = 0; c < nv; ++c) {
-            if (c + 1 < nv)
+        for (int c = 0; c < NV; ++c) {
+            if (c + 1 < NV)
                 acc[r][c].store(orow[r] + t0 + c * W);
             else
                 acc[r][c].store_n(orow[r] + t0 + c * W, last);
@@ -106,7 +109,7 @@ void mha_f32(const MhaShape& s, const float* q, const float* k, const float* v, 
             qr[r] = q + b * s.q_sb + i * s.q_st + h * dh;
             orow[r] = o + b * s.o_sb + i * s.o_st + h * dh;
         }
-        qk_block(nq, qr, panels + bh * dh * lkp, dh, lkp, s.scale, sc);
+        qk_block(qr, panels + bh * dh * lkp, dh, lkp, s.scale, sc);
         for (int r = 0; r < nq; ++r) {
             float* row = sc + r * lkp;
             if (bias) {
@@ -121,8 +124,13 @@ void mha_f32(const MhaShape& s, const float* q, const float* k, const float* v, 
             softmax_row_inplace_f32(lk, row);
         }
         const float* vb = v + b * s.v_sb + h * dh;
-        for (int64_t t0 = 0; t0 < dh; t0 += kNV * W)
-            pv_slice(nq, sc, lkp, vb, s.v_st, lk, t0, dh - t0 < kNV * W ? dh - t0 : kNV * W, orow);
+        for (int64_t t0 = 0; t0 < dh; t0 += kNV * W) {
+            const int64_t len = dh - t0 < kNV * W ? dh - t0 : kNV * W;
+            if (len > W)
+                pv_slice<2>(nq, sc, lkp, vb, s.v_st, lk, t0, len, orow);
+            else
+                pv_slice<1>(nq, sc, lkp, vb, s.v_st, lk, t0, len, orow);
+        }
     });
 }
 
