@@ -94,6 +94,9 @@ std::vector<Case> sweep() {
     v.push_back({geom(50, 30, 3, 1, 1), 1, 8, 8});   // K = 450: two K-blocks
     v.push_back({geom(400, 29, 1, 1, 0), 1, 6, 5});  // 1x1, K = 400
     v.push_back({geom(33, 47, 3, 1, 1), 1, 37, 3});  // more columns than one block, odd
+    v.push_back({geom(5, 9, 3, 2, 1), 1, 9, 81});    // stride 2, output rows wider than a panel (41)
+    v.push_back({geom(3, 6, 1, 2, 0), 2, 3, 131});   // strided 1x1, 66-wide output rows
+    v.push_back({geom(3, 8, 7, 2, 3), 1, 6, 97});    // stem-like, 49-wide output rows
     Conv2dGeom a = geom(9, 13, 1, 1, 0);
     a.kh = 5, a.kw = 3, a.sh = 1, a.sw = 2, a.ph = 2, a.pw = 1;  // asymmetric kernel/stride/pad
     v.push_back({a, 1, 13, 6});
