@@ -11,6 +11,7 @@
 namespace p3d {
 
 static int interp_code(const std::string& s) {
+    if (s == "pil_bicubic") return 1000;
     if (s == "cubic") return cv::INTER_CUBIC;
     if (s == "linear") return cv::INTER_LINEAR;
     if (s == "area") return cv::INTER_AREA;
@@ -58,7 +59,7 @@ void PreprocessConfig::validate(const std::string& where) const {
     if (!std::isfinite(bot_pct_lim[0]) || !std::isfinite(bot_pct_lim[1]))
         throw_input(where, ": 'bot_pct_lim' must be finite");
     if (interp_code(interp) < 0)
-        throw_input(where, ": unknown interp '", interp, "' (expected cubic, linear, area or nearest)");
+        throw_input(where, ": unknown interp '", interp, "' (expected pil_bicubic, cubic, linear, area or nearest)");
 }
 
 ImageAug test_time_aug(const PreprocessConfig& c) {
@@ -92,6 +93,8 @@ cv::Mat read_image_bgr(const std::string& path) {
 
 Preprocessor::Preprocessor(const PreprocessConfig& cfg) : cfg_(cfg), aug_(test_time_aug(cfg)) {
     cfg_.validate("preprocessing config");
+    if (cfg_.interp == "pil_bicubic")
+        pil_ = std::make_shared<PilResizer>(cfg_.src_w, cfg_.src_h, aug_.resize_w, aug_.resize_h);
 }
 
 void Preprocessor::run(const cv::Mat& bgr, float* out, const std::string& where) {
@@ -100,7 +103,8 @@ void Preprocessor::run(const cv::Mat& bgr, float* out, const std::string& where)
         throw_input(where, ": image is ", bgr.cols, "x", bgr.rows, " but the model config expects ", cfg_.src_w, "x",
                     cfg_.src_h, " (intrinsics are not rescaled)");
     // resized_ keeps its buffer across frames (cv::resize reuses a Mat of the right size)
-    cv::resize(bgr, resized_, cv::Size(aug_.resize_w, aug_.resize_h), 0, 0, interp_code(cfg_.interp));
+    if (pil_) pil_->run(bgr, resized_);
+    else cv::resize(bgr, resized_, cv::Size(aug_.resize_w, aug_.resize_h), 0, 0, interp_code(cfg_.interp));
     const int fH = cfg_.final_h, fW = cfg_.final_w, x0 = aug_.crop_x0, y0 = aug_.crop_y0;
     float m[3], s[3];
     for (int c = 0; c < 3; ++c) {

@@ -4,14 +4,17 @@
 //   crop to final_dim (zero padding outside), normalise (x - mean) / std per channel, HWC -> CHW.
 // Channel order: with bgr_quirk (ON for released checkpoints) the network sees (B, G, R) with
 // channel 0 normalised by mean[0]/std[0] (mmcv imnormalize(to_rgb=True) applied to an RGB array);
-// without it, (R, G, B). Resize interpolation is OpenCV's (docs/bevheight-io.md says how it
-// differs from PIL's bicubic); the reference uses the same OpenCV call, so goldens cover it.
+// without it, (R, G, B). Resize: "pil_bicubic" (default) reproduces PIL's Image.resize bit for bit
+// (pro3d/bev/pil_resize.h), i.e. BEVHeight's own pipeline; the OpenCV filters are faster
+// alternatives (docs/bevheight-io.md measures how far they are from PIL).
 #include <array>
+#include <memory>
 #include <string>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
+#include "pro3d/bev/pil_resize.h"
 #include "pro3d/data/camera.h"
 
 namespace p3d {
@@ -23,7 +26,7 @@ struct PreprocessConfig {
     std::array<float, 3> mean{123.675f, 116.28f, 103.53f};
     std::array<float, 3> std{58.395f, 57.12f, 57.375f};
     bool bgr_quirk = true;
-    std::string interp = "cubic";             // cv2 resize: "cubic" | "linear" | "area" | "nearest"
+    std::string interp = "pil_bicubic";       // "pil_bicubic" | cv2: "cubic" | "linear" | "area" | "nearest"
 
     // Keys: src_dim [H, W], final_dim [H, W], bot_pct_lim, mean, std, bgr_quirk, interp.
     static PreprocessConfig from_json(const nlohmann::json& j, const std::string& where);
@@ -57,6 +60,7 @@ class Preprocessor {
     PreprocessConfig cfg_;
     ImageAug aug_;
     cv::Mat resized_;
+    std::shared_ptr<PilResizer> pil_;  // set for interp "pil_bicubic"
 };
 
 }  // namespace p3d

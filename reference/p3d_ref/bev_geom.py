@@ -101,14 +101,19 @@ def test_time_aug(src_hw, final_hw, bot_pct_lim=(0.0, 0.0)):
 
 def preprocess_image(img_bgr, src_hw=(1080, 1920), final_hw=(864, 1536), bot_pct_lim=(0.0, 0.0),
                      mean=(123.675, 116.28, 103.53), std=(58.395, 57.12, 57.375), bgr_quirk=True,
-                     interp="cubic"):
-    """uint8 BGR image (cv2.imread) -> float32 [3, fH, fW]. OpenCV resize (the engine's choice),
-    crop with zero padding, normalisation as mmcv.imnormalize: (x - mean) * (1 / std).
+                     interp="pil_bicubic"):
+    """uint8 BGR image (cv2.imread) -> float32 [3, fH, fW]. Resize with PIL's default bicubic
+    (BEVHeight's path, "pil_bicubic") or an OpenCV filter, crop with zero padding, normalisation
+    as mmcv.imnormalize: (x - mean) * (1 / std).
     bgr_quirk: BEVHeight's to_rgb on an RGB array -> the network sees B, G, R."""
     assert img_bgr.dtype == np.uint8 and img_bgr.ndim == 3 and img_bgr.shape[2] == 3
     assert img_bgr.shape[:2] == tuple(src_hw), f"image {img_bgr.shape[:2]} != config {src_hw}"
     _, (rw, rh), crop, _ = test_time_aug(src_hw, final_hw, bot_pct_lim)
-    img = cv2.resize(img_bgr, (rw, rh), interpolation=INTERP[interp])
+    if interp == "pil_bicubic":
+        from PIL import Image
+        img = np.asarray(Image.fromarray(img_bgr[..., ::-1].copy()).resize((rw, rh)))[..., ::-1].copy()
+    else:
+        img = cv2.resize(img_bgr, (rw, rh), interpolation=INTERP[interp])
     return normalize_crop(img, crop, final_hw, mean, std, bgr_quirk)
 
 

@@ -6,7 +6,6 @@ file, and the reference pipeline's KITTI lines (expected.txt): OpenCV preprocess
 get_bboxes -> kitti_lines."""
 import json
 import os
-import subprocess
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -19,6 +18,7 @@ import torch  # noqa: E402
 
 from p3d_ref import bev_geom as bg  # noqa: E402
 from p3d_ref import bev_model as bm  # noqa: E402
+from p3d_ref import export_bev  # noqa: E402
 from p3d_ref import st  # noqa: E402
 from p3d_ref.graphs import bev as gbev  # noqa: E402
 
@@ -44,8 +44,7 @@ json.dump({"rotation": l2c[:3, :3].tolist(), "translation": l2c[:3, 3:].tolist()
 # fake Lightning checkpoint -> export.py -> add the preprocessing / export metadata
 torch.save({"state_dict": {"model." + k: v for k, v in model.state_dict().items()}}, f"{out}/tiny.ckpt")
 cfg = dict(mc, preset="r101_256x256")
-subprocess.run([sys.executable, os.path.join(REF, "export.py"), "--ckpt", f"{out}/tiny.ckpt", "--config",
-                json.dumps(cfg), "--out", f"{out}/tiny.safetensors"], check=True, stdout=subprocess.DEVNULL)
+export_bev.export(f"{out}/tiny.ckpt", cfg, f"{out}/tiny.safetensors")  # what reference/export.py --ckpt runs
 tensors, meta = st.load(f"{out}/tiny.safetensors")
 meta["preprocess"] = json.dumps({"src_dim": list(src_hw)})
 meta["label_export"] = json.dumps({"score_threshold": THR})

@@ -71,11 +71,12 @@ def run_preprocess(cfg, shape, seed):
     out = bg.preprocess_image(img, tuple(cfg["src_hw"]), tuple(cfg["final_dim"]), cfg["bot_pct_lim"], cfg["mean"],
                               cfg["std"], cfg["bgr_quirk"], cfg["interp"])
     _, _, _, ida = bg.test_time_aug(cfg["src_hw"], cfg["final_dim"], cfg["bot_pct_lim"])
-    return {}, {"image": torch.from_numpy(img.astype(np.int32))}, {"img": out, "ida": ida}
+    # uint8 values are exact in float16: half the bytes of int32
+    return {}, {"image": torch.from_numpy(img.astype(np.float16))}, {"img": out, "ida": ida}
 
 
 PRE_DEFAULTS = dict(src_hw=[90, 160], final_dim=[72, 128], bot_pct_lim=[0.0, 0.0],
-                    mean=[123.675, 116.28, 103.53], std=[58.395, 57.12, 57.375], bgr_quirk=True, interp="cubic")
+                    mean=[123.675, 116.28, 103.53], std=[58.395, 57.12, 57.375], bgr_quirk=True, interp="pil_bicubic")
 
 
 # ---- geometry ----
