@@ -3,7 +3,9 @@
 // engine and - in the same run - the PyTorch reference (bench/bench_dino_ref.py, which also
 // writes the weights and the input), and the reference/engine time ratio.
 // Usage: bench_dino [--h 864] [--w 1536] [--threads 2] [--reps 2] [--config JSON] [--no-ref]
-//                   [--tmp DIR]
+//                   [--ref-warmup 1] [--tmp DIR]
+// (the reference counts FLOPs with hooks during its first run; --ref-warmup 0 saves a forward on
+// a slow machine, the engine always runs one warm-up frame)
 // The machine is shared: note the load average printed with the figures.
 #include <algorithm>
 #include <cstdio>
@@ -30,7 +32,7 @@ static std::string load_avg() {
 }
 
 int main(int argc, char** argv) {
-    int H = 864, W = 1536, threads = 2, reps = 2;
+    int H = 864, W = 1536, threads = 2, reps = 2, ref_warmup = 1;
     bool ref = true;
     std::string cfg = "{}", tmp = "/tmp";
     for (int i = 1; i < argc; ++i) {
@@ -46,6 +48,7 @@ int main(int argc, char** argv) {
         else if (a == "--w") W = std::atoi(next().c_str());
         else if (a == "--threads") threads = std::atoi(next().c_str());
         else if (a == "--reps") reps = std::atoi(next().c_str());
+        else if (a == "--ref-warmup") ref_warmup = std::atoi(next().c_str());
         else if (a == "--config") cfg = next();
         else if (a == "--tmp") tmp = next();
         else if (a == "--no-ref") ref = false;
@@ -60,7 +63,7 @@ int main(int argc, char** argv) {
     std::string script = std::string(src ? src : ".") + "/bench/bench_dino_ref.py";
     std::ostringstream cmd;
     cmd << "/usr/bin/python3 " << script << " --weights " << wpath << " --input " << xpath << " --h " << H << " --w "
-        << W << " --threads " << threads << " --reps " << reps << " --config '" << cfg << "'"
+        << W << " --threads " << threads << " --reps " << reps << " --warmup " << ref_warmup << " --config '" << cfg << "'"
         << (ref ? "" : " --no-time") << " > " << jpath;
     std::printf("load average before: %s\nrunning the reference: %s\n", load_avg().c_str(), cmd.str().c_str());
     std::fflush(stdout);

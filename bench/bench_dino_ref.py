@@ -41,8 +41,8 @@ def stage_of(name):
     return "query_select"
 
 
-def count_flops(model, x):
-    flops = {k: 0.0 for k in ["backbone", "neck", "encoder", "query_select", "decoder", "post_process"]}
+def flop_hooks(model, flops):
+    """Forward hooks adding each module's FLOPs to flops[stage]; returns the handles."""
     hooks = []
     for name, m in model.named_modules():
         s = stage_of(name)
@@ -59,11 +59,7 @@ def count_flops(model, x):
             hooks.append(m.register_forward_hook(lambda mod, i, o, s=s: flops.__setitem__(
                 s, flops[s] + 2.0 * i[0].shape[1] * mod.n_heads * mod.n_levels * mod.n_points
                 * (mod.d_model // mod.n_heads) * 5)))
-    with torch.no_grad():
-        model(x)
-    for h in hooks:
-        h.remove()
-    return {k: v / 1e9 for k, v in flops.items()}
+    return hooks
 
 
 def timed_forward(model, x):
@@ -118,6 +114,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--no-time", action="store_true", help="only write the files and count FLOPs")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -127,15 +124,26 @@ def main():
             {"graph": "dino", "config": json.dumps(model.cfg, sort_keys=True)})
     x = torch.randn(1, 3, a.h, a.w, generator=torch.Generator().manual_seed(a.seed + 1))
     st.save(a.input, {"image": x})
-    flops = count_flops(model, x)
-    stages = {k: {"gflop": v} for k, v in flops.items()}
+    # FLOPs are counted by hooks during the first run (warm-up, or the first timed run: the hooks
+    # cost microseconds against seconds of compute), so a slow machine pays for no extra forward.
+    flops = {k: 0.0 for k in ["backbone", "neck", "encoder", "query_select", "decoder", "post_process"]}
+    hooks = flop_hooks(model, flops)
     total = None
-    if not a.no_time:
-        runs = []
-        with torch.no_grad():
-            timed_forward(model, x)  # warm-up
-            for _ in range(a.reps):
-                runs.append(timed_forward(model, x))
+    runs = []
+    with torch.no_grad():
+        for i in range(a.warmup + (0 if a.no_time else a.reps)):
+            r = timed_forward(model, x)
+            if i == 0:
+                for h in hooks:
+                    h.remove()
+            if i >= a.warmup:
+                runs.append(r)
+        if not runs and a.no_time and a.warmup == 0:
+            timed_forward(model, x)
+            for h in hooks:
+                h.remove()
+    stages = {k: {"gflop": v / 1e9} for k, v in flops.items()}
+    if runs:
         for k in stages:
             stages[k]["ms"] = statistics.median(r[k] for r in runs)
         total = statistics.median(sum(r.values()) for r in runs)
