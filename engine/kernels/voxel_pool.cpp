@@ -43,19 +43,28 @@ void voxel_pool_csr_f32(const VoxelPoolShape& s, const int32_t* off, const int32
             for (int64_t i = b; i < e; ++i) ctx_t[i * C + c] = src[i];
         }
     });
-    // Cells in chunks of 256; a chunk's 256 consecutive cells share the cache lines of bev rows.
-    parallel_for_range(V_, 256, [&](int64_t vb, int64_t ve) {
-        alignas(64) float acc[kBlock];
-        for (int64_t v = vb; v < ve; ++v) {
-            const int32_t kb = off[v], ke = off[v + 1];
-            if (kb == ke) {
-                for (int64_t c = 0; c < C; ++c) bev[c * V_ + v] = 0.f;
-                continue;
-            }
+    // Tiles of kTile consecutive cells: accumulate [kTile, channel block] locally, then write each
+    // channel's kTile outputs as one contiguous run. Why: writing bev[c * V + v] cell by cell
+    // touches C lines V*4 bytes apart, which alias to one cache set (V*4 is a multiple of 4 KiB)
+    // and thrash L1/L2 (measured 20x slower at 256x256).
+    constexpr int64_t kTile = 32;
+    const int64_t ntiles = (V_ + kTile - 1) / kTile;
+    parallel_for_range(ntiles, 4, [&](int64_t tb, int64_t te) {
+        alignas(64) float tile[kTile * kBlock];
+        for (int64_t ti = tb; ti < te; ++ti) {
+            const int64_t v0 = ti * kTile, nv = std::min<int64_t>(kTile, V_ - v0);
             for (int64_t c0 = 0; c0 < C; c0 += kBlock) {
                 const int nb = (int)std::min<int64_t>(kBlock, C - c0);
-                pool_cell_block(C, c0, nb, kb, ke, pt, pix, prob, ctx_t, acc);
-                for (int c = 0; c < nb; ++c) bev[(c0 + c) * V_ + v] = acc[c];
+                for (int64_t j = 0; j < nv; ++j) {
+                    const int32_t kb = off[v0 + j], ke = off[v0 + j + 1];
+                    float* acc = tile + j * kBlock;
+                    if (kb == ke) std::fill(acc, acc + nb, 0.f);
+                    else pool_cell_block(C, c0, nb, kb, ke, pt, pix, prob, ctx_t, acc);
+                }
+                for (int c = 0; c < nb; ++c) {
+                    float* dst = bev + (c0 + c) * V_ + v0;
+                    for (int64_t j = 0; j < nv; ++j) dst[j] = tile[j * kBlock + c];
+                }
             }
         }
     });
