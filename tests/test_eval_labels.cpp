@@ -112,3 +112,33 @@ TEST_CASE("DAIR GT folder: calib through the camera module, errors name the file
     e = error_of([] { eval::load_eval_frames(data("gt"), data("dair_ok")); });
     CHECK(e == data("dair_ok") + ": no prediction files named NNNNNN.txt");
 }
+
+TEST_CASE("DAIR label JSON: malformed inputs are one-line errors naming the file", "[eval]") {
+    fs::path p = fs::temp_directory_path() / "p3d_dair_bad.json";
+    auto check = [&](const std::string& text, const std::string& want) {
+        {
+            std::ofstream f(p);
+            f << text;
+        }
+        std::string e = error_of([&] { read_dair_label(p.string()); });
+        INFO(text);
+        CHECK(e.find(p.string() + ": ") == 0);
+        CHECK(e.find(want) != std::string::npos);
+        CHECK(e.find('\n') == std::string::npos);
+    };
+    const std::string ok_tail =
+        R"("2d_box": {"xmin": 1, "ymin": 2, "xmax": 3, "ymax": 4}, "3d_dimensions": {"h": 1, "w": 1, "l": 1},
+           "3d_location": {"x": 1, "y": 2, "z": 3}, "rotation": 0})";
+    check("[{", "invalid JSON");
+    check("{}", "expected a JSON list of objects");
+    check(R"([{"type": "Car", "truncated_state": 3, "occluded_state": 0, )" + ok_tail + "]",
+          "object 0.truncated_state: must be 0, 1 or 2");
+    check(R"([{"type": "Car", "truncated_state": 0, "occluded_state": "x", )" + ok_tail + "]",
+          "object 0.occluded_state: not a number: 'x'");
+    check(R"([{"type": "Ufo", "truncated_state": 0, "occluded_state": 0, )" + ok_tail + "]",
+          "object 0: unknown object type 'Ufo'");
+    check(R"([{"type": "Car", "truncated_state": 0, "occluded_state": 0, "rotation": 0, "2d_box": [1, 2, 3, 4],
+             "3d_dimensions": {"h": 1, "w": 1, "l": 1}, "3d_location": {"x": 1, "y": 2, "z": 3}}])",
+          "2d_box/3d_dimensions/3d_location must be objects");
+    fs::remove(p);
+}

@@ -12,6 +12,9 @@
 
 #include "engine/check.h"
 
+// No fused multiply-add: SynRoad writes these numbers and promises the same bytes for any -march.
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d {
 
 using json = nlohmann::json;

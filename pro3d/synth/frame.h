@@ -7,6 +7,10 @@
 #include "pro3d/data/labels.h"
 #include "pro3d/synth/objects.h"
 
+// Same rounding for any -march: no fused multiply-add in SynRoad code (docs/synroad.md).
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d::synth {
 
 // Reusable per-thread buffers (sized on first use, never shrunk).
@@ -49,3 +53,5 @@ ObjectStats silhouette_stats(const CameraScene& S, const DynObject& o, FrameBuff
 void sensor_effects(const CameraScene& S, uint64_t seed, bool night, FrameBuffers& fb);
 
 }  // namespace p3d::synth
+
+#pragma GCC pop_options

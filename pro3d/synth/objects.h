@@ -7,6 +7,10 @@
 #include "pro3d/synth/rng.h"
 #include "pro3d/synth/scene.h"
 
+// Same rounding for any -march: no fused multiply-add in SynRoad code (docs/synroad.md).
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d::synth {
 
 struct DynObject {
@@ -25,3 +29,5 @@ void build_mesh(DynObject& o, Rng& rng);
 std::vector<DynObject> sample_objects(const CameraScene& S, Rng& rng);
 
 }  // namespace p3d::synth
+
+#pragma GCC pop_options

@@ -8,6 +8,10 @@
 #include <cstdint>
 #include <vector>
 
+// Same rounding for any -march: no fused multiply-add in SynRoad code (docs/synroad.md).
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d::synth {
 
 struct V3 {
@@ -134,3 +138,5 @@ inline void raster_tri(const SV& a, const SV& b, const SV& c, int rx0, int ry0, 
 }
 
 }  // namespace p3d::synth
+
+#pragma GCC pop_options

@@ -4,6 +4,10 @@
 #include <cmath>
 #include <cstdint>
 
+// Same rounding for any -march: no fused multiply-add in SynRoad code (docs/synroad.md).
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d::synth {
 
 inline uint64_t splitmix64(uint64_t x) {
@@ -53,3 +57,5 @@ struct Rng {
 };
 
 }  // namespace p3d::synth
+
+#pragma GCC pop_options

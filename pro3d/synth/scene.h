@@ -10,6 +10,10 @@
 #include "pro3d/eval/iou.h"
 #include "pro3d/synth/raster.h"
 
+// Same rounding for any -march: no fused multiply-add in SynRoad code (docs/synroad.md).
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d::synth {
 
 struct RoadLayout {
@@ -78,3 +82,5 @@ std::vector<double> convex_hull(std::vector<std::array<double, 2>> pts);
 bool in_hull(const std::vector<double>& hull, double x, double y);
 
 }  // namespace p3d::synth
+
+#pragma GCC pop_options

@@ -3,6 +3,10 @@
 // n-sided prisms (wheels, heads, trunks, crowns), placed with an object pose.
 #include "pro3d/synth/raster.h"
 
+// Same rounding for any -march: no fused multiply-add in SynRoad code (docs/synroad.md).
+#pragma GCC push_options
+#pragma GCC optimize("fp-contract=off")
+
 namespace p3d::synth {
 
 // Local frame: x forward (length), y left, z up; origin at the bottom centre of the object.
@@ -36,3 +40,5 @@ void add_prism(Mesh& m, const Pose& pose, V3 c, int axis, double r0, double r1, 
                const Material& mt);
 
 }  // namespace p3d::synth
+
+#pragma GCC pop_options

@@ -13,9 +13,10 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
-#include "pro3d/data/camera.h"
 #include "pro3d/data/labels.h"
 #include "pro3d/synth/frame.h"
+
+#pragma GCC optimize("fp-contract=off")  // same bytes for any -march (docs/synroad.md)
 
 namespace p3d::synth {
 
@@ -74,13 +75,12 @@ CamFiles camera_files(const CameraScene& S) {
     f.kitti_calib = line("P0:", P, 12) + "\n" + line("P1:", P, 12) + "\n" + line("P2:", P, 12) + "\n" +
                     line("P3:", P, 12) + "\n" + line("R0_rect:", I, 9) + "\n" + line("Tr_velo_to_cam:", T, 12) +
                     "\n" + line("Tr_imu_to_velo:", T, 12);
-    // Ground plane = LiDAR z = 0 seen from the camera (BEVHeight's DAIR rule), via the camera module.
-    Mat3 K{c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1};
-    Mat4 l2c{c.R[0], c.R[1], c.R[2], c.t[0], c.R[3], c.R[4], c.R[5], c.t[1],
-             c.R[6], c.R[7], c.R[8], c.t[2], 0,      0,      0,      1};
-    CameraModel cm = make_camera(K, l2c, nullptr, "synth camera " + std::to_string(S.index), c.W, c.H);
-    f.denorm = fmt_num(cm.denorm[0]) + " " + fmt_num(cm.denorm[1]) + " " + fmt_num(cm.denorm[2]) + " " +
-               fmt_num(cm.denorm[3]) + "\n";
+    // Ground plane = LiDAR z = 0 seen from the camera (BEVHeight's DAIR rule): normal = third
+    // column of R (the LiDAR up axis in the camera), d = -normal . t (camera height). Computed
+    // here (not by the camera module) so the bytes stay under this file's fp-contract rule.
+    double n[3] = {c.R[2], c.R[5], c.R[8]};
+    double d = -(n[0] * c.t[0] + n[1] * c.t[1] + n[2] * c.t[2]);
+    f.denorm = fmt_num(n[0]) + " " + fmt_num(n[1]) + " " + fmt_num(n[2]) + " " + fmt_num(d) + "\n";
     return f;
 }
 
