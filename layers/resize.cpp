@@ -8,7 +8,9 @@ namespace p3d {
 
 std::pair<int, int> Upsample::out_size(int h, int w) const {
     if (out_h > 0 || out_w > 0) return {out_h, out_w};
-    return {(int)std::floor((double)h * scale_h), (int)std::floor((double)w * scale_w)};
+    const double oh = std::floor((double)h * scale_h), ow = std::floor((double)w * scale_w);
+    P3D_CHECK(oh < 2147483647.0 && ow < 2147483647.0, "upsample: output size overflows");
+    return {(int)oh, (int)ow};
 }
 
 Tensor Upsample::forward(const Tensor& x, Ctx& ctx) const {

@@ -50,18 +50,32 @@ void upsample_nearest_nchw_f32(int64_t planes, int h, int w, int oh, int ow, flo
 
 void upsample_bilinear_nchw_f32(int64_t planes, int h, int w, int oh, int ow, float rh, float rw, bool ac,
                                 const float* x, float* y) {
-    parallel_for(planes * oh, [&](int64_t t) {
-        const int64_t p = t / oh;
-        const int a = (int)(t % oh);
-        const Lin lh = linear_src(a, h, oh, rh, ac);
-        const float* x0 = x + (p * h + lh.i0) * w;
-        const float* x1 = x + (p * h + lh.i1) * w;
-        float* yr = y + (p * oh + a) * ow;
-        for (int b = 0; b < ow; ++b) {
-            const Lin lw = linear_src(b, w, ow, rw, ac);
-            const float t0 = x0[lw.i0] * lw.l0 + x0[lw.i1] * lw.l1;
-            const float t1 = x1[lw.i0] * lw.l0 + x1[lw.i1] * lw.l1;
-            yr[b] = t0 * lh.l0 + t1 * lh.l1;
+    // Tasks are blocks of kRows output rows of one plane; the column indices and weights are
+    // computed once per block and column chunk (stack tables: no allocation) and reused by its rows.
+    constexpr int kRows = 16, kCols = 256;
+    const int64_t row_blocks = (oh + kRows - 1) / kRows;
+    parallel_for(planes * row_blocks, [&](int64_t t) {
+        const int64_t p = t / row_blocks;
+        const int a0 = (int)(t % row_blocks) * kRows, a1 = std::min(a0 + kRows, oh);
+        int c0[kCols], c1[kCols];
+        float w0[kCols], w1[kCols];
+        for (int b0 = 0; b0 < ow; b0 += kCols) {
+            const int nb = std::min(kCols, ow - b0);
+            for (int b = 0; b < nb; ++b) {
+                const Lin lw = linear_src(b0 + b, w, ow, rw, ac);
+                c0[b] = lw.i0, c1[b] = lw.i1, w0[b] = lw.l0, w1[b] = lw.l1;
+            }
+            for (int a = a0; a < a1; ++a) {
+                const Lin lh = linear_src(a, h, oh, rh, ac);
+                const float* x0 = x + (p * h + lh.i0) * w;
+                const float* x1 = x + (p * h + lh.i1) * w;
+                float* yr = y + (p * oh + a) * ow + b0;
+                for (int b = 0; b < nb; ++b) {
+                    const float t0 = x0[c0[b]] * w0[b] + x0[c1[b]] * w1[b];
+                    const float t1 = x1[c0[b]] * w0[b] + x1[c1[b]] * w1[b];
+                    yr[b] = t0 * lh.l0 + t1 * lh.l1;
+                }
+            }
         }
     });
 }

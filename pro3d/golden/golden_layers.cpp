@@ -166,13 +166,15 @@ Upsample get_resize(const GoldenCase& c, UpsampleMode mode) {
         auto s = get_pair(c, "size", 1, 1 << 16);
         u.out_h = s[0], u.out_w = s[1];
     } else {
-        auto ok = [](const json& e) { return e.is_number() && std::isfinite(e.get<double>()) && e.get<double>() > 0; };
+        auto ok = [](const json& e) {
+            return e.is_number() && std::isfinite(e.get<double>()) && e.get<double>() > 0 && e.get<double>() <= 1e4;
+        };
         if (ok(sf)) {
             u.scale_h = u.scale_w = sf.get<double>();
         } else if (sf.is_array() && sf.size() == 2 && ok(sf[0]) && ok(sf[1])) {
             u.scale_h = sf[0].get<double>(), u.scale_w = sf[1].get<double>();
         } else {
-            bad_key(c, "scale_factor", "must be a number > 0 or [sh, sw], got " + sf.dump());
+            bad_key(c, "scale_factor", "must be a number in (0, 10000] or [sh, sw], got " + sf.dump());
         }
     }
     if (mode == UpsampleMode::bilinear) u.align_corners = get_bool(c, "align_corners");
@@ -184,6 +186,7 @@ Outputs run_upsample(GoldenCase& c, Ctx& ctx, UpsampleMode mode) {
     Upsample u = get_resize(c, mode);
     auto [oh, ow] = u.out_size((int)x.dim(2), (int)x.dim(3));
     if (oh < 1 || ow < 1) bad_key(c, "scale_factor", "gives an empty output");
+    if (oh > (1 << 16) || ow > (1 << 16)) bad_key(c, "scale_factor", "gives an output larger than 65536 pixels per side");
     return {{"y", u.forward(x, ctx)}};
 }
 Outputs run_upsample_nearest(GoldenCase& c, Ctx& ctx) { return run_upsample(c, ctx, UpsampleMode::nearest); }
