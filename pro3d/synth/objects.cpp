@@ -211,6 +211,14 @@ double wrap(double a) {
 std::vector<DynObject> sample_objects(const CameraScene& S, Rng& rng) {
     const RoadLayout& R = S.road;
     std::vector<DynObject> out;
+    for (const CameraScene::Parked& p : S.parked) {  // first, so moving objects avoid them
+        DynObject o;
+        o.type = p.type;
+        o.x = p.x, o.y = p.y, o.yaw = p.yaw, o.l = p.l, o.w = p.w, o.h = p.h;
+        Rng prng(p.seed);
+        build_mesh(o, prng);
+        out.push_back(std::move(o));
+    }
     const double x_lo = S.cam.pos.x - 5, x_hi = S.cam.pos.x + 130;
     int n_veh = 3 + rng.below(16), n_cyc = rng.below(6), n_ped = 1 + rng.below(10);
     static const char* veh_t[] = {"Car", "Van", "Truck", "Bus"};

@@ -436,6 +436,27 @@ CameraScene make_camera_scene(uint64_t seed, int index, int W, int H) {
         double y0 = rng.range(-250, 200);
         B.building(rng.range(260, 300), rng.range(310, 340), y0, y0 + rng.range(20, 60), rng.range(15, 70));
     }
+    // Parked cars and vans along the outer lane edges, clear of crosswalks and the intersection.
+    for (int k = 0, n = 2 + rng.below(6); k < n; ++k) {
+        bool van = rng.chance(0.3);
+        double l = van ? rng.range(4.6, 5.4) : rng.range(4.1, 4.9), w = van ? rng.range(1.88, 2.05) : rng.range(1.72, 1.95);
+        double h = van ? rng.range(1.85, 2.25) : rng.range(1.40, 1.62);
+        int side = rng.chance(0.5) ? 1 : -1;
+        double x = c.pos.x + rng.range(10, 90), y = R.main_y + side * (hw - w / 2 - 0.35);
+        if (in_cross_corridor(x - l, x + l, 2) || (!R.cross && std::fabs(x - R.midblock_x) < 6)) continue;
+        double yaw = (side > 0 ? 3.14159265358979323846 : 0.0) + rng.normal(0, 0.02);
+        bool ok = true;
+        for (const auto& q : S.parked) ok &= std::fabs(q.x - x) > (q.l + l) / 2 + 1.0 || std::fabs(q.y - y) > 1.0;
+        double ch = std::cos(yaw), sh = std::sin(yaw);
+        for (int i = 0; i < 4 && ok; ++i) {  // every corner well in front of the camera
+            double lx = (i & 1 ? 0.5 : -0.5) * l, ly = (i & 2 ? 0.5 : -0.5) * w;
+            ok = c.to_cam({x + ch * lx - sh * ly, y + sh * lx + ch * ly, 0}).z > 2.0;
+        }
+        V3 pc = c.to_cam({x, y, h / 2});  // and in view (most of them are worth a label)
+        ok &= pc.z > 2.0 && std::fabs(c.fx * pc.x / pc.z + c.cx - W / 2.0) < 0.45 * W &&
+              c.fy * pc.y / pc.z + c.cy < H && c.fy * pc.y / pc.z + c.cy > 0;
+        if (ok) S.parked.push_back({van ? "Van" : "Car", x, y, yaw, l, w, h, rng.next()});
+    }
     S.day.lights = &S.lamps;
     S.night.lights = &S.lamps;
 

@@ -62,6 +62,14 @@ struct CameraScene {
     std::vector<std::array<double, 4>> hull_bounds;   // x0 y0 x1 y1 of each hull
     std::vector<Footprint> obstacles;                 // static footprints
     std::vector<Light> lamps;
+    // Vehicles parked at the kerb: the same in every frame of this camera and labelled, but not
+    // part of the empty background images.
+    struct Parked {
+        const char* type;
+        double x, y, yaw, l, w, h;
+        uint64_t seed;  // mesh colours
+    };
+    std::vector<Parked> parked;
     Lighting day, night;
     // Background buffers [H, W]: BGR colour per variant, camera depth (inf = sky), ground flag.
     std::vector<uint8_t> bg_day, bg_night, bg_ground;

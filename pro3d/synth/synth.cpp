@@ -137,6 +137,9 @@ SynthSummary run_synth(const SynthOptions& opt) {
         jc["main_lanes_per_direction"] = S.road.main_lanes;
         jc["crossing_road"] = S.road.cross;
         if (S.road.cross) jc["crossing_road_x"] = r6(S.road.cross_x);
+        json pk = json::array();
+        for (const auto& q : S.parked) pk.push_back({{"type", q.type}, {"x", r6(q.x)}, {"y", r6(q.y)}, {"yaw", r6(q.yaw)}});
+        jc["parked"] = pk;
         jc["calib_camera_intrinsic"] = json::parse(files.back().intrinsic);
         jc["calib_virtuallidar_to_camera"] = json::parse(files.back().l2c);
         cams.push_back(jc);
