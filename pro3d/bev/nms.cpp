@@ -26,7 +26,10 @@ void circle_nms(const float* x, const float* y, const float* score, int n, float
     suppressed.assign(n, 0);
     keep.clear();
     std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](int32_t a, int32_t b) { return score[a] > score[b]; });
+    // descending score, ties by index: a total order, so std::sort (no temporary buffer, unlike
+    // stable_sort) gives the deterministic result
+    std::sort(order.begin(), order.end(),
+              [&](int32_t a, int32_t b) { return score[a] > score[b] || (score[a] == score[b] && a < b); });
     for (int oi = 0; oi < n; ++oi) {
         const int i = order[oi];
         if (suppressed[i]) continue;
