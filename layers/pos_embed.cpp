@@ -36,7 +36,8 @@ SinePosEmbed SinePosEmbed::deformable() {
 }
 
 Tensor SinePosEmbed::forward(const Tensor* mask, int64_t b, int64_t h, int64_t w, Ctx& ctx) const {
-    P3D_CHECK(num_feats > 0 && num_feats <= kMaxFeats, "sine positional encoding: num_feats ", num_feats);
+    P3D_CHECK(num_feats > 0 && num_feats % 2 == 0 && num_feats <= kMaxFeats, "sine positional encoding: num_feats ",
+              num_feats, " (even, <= ", kMaxFeats, ")");
     if (mask) {
         P3D_CHECK(mask->ndim() == 3, "sine positional encoding: mask ", mask->shape().to_string(),
                   ", expected [B, H, W]");

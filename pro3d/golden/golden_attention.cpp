@@ -180,7 +180,8 @@ Outs run_sam(GoldenCase& c, Ctx& ctx) {
 Outs run_sine(GoldenCase& c, Ctx& ctx) {
     SinePosEmbed pe = cfg_str(c, "variant", {"dino", "deformable"}) == "dino" ? SinePosEmbed::dino()
                                                                              : SinePosEmbed::deformable();
-    pe.num_feats = cfg_int(c, "num_feats");
+    pe.num_feats = cfg_int(c, "num_feats", 2);
+    if (pe.num_feats % 2 || pe.num_feats > 1024) throw_input(c.file.path(), ": config 'num_feats' must be even and <= 1024");
     const Tensor& m = input_nd(c, "mask", 3);
     if (cfg_bool(c, "use_mask")) return {{"pos", pe.forward(&m, 0, 0, 0, ctx)}};
     return {{"pos", pe.forward(nullptr, m.dim(0), m.dim(1), m.dim(2), ctx)}};

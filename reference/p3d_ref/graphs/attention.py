@@ -191,6 +191,8 @@ def _image_mask(b, h, w, seed):
 def run_sine(cfg, shape, seed):
     _need(shape, 3, "attention_sine")
     b, h, w = shape
+    if cfg["num_feats"] < 2 or cfg["num_feats"] % 2:
+        raise SystemExit("make_golden: attention_sine: num_feats must be even (sin/cos pairs)")
     mask = _image_mask(b, h, w, seed) if cfg["use_mask"] else torch.zeros(b, h, w, dtype=torch.bool)
     if cfg["variant"] == "dino":
         pe = A.PositionEmbeddingSineHW(cfg["num_feats"], 20, 20, normalize=True)
