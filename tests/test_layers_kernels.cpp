@@ -179,12 +179,14 @@ TEST_CASE("add / concat fast == ref", "[kernel]") {
 }
 
 // A random-weight ResNet written to a temp file, for the threading / allocation tests.
-static std::string write_resnet(const ResNetConfig& c, uint32_t seed) {
+static std::string write_resnet(const ResNetConfig& c, uint32_t seed, const std::string& prefix = "",
+                                const std::string& skip = "") {
     TensorWriter tw;
     auto conv = [&](const std::string& n, int64_t co, int64_t ci, int64_t k) {
-        tw.add(n + ".weight", rand_tensor({co, ci, k, k}, seed++, -0.3f, 0.3f));
+        if (prefix + n + ".weight" != skip) tw.add(prefix + n + ".weight", rand_tensor({co, ci, k, k}, seed++, -0.3f, 0.3f));
     };
-    auto bn = [&](const std::string& n, int64_t ch) {
+    auto bn = [&](std::string n, int64_t ch) {
+        n = prefix + n;
         tw.add(n + ".weight", rand_tensor({ch}, seed++, 0.5f, 1.f));
         tw.add(n + ".bias", rand_tensor({ch}, seed++, -0.1f, 0.1f));
         tw.add(n + ".running_mean", rand_tensor({ch}, seed++, -0.1f, 0.1f));
@@ -248,4 +250,44 @@ TEST_CASE("ResNet: bit-identical for 1 and 2 threads; no new arena blocks after 
         }
     }
     set_num_threads(before);
+}
+
+TEST_CASE("ResNet loads under a module prefix; missing weights and bad configs are errors", "[layer]") {
+    ResNetConfig c;
+    c.depth = 18;
+    c.base_width = 4;
+    {
+        std::string path = write_resnet(c, 21, "backbone.img_backbone.");
+        TensorFile f = TensorFile::open(path);
+        WeightStore ws(f);
+        ResNet net;
+        net.load(ws, "backbone.img_backbone", c);
+        ws.check_all_used();
+        std::remove(path.c_str());
+        Ctx ctx;
+        std::array<Tensor, 4> o = net.forward(rand_tensor({1, 3, 32, 32}, 3), ctx);
+        CHECK(o[3].shape() == Shape{1, 32, 1, 1});
+        CHECK(net.out_channels(3) == 32);
+    }
+    {
+        std::string path = write_resnet(c, 21, "", "layer3.0.downsample.0.weight");
+        TensorFile f = TensorFile::open(path);
+        WeightStore ws(f);
+        ResNet net;
+        CHECK_THROWS_WITH(net.load(ws, "", c), Catch::Contains("layer3.0.downsample.0.weight"));
+        std::remove(path.c_str());
+    }
+    {
+        std::string path = write_resnet(c, 21);
+        TensorFile f = TensorFile::open(path);
+        WeightStore ws(f);
+        ResNet net;
+        ResNetConfig bad = c;
+        bad.depth = 19;
+        CHECK_THROWS_AS(net.load(ws, "", bad), ShapeError);
+        bad = c;
+        bad.base_width = 8;  // every shape in the file is half the expected width
+        CHECK_THROWS_WITH(net.load(ws, "", bad), Catch::Contains("conv1.weight"));
+        std::remove(path.c_str());
+    }
 }
