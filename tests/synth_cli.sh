@@ -34,5 +34,10 @@ o=$("$CLI" synth --out "$T/d" --cameras 1 --frames 1 --seed 1 --night 1.5 2>&1);
 o=$("$CLI" synth --out "$T/d" --cameras 0 --frames 1 --seed 1 2>&1); rc=$?
 [ $rc -eq 2 ] && echo "$o" | grep -q -- "--cameras: must be in 1..99" || fail "bad --cameras ($rc): $o"
 
+# A file that cannot be written inside the parallel frame loop: one error line, exit 2 (no abort).
+mkdir -p "$T/a/label/camera/000003.json.tmp" && rm -f "$T/a/label/camera/000003.json" && mv "$T/a/label/camera/000003.json.tmp" "$T/a/label/camera/000003.json"
+o=$("$CLI" synth --out "$T/a" --cameras 2 --frames 5 --seed 42 --size 320x180 -q 2>&1); rc=$?
+[ $rc -eq 2 ] && echo "$o" | grep -q "label/camera/000003.json: cannot create file" || fail "unwritable label ($rc): $o"
+
 if [ $fails -eq 0 ]; then echo "synth_cli: all checks passed"; exit 0; fi
 echo "synth_cli: $fails checks failed"; exit 1

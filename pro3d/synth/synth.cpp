@@ -154,7 +154,11 @@ SynthSummary run_synth(const SynthOptions& opt) {
     if (opt.progress) progress_bar(0, opt.frames, 0);
     for (int b0 = 0; b0 < opt.frames; b0 += batch) {
         int b1 = std::min(opt.frames, b0 + batch);
+        // An exception must not leave an OpenMP region: each frame records its error and the
+        // first one (in frame order) is rethrown after the batch.
+        std::vector<std::string> errors(b1 - b0);
         parallel_for_dynamic(b1 - b0, [&](int64_t j) {
+          try {
             const int i = b0 + (int)j;
             const CameraScene& S = scenes[i % opt.cameras];
             const CamFiles& cf = files[i % opt.cameras];
@@ -187,7 +191,12 @@ SynthSummary run_synth(const SynthOptions& opt) {
             write_text_file((kt / "denorm" / (id + ".txt")).string(), cf.denorm);
             n_objects[i] = (int)fr.labels.size();
             is_night[i] = night;
+          } catch (const std::exception& e) {
+            errors[j] = e.what();
+          }
         });
+        for (const std::string& e : errors)
+            if (!e.empty()) throw InputError(e);
         if (opt.progress)
             progress_bar(b1, opt.frames,
                          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
