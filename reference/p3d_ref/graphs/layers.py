@@ -39,8 +39,29 @@ def _init_params(m, seed, scale=None):
         p.data.copy_((torch.rand(p.shape, generator=g) * 2 - 1) * bound)
 
 
+def _bad(key, why):
+    raise SystemExit(f"make_golden: config key '{key}': {why}")
+
+
+def _check_act(cfg):
+    if cfg.get("act") not in ("none", "relu"):
+        _bad("act", f"must be 'none' or 'relu', got {cfg.get('act')!r}")
+
+
+def _check_conv(cfg, cin, transposed):
+    _check_act(cfg)
+    g = cfg["groups"]
+    if not isinstance(g, int) or g < 1 or cin % g or cfg["cout"] % g:
+        _bad("groups", f"{g!r} must divide the input channels ({cin}) and cout ({cfg['cout']})")
+    if transposed:
+        op, st, dil = _pair(cfg["output_padding"]), _pair(cfg["stride"]), _pair(cfg["dilation"])
+        if any(o >= s and o >= d for o, s, d in zip(op, st, dil)):
+            _bad("output_padding", f"{cfg['output_padding']!r} must be smaller than stride or dilation")
+
+
 # ---- linear ----
 def run_linear(cfg, shape, seed):
+    _check_act(cfg)
     m = torch.nn.Linear(shape[-1], cfg["out"], bias=cfg["bias"]).eval()
     _init_params(m, seed)
     x = _randn(shape, seed, 1)
@@ -62,6 +83,7 @@ def _conv_module(cfg, cin, transposed):
 
 
 def run_conv2d(cfg, shape, seed):
+    _check_conv(cfg, shape[1], False)
     m = _conv_module(cfg, shape[1], False)
     _init_params(m, seed)
     B.randomize_bn(m, _gen(seed, 2))
@@ -76,6 +98,7 @@ def run_conv2d(cfg, shape, seed):
 
 
 def run_conv_transpose2d(cfg, shape, seed):
+    _check_conv(cfg, shape[1], True)
     m = _conv_module(cfg, shape[1], True)
     _init_params(m, seed)
     B.randomize_bn(m, _gen(seed, 2))
@@ -85,6 +108,8 @@ def run_conv_transpose2d(cfg, shape, seed):
 
 # ---- parameter-free layers ----
 def run_maxpool2d(cfg, shape, seed):
+    if 2 * cfg["padding"] > cfg["kernel"]:
+        _bad("padding", f"{cfg['padding']} must be at most half the kernel size {cfg['kernel']}")
     m = torch.nn.MaxPool2d(cfg["kernel"], cfg["stride"] or None, cfg["padding"], cfg["dilation"],
                            ceil_mode=cfg["ceil_mode"])
     x = _randn(shape, seed, 1)
@@ -102,6 +127,7 @@ def run_relu(cfg, shape, seed):
 
 
 def run_add(cfg, shape, seed):
+    _check_act(cfg)
     a, b = _randn(shape, seed, 1), _randn(shape, seed, 2)
     y = a + b
     if cfg["act"] == "relu":
@@ -171,6 +197,10 @@ def run_bottleneck(cfg, shape, seed):
 
 
 def run_resnet(cfg, shape, seed):
+    if cfg["depth"] not in (18, 34, 50, 101, 152):
+        _bad("depth", f"must be 18, 34, 50, 101 or 152, got {cfg['depth']!r}")
+    if not 1 <= cfg["num_stages"] <= 4:
+        _bad("num_stages", f"must be 1..4, got {cfg['num_stages']!r}")
     m = ResNet(cfg["depth"], cfg["base_width"], shape[1], cfg["bn_eps"], cfg["num_stages"], cfg["maxpool"],
                cfg["stem_channels"]).eval()
     g = _gen(seed, 98)
