@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
+#include "engine/parallel.h"
 
 namespace p3d {
 
@@ -112,10 +113,12 @@ void Preprocessor::run(const cv::Mat& bgr, float* out, const std::string& where)
         s[c] = (float)(1.0 / (double)cfg_.std[c]);  // mmcv: stdinv = 1 / float64(std)
     }
     const int64_t plane = (int64_t)fH * fW;
-    for (int y = 0; y < fH; ++y) {
-        const int sy = y + y0;
+    // rows in parallel (each output row written by one thread: deterministic)
+    parallel_for(fH, [&](int64_t y) {
+        const int sy = (int)y + y0;
         const bool row_in = sy >= 0 && sy < resized_.rows;
         const uint8_t* src = row_in ? resized_.ptr<uint8_t>(sy) : nullptr;
+        float* o[3] = {out + y * fW, out + plane + y * fW, out + 2 * plane + y * fW};
         for (int x = 0; x < fW; ++x) {
             const int sx = x + x0;
             const bool in = row_in && sx >= 0 && sx < resized_.cols;
@@ -123,10 +126,10 @@ void Preprocessor::run(const cv::Mat& bgr, float* out, const std::string& where)
                 // quirk: network channel c = BGR channel c; otherwise RGB order
                 const int sc = cfg_.bgr_quirk ? c : 2 - c;
                 const float v = in ? (float)src[sx * 3 + sc] : 0.f;
-                out[c * plane + (int64_t)y * fW + x] = (v - m[c]) * s[c];
+                o[c][x] = (v - m[c]) * s[c];
             }
         }
-    }
+    });
 }
 
 }  // namespace p3d
