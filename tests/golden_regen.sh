@@ -53,6 +53,13 @@ if $PY "$SRC/reference/check_golden_match.py" --actual "$TMP/bad" --only "$f" > 
 fi
 grep -q "metadata 'config' differs" "$TMP/bad.log" || fail "checker did not report the config: $(cat "$TMP/bad.log")"
 
+# make_golden rejects a bad config with one line naming the key (not a traceback).
+if $PY "$SRC/reference/make_golden.py" --graph layers_conv2d --config '{"groups": 3}' --out "$TMP/bad/g.safetensors" \
+        > "$TMP/badcfg.log" 2>&1; then
+    fail "make_golden accepted groups=3 for 4 input channels"
+fi
+grep -q "^make_golden: config key 'groups'" "$TMP/badcfg.log" || fail "make_golden bad-config message: $(cat "$TMP/badcfg.log")"
+
 # 3. The reference ResNets have torchvision's parameter names and shapes.
 (cd "$SRC/reference" && $PY -m p3d_ref.resnet) || fail "reference ResNet names differ from torchvision"
 
