@@ -11,6 +11,7 @@ void set_num_threads(int n) {
     omp_set_num_threads(n);
 }
 int num_threads() { return omp_get_max_threads(); }
+bool run_serial() { return omp_get_max_threads() == 1 || omp_in_parallel(); }
 int thread_index() { return omp_get_thread_num(); }
 
 }  // namespace p3d

@@ -149,6 +149,9 @@ void BevHeightModel::forward(const Tensor& img, const Tensor& cam_vec, const Fru
                   plan.Y == c.bev_y(),
               "frustum plan ", plan.D, "x", plan.H, "x", plan.W, " -> ", plan.Y, "x", plan.X,
               " does not match the model config");
+    // Drop the previous frame's outputs first, so every frame sees the same tensor lifetimes
+    // (and the arena's pooled blocks suffice from the second frame on).
+    for (TaskHeadOutputs& t : out.tasks) t = TaskHeadOutputs{};
     Tensor neck;
     {
         std::array<Tensor, 4> feats = forward_backbone(img, ctx);
