@@ -72,16 +72,21 @@ void conv_transpose2d_nchw_f32(const ConvT2dShape& s, const float* x, const Pack
     const ConvT2dGeom& g = s.g;
     const int cin_g = g.cin / g.groups, cout_g = g.cout / g.groups, kk = g.kh * g.kw;
     const int64_t hw = (int64_t)s.h * s.w, ohw = (int64_t)s.oh() * s.ow(), M = (int64_t)cout_g * kk;
-    Tensor cols = scratch.alloc({M, hw});
-    for (int n = 0; n < s.n; ++n)
+    // All groups' columns at once ([groups][M][H*W] = cout*kh*kw*H*W floats), so col2im runs one
+    // parallel loop over every output channel (depthwise deconvs have one channel per group).
+    Tensor cols = scratch.alloc({(int64_t)g.groups * M, hw});
+    for (int n = 0; n < s.n; ++n) {
         for (int grp = 0; grp < g.groups; ++grp) {
             const float* xg = x + ((int64_t)n * g.cin + (int64_t)grp * cin_g) * hw;
-            gemm_f32(M, hw, cin_g, w.wt.data() + (int64_t)grp * M * cin_g, cin_g, false, xg, hw, false, 0.f, cols.data(), hw);
-            parallel_for(cout_g, [&](int64_t co_l) {
-                const int co = grp * cout_g + (int)co_l;
-                col2im_plane(s, cols.data(), (int)co_l, bias ? bias[co] : 0.f, act, y + ((int64_t)n * g.cout + co) * ohw);
-            });
+            gemm_f32(M, hw, cin_g, w.wt.data() + (int64_t)grp * M * cin_g, cin_g, false, xg, hw, false, 0.f,
+                     cols.data() + (int64_t)grp * M * hw, hw);
         }
+        parallel_for(g.cout, [&](int64_t co) {
+            const int grp = (int)co / cout_g, co_l = (int)co % cout_g;
+            col2im_plane(s, cols.data() + (int64_t)grp * M * hw, co_l, bias ? bias[co] : 0.f, act,
+                         y + ((int64_t)n * g.cout + co) * ohw);
+        });
+    }
 }
 
 void conv_transpose2d_nchw_f32_ref(const ConvT2dShape& s, const float* x, const float* w, const float* bias, Act act,

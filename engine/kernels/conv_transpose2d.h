@@ -36,7 +36,7 @@ PackedConvT conv_transpose2d_pack(const ConvT2dGeom& g, const float* w);
 // Whether the geometry takes the scatter-only col2im (kernel == stride, no padding, dilation 1).
 bool conv_transpose2d_is_k_eq_s(const ConvT2dGeom& g);
 
-// scratch: the cols buffer (cout_g*kh*kw*H*W floats) is taken from it for the call.
+// scratch: the cols buffer (cout*kh*kw*H*W floats) is taken from it for the call.
 void conv_transpose2d_nchw_f32(const ConvT2dShape& s, const float* x, const PackedConvT& w, const float* bias, Act act,
                                float* y, Arena& scratch);
 
