@@ -323,9 +323,18 @@ TEST_CASE("ms_deform_attn_f32 matches its twin", "[kernel][attention]") {
                     INFO("levels " << hw.size() / 2 << " dh " << dh << " ref_dim " << ref_dim << " seq_first " << sf);
                     CHECK(close(msda_out(d, false), msda_out(d, true), 2e-6, 1e-5));
                 }
-    // DINO's configuration
-    MsdaData d = make_msda(2, 33, 8, 4, 32, {20, 36, 10, 18, 5, 9, 3, 5}, 4, false, 77);
-    CHECK(close(msda_out(d, false), msda_out(d, true), 2e-6, 1e-5));
+    // DINO's configuration (L*P = 16: the AVX-512 tap path), boxes and points, with non-finite
+    // offsets (NaN, +-inf, huge): those samples are skipped by both
+    for (int rd : {4, 2}) {
+        MsdaData d = make_msda(2, 33, 8, 4, 32, {20, 36, 10, 18, 5, 9, 3, 5}, rd, rd == 2, 77 + rd);
+        d.off[3] = std::numeric_limits<float>::quiet_NaN();
+        d.off[40] = kInf;
+        d.off[77] = -kInf;
+        d.off[100] = 1e30f;
+        d.off[101] = -1e30f;
+        INFO("DINO config, ref_dim " << rd);
+        CHECK(close(msda_out(d, false), msda_out(d, true), 2e-6, 1e-5));
+    }
 }
 
 TEST_CASE("ms_deform_attn_f32 sampling rule at the borders (hand-computed)", "[kernel][attention]") {

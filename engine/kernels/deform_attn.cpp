@@ -87,6 +87,78 @@ int64_t head_taps(const MsdaShape& s, const MsdaLevels& lv, int64_t v_row, const
     return 4 * L * P;
 }
 
+#if defined(__AVX512F__)
+// head_taps for L*P == 16 (DINO: 4 levels x 4 points) with one AVX-512 vector per quantity: the
+// same IEEE operations in the same order as the scalar head_taps (ISO C++ mode: no FMA
+// contraction there), so both give identical taps. lvl_* hold each sample's level constants.
+struct Taps16 {
+    __m512 wf, hf;             // level W, H as float
+    __m512i wi, hi, start;     // level W, H, start token
+};
+inline int64_t head_taps16(const MsdaShape& s, const Taps16& t, const float* ref, const float* off, const float* a,
+                           int64_t v_row, int64_t* tap_off, float* tap_w) {
+    const int P = (int)s.points;
+    // per-sample reference: sample k uses level k / P
+    alignas(64) float rx[16], ry[16], rw[16], rh[16];
+    for (int k = 0; k < 16; ++k) {
+        const float* rl = ref + (k / P) * s.ref_dim;
+        rx[k] = rl[0];
+        ry[k] = rl[1];
+        rw[k] = s.ref_dim == 4 ? rl[2] : 0.f;
+        rh[k] = s.ref_dim == 4 ? rl[3] : 0.f;
+    }
+    const __m512 o0 = _mm512_loadu_ps(off), o1 = _mm512_loadu_ps(off + 16);
+    const __m512i ix = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    const __m512i iy = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    const __m512 ox = _mm512_permutex2var_ps(o0, ix, o1), oy = _mm512_permutex2var_ps(o0, iy, o1);
+    __m512 lx, ly;
+    if (s.ref_dim == 2) {
+        lx = _mm512_add_ps(_mm512_load_ps(rx), _mm512_div_ps(ox, t.wf));
+        ly = _mm512_add_ps(_mm512_load_ps(ry), _mm512_div_ps(oy, t.hf));
+    } else {
+        const __m512 pf = _mm512_set1_ps((float)P), half = _mm512_set1_ps(0.5f);
+        lx = _mm512_add_ps(_mm512_load_ps(rx),
+                           _mm512_mul_ps(_mm512_mul_ps(_mm512_div_ps(ox, pf), _mm512_load_ps(rw)), half));
+        ly = _mm512_add_ps(_mm512_load_ps(ry),
+                           _mm512_mul_ps(_mm512_mul_ps(_mm512_div_ps(oy, pf), _mm512_load_ps(rh)), half));
+    }
+    const __m512 c05 = _mm512_set1_ps(0.5f), m1 = _mm512_set1_ps(-1.f), one = _mm512_set1_ps(1.f);
+    const __m512 w_im = _mm512_sub_ps(_mm512_mul_ps(lx, t.wf), c05), h_im = _mm512_sub_ps(_mm512_mul_ps(ly, t.hf), c05);
+    const __mmask16 inside = _mm512_cmp_ps_mask(h_im, m1, _CMP_GT_OQ) & _mm512_cmp_ps_mask(w_im, m1, _CMP_GT_OQ) &
+                             _mm512_cmp_ps_mask(h_im, t.hf, _CMP_LT_OQ) & _mm512_cmp_ps_mask(w_im, t.wf, _CMP_LT_OQ);
+    const __m512 h0f = _mm512_maskz_roundscale_ps(inside, h_im, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+    const __m512 w0f = _mm512_maskz_roundscale_ps(inside, w_im, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+    const __m512 lh = _mm512_maskz_sub_ps(inside, h_im, h0f), lw = _mm512_maskz_sub_ps(inside, w_im, w0f);
+    const __m512 aw = _mm512_maskz_loadu_ps(inside, a);
+    const __m512i h0 = _mm512_cvttps_epi32(h0f), w0 = _mm512_cvttps_epi32(w0f);
+    const __m512i zero = _mm512_setzero_si512(), i1 = _mm512_set1_epi32(1);
+    const __mmask16 y0 = _mm512_cmpge_epi32_mask(h0, zero), y1 = _mm512_cmplt_epi32_mask(_mm512_add_epi32(h0, i1), t.hi);
+    const __mmask16 x0 = _mm512_cmpge_epi32_mask(w0, zero), x1 = _mm512_cmplt_epi32_mask(_mm512_add_epi32(w0, i1), t.wi);
+    const __m512i vr = _mm512_set1_epi32((int32_t)v_row);
+    const __m512i base =
+        _mm512_mullo_epi32(_mm512_add_epi32(_mm512_add_epi32(t.start, _mm512_mullo_epi32(h0, t.wi)), w0), vr);
+    const __m512 hy0 = _mm512_mul_ps(_mm512_sub_ps(one, lh), aw), hy1 = _mm512_mul_ps(lh, aw);
+    const __m512 wx0 = _mm512_sub_ps(one, lw);
+    alignas(64) float w4[4][16];
+    alignas(64) int32_t o4[4][16];
+    _mm512_store_ps(w4[0], _mm512_maskz_mul_ps(y0 & x0, hy0, wx0));
+    _mm512_store_ps(w4[1], _mm512_maskz_mul_ps(y0 & x1, hy0, lw));
+    _mm512_store_ps(w4[2], _mm512_maskz_mul_ps(y1 & x0, hy1, wx0));
+    _mm512_store_ps(w4[3], _mm512_maskz_mul_ps(y1 & x1, hy1, lw));
+    const __m512i row = _mm512_mullo_epi32(t.wi, vr);
+    _mm512_store_si512(o4[0], _mm512_maskz_mov_epi32(y0 & x0, base));
+    _mm512_store_si512(o4[1], _mm512_maskz_add_epi32(y0 & x1, base, vr));
+    _mm512_store_si512(o4[2], _mm512_maskz_add_epi32(y1 & x0, base, row));
+    _mm512_store_si512(o4[3], _mm512_maskz_add_epi32(y1 & x1, base, _mm512_add_epi32(row, vr)));
+    for (int k = 0; k < 16; ++k)
+        for (int q = 0; q < 4; ++q) {
+            tap_w[4 * k + q] = w4[q][k];
+            tap_off[4 * k + q] = o4[q][k];
+        }
+    return 64;
+}
+#endif
+
 // out[0..len) = sum_k tap_w[k] * vh[tap_off[k] + 0..len), len <= NV * W.
 template <int NV>
 void gather_slice(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
@@ -135,6 +207,28 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
     const SliceFn full = pick_slice_fn(slice < s.dh ? slice : s.dh);
     const SliceFn tail = pick_slice_fn(s.dh - (nslice - 1) * slice);
     const int64_t rows = s.batch * s.lq;
+#if defined(__AVX512F__)
+    // int32 offsets in the vector path: one batch's value rows must fit
+    const bool use16 = LP == 16 && lv.tokens() * s.v_st * C < (int64_t(1) << 31);
+    Taps16 t16{};
+    if (use16) {
+        alignas(64) float wf[16], hf[16];
+        alignas(64) int32_t wi[16], hi[16], st[16];
+        for (int k = 0; k < 16; ++k) {
+            const int64_t l = k / P;
+            wf[k] = (float)lv.w[l];
+            hf[k] = (float)lv.h[l];
+            wi[k] = (int32_t)lv.w[l];
+            hi[k] = (int32_t)lv.h[l];
+            st[k] = (int32_t)lv.start[l];
+        }
+        t16.wf = _mm512_load_ps(wf);
+        t16.hf = _mm512_load_ps(hf);
+        t16.wi = _mm512_load_si512(wi);
+        t16.hi = _mm512_load_si512(hi);
+        t16.start = _mm512_load_si512(st);
+    }
+#endif
     parallel_for_range(rows, 8, [&](int64_t r0, int64_t r1) {
         float a[kMaxLP], tap_w[4 * kMaxLP];
         int64_t tap_off[4 * kMaxLP];
@@ -149,7 +243,12 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
             for (int64_t m = 0; m < M; ++m) {
                 for (int64_t k = 0; k < LP; ++k) a[k] = lg[m * LP + k];
                 softmax_row_inplace_f32(LP, a);
+#if defined(__AVX512F__)
+                const int64_t ntap = use16 ? head_taps16(s, t16, rf, of + m * 32, a, s.v_st * C, tap_off, tap_w)
+                                           : head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
+#else
                 const int64_t ntap = head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
+#endif
                 for (int64_t j = 0; j < nslice; ++j) {
                     const int64_t t0 = j * slice, len = j + 1 < nslice ? slice : s.dh - t0;
                     (j + 1 < nslice ? full : tail)(vb + m * s.dh + t0, tap_off, tap_w, ntap, len, o + m * s.dh + t0);
