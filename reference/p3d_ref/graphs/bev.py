@@ -56,6 +56,8 @@ SMALL = {
     "cam_height": 6.0, "cam_pitch_deg": 15.0, "cam_yaw_deg": 5.0, "focal": 110.0, "orig_scale": 1.25,
 }
 CAMERA_KEYS = ("cam_height", "cam_pitch_deg", "cam_yaw_deg", "focal", "orig_scale")
+# every model key is a graph key (the image size comes from the input shape)
+SMALL = dict({k: v for k, v in bm.R101_256.items() if k not in ("final_h", "final_w")}, **SMALL)
 
 
 def model_config(cfg, shape):
