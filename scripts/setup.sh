@@ -4,7 +4,7 @@
 set -euo pipefail
 PKGS=(build-essential cmake pkg-config libeigen3-dev libopencv-dev nlohmann-json3-dev
       libcli11-dev catch2 libbenchmark-dev ccache
-      python3 python3-numpy python3-opencv python3-torch python3-torchvision libjemalloc2)
+      python3 python3-numpy python3-opencv python3-torch python3-torchvision python3-pil libjemalloc2)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
