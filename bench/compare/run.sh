@@ -6,6 +6,9 @@
 # exported weights/ONNX, node_modules). Installs what it needs: libjemalloc2 (apt), python3-torch
 # and python3-torchvision (apt, if missing), onnxruntime-node (npm, ONNXRUNTIME_NODE_INSTALL=skip:
 # its linux-x64 CPU library ships inside the package).
+# The environment is passed to every peer: on a machine shared with other jobs, set
+# OMP_WAIT_POLICY=PASSIVE (engine and PyTorch both use OpenMP; ORT has its own pool), because
+# OpenMP's default spin-waiting collapses multi-threaded runs when the cores are oversubscribed.
 set -euo pipefail
 SRC=$(cd "$(dirname "$0")/../.." && pwd)
 BUILD=${P3D_BUILD_DIR:-$SRC/build-compare}
