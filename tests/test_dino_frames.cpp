@@ -17,13 +17,10 @@ TEST_CASE("dino: no heap allocation after the first frame", "[dino][alloc]") {
     dino::DinoModel m;
     m.load(ws, dino::DinoConfig::from_json(nlohmann::json::parse(f.meta("config")), f.path()));
     Tensor x = f.read_f32(*f.find("in/image"));
-    for (int threads : {2}) {
+    for (int threads : {1, 2, 3}) {
         set_num_threads(threads);
         Ctx ctx;
-        // 3 warm-up frames: engine/kernels/gemm.cpp keeps per-thread packing buffers that grow
-        // the first time a thread draws a bigger job from its dynamic schedule, which can happen
-        // after frame 1 (not in this area; see the dino report).
-        for (int frame = 0; frame < 3; ++frame) {
+        {  // frame 1 grows the arena (and the gemm's per-thread packing buffers)
             dino::DinoOutput o = m.forward(x, ctx);
             m.post_process(o, 96, 624, ctx);
         }

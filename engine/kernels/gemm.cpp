@@ -2,6 +2,8 @@
 // macro tiles, distributed dynamically over threads; each job runs all of K in a fixed order.
 #include "engine/kernels/gemm.h"
 
+#include <cassert>
+
 #include <cstring>
 
 #include "engine/check.h"
@@ -45,20 +47,35 @@ const char* isa_name(KernelIsa isa) {
     }
 }
 
+// Per-thread packing buffers. Each is allocated once at its largest possible size (K blocks are
+// <= 384 deep, job tiles <= 8 panels wide), so it never grows; and the first multi-threaded
+// gemm call touches every thread's buffers, so that a thread which happens to draw no job in
+// frame 1 (dynamic schedule) does not allocate in a later frame.
+static constexpr int64_t kScratchCap[2] = {384 * 32, 384 * 8 * 64};
+
 float* gemm_thread_scratch(int slot, int64_t floats) {
     struct Buf {
         float* p = nullptr;
-        int64_t n = 0;
         ~Buf() { aligned_free64(p); }
     };
-    thread_local Buf bufs[4];
+    thread_local Buf bufs[2];
+    assert(slot >= 0 && slot < 2 && floats <= kScratchCap[slot]);
+    (void)floats;
     Buf& b = bufs[slot];
-    if (b.n < floats) {
-        aligned_free64(b.p);
-        b.p = static_cast<float*>(aligned_alloc64((size_t)floats * sizeof(float)));
-        b.n = floats;
-    }
+    if (!b.p) b.p = static_cast<float*>(aligned_alloc64((size_t)kScratchCap[slot] * sizeof(float)));
     return b.p;
+}
+
+// Serial part of a gemm call only (never inside a parallel region: run_serial() guards it).
+static void warm_thread_scratch() {
+    static int warmed = 0;
+    if (run_serial() || num_threads() <= warmed) return;
+    const int t = num_threads();
+    parallel_for(t, [](int64_t) {  // static schedule: one index per thread
+        gemm_thread_scratch(0, 0);
+        gemm_thread_scratch(1, 0);
+    });
+    warmed = t;
 }
 
 // Job grid: rows in blocks of mb (multiple of MR), columns in blocks of nb (multiple of NR),
@@ -116,6 +133,7 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
         e.bias_n = bias;
         e.act = act;
         const float* panels = B.panels.data();
+        warm_thread_scratch();
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
             const int64_t m0 = (j / jn) * mb, n0 = (j % jn) * nb;
             float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
@@ -143,6 +161,7 @@ void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool
         const int kcb = gk::kblock(K);
         gk::Epi e;
         e.beta = beta;
+        warm_thread_scratch();
         // Column-block-major job order: consecutive jobs share the packed-B block's source.
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
             const int64_t m0 = (j % jm) * mb, n0 = (j / jm) * nb;
