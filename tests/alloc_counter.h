@@ -22,27 +22,27 @@ static inline void note_alloc() {
 }
 
 extern "C" {
-void* malloc(size_t n) {
+void* malloc(size_t n) noexcept {
     note_alloc();
     return __libc_malloc(n);
 }
-void* calloc(size_t a, size_t b) {
+void* calloc(size_t a, size_t b) noexcept {
     note_alloc();
     return __libc_calloc(a, b);
 }
-void* realloc(void* p, size_t n) {
+void* realloc(void* p, size_t n) noexcept {
     note_alloc();
     return __libc_realloc(p, n);
 }
-void* aligned_alloc(size_t al, size_t n) {
+void* aligned_alloc(size_t al, size_t n) noexcept {
     note_alloc();
     return __libc_memalign(al, n);
 }
-void* memalign(size_t al, size_t n) {
+void* memalign(size_t al, size_t n) noexcept {
     note_alloc();
     return __libc_memalign(al, n);
 }
-int posix_memalign(void** out, size_t al, size_t n) {
+int posix_memalign(void** out, size_t al, size_t n) noexcept {
     note_alloc();
     void* p = __libc_memalign(al, n);
     if (!p) return 12;  // ENOMEM
