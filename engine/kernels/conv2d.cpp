@@ -219,6 +219,12 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
     gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
 }
 
+void conv2d_implicit_gemm_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                              const float* residual, Act act, float* y, Arena& scratch) {
+    if (s.n <= 0 || s.oh() <= 0 || s.ow() <= 0) return;
+    gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
+}
+
 // Naive loop for one output channel of one image (summation order: ci, i, j).
 static void conv_one_channel(const Conv2dShape& s, const float* x, const float* w, const float* bias,
                              const float* residual, Act act, float* y, int n, int co) {

@@ -46,6 +46,11 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = Kern
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
                      const float* residual, Act act, float* y, Arena& scratch, bool exact);
 
+// The implicit-GEMM path alone (no Winograd, no other special path): the reference order that the
+// special direct paths reproduce bit-exactly (tests).
+void conv2d_implicit_gemm_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                              const float* residual, Act act, float* y, Arena& scratch);
+
 // Whether conv2d_nchw_f32 would run this call with Winograd (shape-based choice).
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact);
 
