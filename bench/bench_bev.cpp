@@ -1,7 +1,7 @@
 // bench_bev: the BEVHeight network (full-size R101 config, 864x1536, random weights) in this
 // engine and in the PyTorch reference of the same graph, side by side in one invocation.
 //   bench_bev [--dir D] [--threads 2] [--rounds 2] [--reps 3] [--warmup 1] [--preset r101_256x256]
-//             [--no-ref] [--jemalloc]
+//             [--no-ref] [--jemalloc] [--wino-weights per-call|stored]
 // D (default /tmp/p3d_bench_bev) is filled once by `bench/bench_bev_ref.py prepare` (weights file
 // in the export format + one frame). Each round runs the reference (a child python process:
 // bench/bench_bev_ref.py run) and then the engine, alternating, so both see similar machine load.
@@ -80,6 +80,7 @@ int main(int argc, char** argv) {
     std::string dir = "/tmp/p3d_bench_bev", preset = "r101_256x256";
     int threads = 2, rounds = 2, reps = 3, warmup = 1;
     bool ref = true, jemalloc = false;
+    WinoWeights store = WinoWeights::per_call;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -97,7 +98,15 @@ int main(int argc, char** argv) {
         else if (a == "--preset") preset = next();
         else if (a == "--no-ref") ref = false;
         else if (a == "--jemalloc") jemalloc = true;
-        else {
+        else if (a == "--wino-weights") {
+            const std::string v = next();
+            if (v == "per-call") store = WinoWeights::per_call;
+            else if (v == "stored") store = WinoWeights::stored;
+            else {
+                std::fprintf(stderr, "bench_bev: --wino-weights: per-call or stored\n");
+                return 2;
+            }
+        } else {
             std::fprintf(stderr, "bench_bev: unknown option %s\n", a.c_str());
             return 2;
         }
@@ -127,6 +136,7 @@ int main(int argc, char** argv) {
         TensorFile f = TensorFile::open(dir + "/weights.safetensors");
         for (const TensorInfo& t : f.tensors()) weights_mb += (double)(t.end - t.begin) / (1024.0 * 1024.0);
         WeightStore ws(f);
+        ws.wino_weights = store;
         model.load(ws);
     }
     const double rss_after_load = vm_hwm_mb();
@@ -198,10 +208,17 @@ int main(int argc, char** argv) {
         std::printf("%-18s %12.1f %12.1f %8.2f\n", s, e, t, e > 0 && t > 0 ? t / e : 0.0);
         js_st[s] = {{"engine_ms", e}, {"torch_ms", t}};
     }
+    for (const auto& [name, v] : eng) {  // engine-only sub-stages (e.g. bev.head.mid)
+        bool top = false;
+        for (const char* s : kStages) top = top || name == s;
+        if (!top) std::printf("  %-16s %12.1f %12s %8s\n", name.c_str(), median(v), "-", "");
+    }
     const double et = median(eng_total), tt = ref ? median(ref_total) : 0;
     std::printf("%-18s %12.1f %12.1f %8.2f\n", "total", et, tt, tt > 0 ? tt / et : 0.0);
     std::printf("peak RSS: engine %.0f MB (after load %.0f MB; weights %.0f MB), torch %.0f MB%s\n", eng_rss,
                 rss_after_load, weights_mb, ref_rss, jemalloc ? " (jemalloc)" : "");
+    std::printf("engine arena: peak in use %.0f MB, reserved %.0f MB in %zu blocks\n", ctx.arena.peak_in_use() / 1048576.0,
+                ctx.arena.bytes_reserved() / 1048576.0, ctx.arena.blocks_created());
     if (max_rel >= 0) std::printf("head outputs vs reference: max |diff| / max |ref| = %.2e\n", max_rel);
     nlohmann::json js = {{"name", "bevheight_" + preset + "@" + std::to_string(cfg.final_h) + "x" +
                                       std::to_string(cfg.final_w)},

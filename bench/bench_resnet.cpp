@@ -6,6 +6,7 @@
 //             one case on exported weights (bench/compare): prints one JSON line with the median
 //             and the peak RSS; --input/--output are raw float32 [1,3,H,W] / C5 tensors.
 //   --exact   disables Winograd.
+//   --wino-weights per-call|stored   how Winograd weights are kept (engine/pack_options.h; default per-call)
 // Last line: JSON summary.
 #include <cmath>
 #include <cstdio>
@@ -86,9 +87,10 @@ struct Runner {
     Ctx ctx;
     // The file is closed after loading (the layers hold packed copies), so its mapping does not
     // count in the peak RSS.
-    Runner(const std::string& path, int depth, bool exact) {
+    Runner(const std::string& path, int depth, bool exact, WinoWeights store) {
         TensorFile file = TensorFile::open(path);
         WeightStore ws(file);
+        ws.wino_weights = exact ? WinoWeights::none : store;
         ResNetConfig cfg;
         cfg.depth = depth;
         net.load(ws, "", cfg);
@@ -115,6 +117,7 @@ int main(int argc, char** argv) {
     std::string weights, input, output;
     int depth = 0, H = 0, W = 0, threads = 0, reps = 0;
     bool exact = false;
+    WinoWeights store = WinoWeights::per_call;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -133,7 +136,15 @@ int main(int argc, char** argv) {
         else if (a == "--threads") threads = std::atoi(next().c_str());
         else if (a == "--reps") reps = std::atoi(next().c_str());
         else if (a == "--exact") exact = true;
-        else {
+        else if (a == "--wino-weights") {
+            const std::string v = next();
+            if (v == "per-call") store = WinoWeights::per_call;
+            else if (v == "stored") store = WinoWeights::stored;
+            else {
+                std::fprintf(stderr, "--wino-weights: per-call or stored\n");
+                return 2;
+            }
+        } else {
             std::fprintf(stderr, "unknown option %s\n", a.c_str());
             return 2;
         }
@@ -144,7 +155,7 @@ int main(int argc, char** argv) {
             return 2;
         }
         set_num_threads(threads);
-        Runner r(weights, depth, exact);
+        Runner r(weights, depth, exact, store);
         Tensor x = r.ctx.arena.alloc({1, 3, H, W});
         if (!input.empty()) {
             auto v = read_f32(input, (size_t)x.numel());
@@ -158,8 +169,9 @@ int main(int argc, char** argv) {
             std::ofstream f(output, std::ios::binary);
             f.write(reinterpret_cast<const char*>(y.data()), (std::streamsize)(y.numel() * 4));
         }
-        std::printf("{\"engine_ms\":%.3f,\"engine_rss_mb\":%.1f,\"out_shape\":\"%s\",\"arena_peak_mb\":%.1f}\n", ms,
-                    peak_rss_mb(), y.shape().to_string().c_str(), r.ctx.arena.peak_in_use() / 1048576.0);
+        std::printf("{\"engine_ms\":%.3f,\"engine_rss_mb\":%.1f,\"out_shape\":\"%s\",\"arena_peak_mb\":%.1f,\"arena_reserved_mb\":%.1f}\n", ms,
+                    peak_rss_mb(), y.shape().to_string().c_str(), r.ctx.arena.peak_in_use() / 1048576.0,
+                    r.ctx.arena.bytes_reserved() / 1048576.0);
         return 0;
     }
 
@@ -173,7 +185,7 @@ int main(int argc, char** argv) {
     for (int d : {18, 50, 101}) {
         const std::string path = "/tmp/p3d_bench_resnet" + std::to_string(d) + ".safetensors";
         write_random_resnet(d, path);
-        Runner r(path, d, exact);
+        Runner r(path, d, exact, store);
         std::mt19937 rng(7);
         std::uniform_real_distribution<float> ud(-1.f, 1.f);
         for (const auto& sz : sizes) {

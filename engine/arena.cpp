@@ -1,41 +1,84 @@
 #include "engine/arena.h"
 
+#include <sys/mman.h>
+
+#include <algorithm>
 #include <cstring>
+
+#include "engine/check.h"
 
 namespace p3d {
 
-struct Arena::Block final : Holder {
-    Arena* arena;
-    size_t bytes;
-    float* mem;
-    Block* next = nullptr;
-    Block(Arena* a, size_t b) : arena(a), bytes(b), mem(static_cast<float*>(aligned_alloc64(b))) {}
+namespace {
+constexpr size_t kAlign = 256;                    // granularity and alignment of every range
+constexpr size_t kHuge = size_t(2) << 20;         // base alignment, so huge pages can back it
+constexpr size_t kMaxReserve = size_t(64) << 30;  // virtual only (MAP_NORESERVE)
+constexpr size_t kMinReserve = size_t(256) << 20;
+}  // namespace
+
+struct Arena::Slot final : Holder {
+    Arena* arena = nullptr;
+    size_t off = 0, size = 0;
+    Slot* next = nullptr;
     void release() override { arena->give_back(this); }
 };
 
-size_t Arena::size_class(size_t bytes) {
-    if (bytes <= 256) return 256;
-    // Round up to a multiple of 2^(floor(log2(bytes)) - 3): at most 12.5 % waste.
-    int lg = 63 - __builtin_clzll((unsigned long long)bytes);
-    size_t step = size_t(1) << (lg - 3);
-    return (bytes + step - 1) / step * step;
+Arena::Arena() { free_.reserve(1024); }
+
+void Arena::reserve_region() {
+    // Try a large virtual range first; halve if the system refuses (strict overcommit).
+    for (size_t cap = kMaxReserve; cap >= kMinReserve; cap /= 2) {
+        void* m = mmap(nullptr, cap + kHuge, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+        if (m == MAP_FAILED) continue;
+        map_ = static_cast<char*>(m);
+        map_len_ = cap + kHuge;
+        base_ = reinterpret_cast<char*>((reinterpret_cast<uintptr_t>(map_) + kHuge - 1) / kHuge * kHuge);
+        cap_ = cap;
+#ifdef MADV_HUGEPAGE
+        madvise(base_, cap_, MADV_HUGEPAGE);  // fewer faults and TLB misses; ignored if unsupported
+#endif
+        return;
+    }
+    P3D_CHECK(false, "arena: cannot reserve ", kMinReserve >> 20, " MB of address space");
 }
 
 Tensor Arena::alloc(const Shape& s) {
-    size_t cls = size_class((size_t)s.numel() * sizeof(float));
-    Block*& head = free_[cls];
-    Block* b = head;
-    if (b) {
-        head = b->next;
-        b->next = nullptr;
+    if (!base_) reserve_region();
+    const size_t need = std::max<size_t>(kAlign, ((size_t)s.numel() * sizeof(float) + kAlign - 1) / kAlign * kAlign);
+    // Best fit (smallest free range that holds it; lowest offset on ties).
+    size_t best = free_.size();
+    for (size_t i = 0; i < free_.size(); ++i)
+        if (free_[i].size >= need && (best == free_.size() || free_[i].size < free_[best].size)) best = i;
+    size_t off;
+    if (best < free_.size()) {
+        off = free_[best].off;
+        if (free_[best].size == need)
+            free_.erase(free_.begin() + (ptrdiff_t)best);
+        else
+            free_[best].off += need, free_[best].size -= need;
     } else {
-        b = new Block(this, cls);
-        blocks_.push_back(b);
-        reserved_ += cls;
+        // Grow the top; a free range ending at the top is absorbed.
+        off = top_;
+        if (!free_.empty() && free_.back().off + free_.back().size == top_) {
+            off = free_.back().off;
+            free_.pop_back();
+        }
+        P3D_CHECK(off + need <= cap_, "arena: out of reserved address space (", cap_ >> 20, " MB)");
+        top_ = off + need;
+        ++grows_;
     }
-    in_use_ += cls;
-    if (in_use_ > peak_) peak_ = in_use_;
-    return Tensor(s, b->mem, b);
+    Slot* h = idle_slots_;
+    if (h) {
+        idle_slots_ = h->next;
+    } else {
+        h = new Slot;
+        h->arena = this;
+        slots_.push_back(h);
+    }
+    h->off = off, h->size = need, h->next = nullptr;
+    in_use_ += need;
+    peak_ = std::max(peak_, in_use_);
+    return Tensor(s, reinterpret_cast<float*>(base_ + off), h);
 }
 
 Tensor Arena::zeros(const Shape& s) {
@@ -44,21 +87,35 @@ Tensor Arena::zeros(const Shape& s) {
     return t;
 }
 
-void Arena::give_back(Block* b) {
-    in_use_ -= b->bytes;
-    Block*& head = free_[b->bytes];
-    b->next = head;
-    head = b;
+void Arena::give_back(Slot* h) {
+    in_use_ -= h->size;
+    size_t off = h->off, size = h->size;
+    auto it = std::lower_bound(free_.begin(), free_.end(), off, [](const Range& r, size_t o) { return r.off < o; });
+    if (it != free_.begin() && std::prev(it)->off + std::prev(it)->size == off) {  // merge with the previous
+        --it;
+        it->size += size;
+        if (std::next(it) != free_.end() && it->off + it->size == std::next(it)->off) {
+            it->size += std::next(it)->size;
+            free_.erase(std::next(it));
+        }
+    } else if (it != free_.end() && off + size == it->off) {  // merge with the next
+        it->off = off;
+        it->size += size;
+    } else {
+        free_.insert(it, Range{off, size});
+    }
+    h->next = idle_slots_;
+    idle_slots_ = h;
 }
 
 Arena::~Arena() {
-    // Tensors must not outlive their Arena; live blocks here are a caller bug, but freeing the
-    // memory under them would be worse, so only free blocks that are idle.
-    for (Block* b : blocks_) {
-        if (b->refs == 0) {
-            aligned_free64(b->mem);
-            delete b;
-        }
+    // Tensors must not outlive their Arena; if some still do (a caller bug), keep the memory
+    // under them mapped rather than pull it away.
+    bool live = false;
+    for (Slot* h : slots_) live = live || h->refs > 0;
+    if (!live) {
+        for (Slot* h : slots_) delete h;
+        if (map_) munmap(map_, map_len_);
     }
 }
 

@@ -1,18 +1,19 @@
 #pragma once
 // Arena: the per-inference memory pool for activations and kernel scratch.
 //
-// A caching allocator with size classes (<= 12.5 % rounding). A block returns to its class's free
-// list when its last Tensor dies, and is handed out again to the next request of that class. Why
-// this is allocation-free after the first frame: a frame makes the same sequence of requests every
-// time, so the number of blocks a class ever needs at once is the same in every frame, and frame 1
-// creates exactly that many. Peak memory follows tensor lifetimes (like a runtime's allocator), not
-// the sum of all activations. Blocks are never returned to the OS while the Arena lives, so their
-// pages are faulted in once (page faults are slow on the target machines).
+// One contiguous virtual address range (reserved with mmap, MAP_NORESERVE: physical pages appear
+// only when first touched, and transparent huge pages are requested for it), carved by a best-fit
+// allocator with coalescing free ranges. A range returns to the free list when its last Tensor
+// dies. The range's used top only grows; pages below it stay mapped for the Arena's lifetime, so
+// they are faulted in once (page faults are slow on the target machines) and never returned to
+// the OS. A frame repeats the same requests in the same order, so from the second frame on the
+// allocator finds the same free ranges again: no growth, no page faults, no heap allocation.
+// Peak memory follows tensor lifetimes (≈ the sum of the live tensors at the worst point), not
+// the number of distinct tensor sizes (a size-class cache keeps idle blocks of every size).
 //
 // Not thread-safe: allocate from the model thread, never inside a parallel region.
 #include <cstddef>
 #include <cstdint>
-#include <unordered_map>
 #include <vector>
 
 #include "engine/tensor.h"
@@ -21,28 +22,35 @@ namespace p3d {
 
 class Arena {
   public:
-    Arena() = default;
+    Arena();
     Arena(const Arena&) = delete;
     Arena& operator=(const Arena&) = delete;
     ~Arena();
 
-    Tensor alloc(const Shape& s);  // uninitialised, 64-byte aligned
+    Tensor alloc(const Shape& s);  // uninitialised, 256-byte aligned
     Tensor zeros(const Shape& s);
 
-    size_t bytes_reserved() const { return reserved_; }  // all blocks ever created
+    size_t bytes_reserved() const { return top_; }  // high-water mark of the pool (touched at most)
     size_t bytes_in_use() const { return in_use_; }
     size_t peak_in_use() const { return peak_; }
-    size_t blocks_created() const { return blocks_.size(); }
+    size_t blocks_created() const { return grows_; }  // how many requests had to grow the pool
 
   private:
-    struct Block;
-    friend struct Block;
-    void give_back(Block* b);
-    static size_t size_class(size_t bytes);
+    struct Slot;
+    friend struct Slot;
+    struct Range {
+        size_t off, size;
+    };
+    void reserve_region();
+    void give_back(Slot* s);
 
-    std::unordered_map<size_t, Block*> free_;  // class bytes -> singly linked free list
-    std::vector<Block*> blocks_;
-    size_t reserved_ = 0, in_use_ = 0, peak_ = 0;
+    char* base_ = nullptr;
+    size_t cap_ = 0, map_len_ = 0;
+    char* map_ = nullptr;
+    size_t top_ = 0, in_use_ = 0, peak_ = 0, grows_ = 0;
+    std::vector<Range> free_;    // sorted by offset, never adjacent (coalesced)
+    std::vector<Slot*> slots_;   // every holder ever made
+    Slot* idle_slots_ = nullptr; // holders not attached to a live range
 };
 
 }  // namespace p3d

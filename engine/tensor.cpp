@@ -1,5 +1,7 @@
 #include "engine/tensor.h"
 
+#include <sys/mman.h>
+
 #include <cstdlib>
 #include <cstring>
 #include <new>
@@ -24,10 +26,33 @@ struct HeapHolder final : Holder {
         delete this;
     }
 };
+// Large tensors (weights at load) get their own mapping: freed ones go straight back to the OS
+// instead of leaving holes in the malloc heap between long-lived packed weights (at load, every
+// temporary float copy would otherwise stay resident), and huge pages can back them.
+struct MapHolder final : Holder {
+    void* mem;
+    size_t len;
+    MapHolder(void* m, size_t n) : mem(m), len(n) {}
+    void release() override {
+        munmap(mem, len);
+        delete this;
+    }
+};
+constexpr size_t kMapMin = size_t(1) << 20;
 }  // namespace
 
 Tensor Tensor::empty(const Shape& s) {
-    void* m = aligned_alloc64((size_t)s.numel() * sizeof(float));
+    const size_t bytes = (size_t)s.numel() * sizeof(float);
+    if (bytes >= kMapMin) {
+        const size_t len = (bytes + 4095) / 4096 * 4096;
+        void* m = mmap(nullptr, len, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+        if (m == MAP_FAILED) throw std::bad_alloc();
+#ifdef MADV_HUGEPAGE
+        if (len >= (size_t(2) << 20)) madvise(m, len, MADV_HUGEPAGE);
+#endif
+        return Tensor(s, static_cast<float*>(m), new MapHolder(m, len));
+    }
+    void* m = aligned_alloc64(bytes);
     return Tensor(s, static_cast<float*>(m), new HeapHolder(m));
 }
 

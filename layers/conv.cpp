@@ -37,7 +37,7 @@ void Conv2d::load(WeightStore& ws, const std::string& prefix, const Conv2dGeom& 
             bias.data()[o] = bias.data()[o] * scale.data()[o] + shift.data()[o];
         }
     }
-    w = conv2d_pack(g, wt.data());
+    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights);
 }
 
 Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const {

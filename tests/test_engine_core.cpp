@@ -38,7 +38,7 @@ TEST_CASE("tensor views share storage and check their bounds", "[engine]") {
     CHECK(keep.data()[4] == 7.f);
 }
 
-TEST_CASE("arena reuses a block once its last tensor dies, per size class", "[engine]") {
+TEST_CASE("arena reuses a range once its last tensor dies", "[engine]") {
     Arena a;
     float* p1;
     {
@@ -53,13 +53,32 @@ TEST_CASE("arena reuses a block once its last tensor dies, per size class", "[en
         CHECK(a.blocks_created() == 2);
     }
     CHECK(a.bytes_in_use() == 0);
-    Tensor z = a.alloc({990});  // same size class as 1000 floats
+    Tensor z = a.alloc({990});  // fits the freed ranges
     CHECK(a.blocks_created() == 2);
     CHECK((z.data() == p1 || a.peak_in_use() > 0));
     Tensor big = a.alloc({1 << 20});
     CHECK(a.blocks_created() == 3);
     Tensor zz = a.zeros({17});
     for (int i = 0; i < 17; ++i) CHECK(zz.data()[i] == 0.f);
+}
+
+TEST_CASE("arena: freed neighbours coalesce, so a larger request reuses them", "[engine]") {
+    Arena a;
+    {
+        Tensor x = a.alloc({1000}), y = a.alloc({1000}), z = a.alloc({1000});
+        CHECK(a.blocks_created() == 3);
+        x = Tensor();
+        y = Tensor();  // x and y's ranges merge into one
+        Tensor w = a.alloc({2000});
+        CHECK(a.blocks_created() == 3);  // no growth: served from the merged range
+        CHECK(a.bytes_reserved() == 3 * 4096);
+    }
+    CHECK(a.bytes_in_use() == 0);
+    // A chain of shrinking tensors: the pool stays at the two largest live at once.
+    for (int i = 10; i > 0; --i) {
+        Tensor p = a.alloc({1000 * i}), q = a.alloc({1000 * i});
+    }
+    CHECK(a.bytes_reserved() == 2 * 40192);  // 10000 floats = 40000 B, rounded to 256 B
 }
 
 TEST_CASE("arena: a repeated frame creates no new blocks", "[engine]") {

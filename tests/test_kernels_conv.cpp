@@ -238,3 +238,65 @@ TEST_CASE("conv2d makes no heap allocation after the first call", "[kernel][conv
         CHECK(n == 0);
     }
 }
+
+TEST_CASE("winograd weight policies: per-call, stored and both give identical outputs", "[kernel][conv][winograd]") {
+    set_num_threads(2);
+    Arena arena;
+    for (KernelIsa isa : isas()) {
+        Case c{geom(40, 33, 3, 1, 1), 2, 14, 19};
+        Run r = make_run(c, true, true, Act::relu, 4242);
+        PackedConv both = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::both);
+        PackedConv per = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::per_call);
+        PackedConv sto = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::stored);
+        PackedConv none = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::none);
+        // what each keeps
+        CHECK((both.packed.defined() && both.wino.defined()));
+        CHECK((per.packed.defined() && !per.wino.defined()));
+        CHECK((!sto.packed.defined() && sto.wino.defined()));
+        CHECK((none.packed.defined() && !none.wino.defined()));
+        Conv2dShape s{c.g, c.n, c.h, c.w};
+        CHECK(conv2d_uses_winograd(s, per, false));
+        CHECK_FALSE(conv2d_uses_winograd(s, none, false));
+        // stored U is exactly what a per-call rebuild produces
+        std::vector<float> u((size_t)winograd_u_floats(per));
+        winograd_build_u(per, u.data());
+        REQUIRE(u.size() == (size_t)both.wino.numel());
+        CHECK(std::memcmp(u.data(), both.wino.data(), u.size() * 4) == 0);
+        auto yb = run_fast(c, r, both, Act::relu, false, arena);
+        auto yp = run_fast(c, r, per, Act::relu, false, arena);
+        auto ys = run_fast(c, r, sto, Act::relu, false, arena);
+        CHECK(std::memcmp(yb.data(), yp.data(), yb.size() * 4) == 0);
+        CHECK(std::memcmp(yb.data(), ys.data(), yb.size() * 4) == 0);
+        CHECK(rel_err(yp, r.ref) < 2e-5);
+        // exact: per-call and none run the direct path; stored cannot and says so
+        auto ype = run_fast(c, r, per, Act::relu, true, arena);
+        auto yne = run_fast(c, r, none, Act::relu, false, arena);
+        CHECK(std::memcmp(ype.data(), yne.data(), ype.size() * 4) == 0);
+        CHECK(rel_err(yne, r.ref) < 2e-6);
+        std::vector<float> y(yb.size());
+        CHECK_THROWS_WITH(conv2d_nchw_f32(s, r.x.data(), sto, r.bias.data(), r.res.data(), Act::relu, y.data(), arena, true),
+                          Catch::Contains("Winograd-only"));
+        // a map too small for Winograd to pay: per-call takes the direct path, stored still Winograd
+        Conv2dShape tiny{c.g, 1, 5, 6};
+        CHECK_FALSE(conv2d_uses_winograd(tiny, per, false));
+        CHECK(conv2d_uses_winograd(tiny, sto, false));
+    }
+}
+
+TEST_CASE("per-call winograd weights make no heap allocation after the first call", "[kernel][conv][alloc]") {
+    set_num_threads(2);
+    Arena arena;
+    Case c{geom(48, 40, 3, 1, 1), 1, 20, 20};
+    Run r = make_run(c, true, false, Act::relu, 6);
+    PackedConv pc = conv2d_pack(c.g, r.w.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::per_call);
+    std::vector<float> y(r.ref.size());
+    Conv2dShape s{c.g, c.n, c.h, c.w};
+    REQUIRE(conv2d_uses_winograd(s, pc, false));
+    auto call = [&] { conv2d_nchw_f32(s, r.x.data(), pc, r.bias.data(), nullptr, Act::relu, y.data(), arena, false); };
+    call();
+    long n = count_allocations([&] {
+        call();
+        call();
+    });
+    CHECK(n == 0);
+}

@@ -1,5 +1,8 @@
 #include "weights_io/tensor_file.h"
 
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cstring>
 #include <fstream>
@@ -204,6 +207,13 @@ const std::string& TensorFile::meta(const std::string& key) const {
     auto it = meta_.find(key);
     if (it == meta_.end()) throw_input(path_, ": metadata key '", key, "' is missing");
     return it->second;
+}
+
+void TensorFile::release_pages(const TensorInfo& t) const {
+    static const uintptr_t page = (uintptr_t)sysconf(_SC_PAGESIZE);
+    const uintptr_t b = reinterpret_cast<uintptr_t>(data_section_ + t.begin) / page * page;
+    const uintptr_t e = (reinterpret_cast<uintptr_t>(data_section_ + t.end) + page - 1) / page * page;
+    if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_DONTNEED);  // advisory: failure is harmless
 }
 
 Tensor TensorFile::read_f32(const TensorInfo& t) const {

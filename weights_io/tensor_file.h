@@ -44,6 +44,10 @@ class TensorFile {
 
     Tensor read_f32(const TensorInfo& t) const;               // F32/F16/BF16 -> float32 copy
     std::vector<int64_t> read_i64(const TensorInfo& t) const;  // I32/I64 -> int64
+    // Drops the mapped pages of a tensor from this process (they are re-read from the page cache
+    // if touched again): a model that keeps packed copies then does not also hold the file in its
+    // resident set while it loads.
+    void release_pages(const TensorInfo& t) const;
 
   private:
     std::string path_;

@@ -27,13 +27,17 @@ Tensor WeightStore::get(const std::string& name, const Shape& expected) {
         throw_input(f_.path(), ": tensor '", name, "': shape ", t.to_shape().to_string(), ", the model expects ",
                     expected.to_string());
     used_.insert(name);
-    return f_.read_f32(t);
+    Tensor out = f_.read_f32(t);
+    f_.release_pages(t);
+    return out;
 }
 
 Tensor WeightStore::get(const std::string& name) {
     const TensorInfo& t = info(name);
     used_.insert(name);
-    return f_.read_f32(t);
+    Tensor out = f_.read_f32(t);
+    f_.release_pages(t);
+    return out;
 }
 
 std::vector<int64_t> WeightStore::get_i64(const std::string& name, const Shape& expected) {

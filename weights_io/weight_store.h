@@ -8,6 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "engine/pack_options.h"
 #include "weights_io/tensor_file.h"
 
 namespace p3d {
@@ -29,6 +30,10 @@ class WeightStore {
     // The model config: JSON in the metadata key "config".
     nlohmann::json config() const;
     const TensorFile& file() const { return f_; }
+
+    // How the layers keep 3x3 conv weights (engine/pack_options.h); set before loading a model.
+    // Loading for `exact` runs: WinoWeights::none (or per_call, which keeps the direct panels too).
+    WinoWeights wino_weights = WinoWeights::per_call;
 
   private:
     const TensorInfo& info(const std::string& name) const;

@@ -35,7 +35,7 @@ static Tensor pack_conv_a(const Conv2dGeom& g, const float* w) {
     return t;
 }
 
-PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino) {
+PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino, WinoWeights store) {
     P3D_CHECK(g.cin > 0 && g.cout > 0 && g.groups > 0 && g.cin % g.groups == 0 && g.cout % g.groups == 0 &&
                   g.kh > 0 && g.kw > 0 && g.sh > 0 && g.sw > 0 && g.dh > 0 && g.dw > 0 && g.ph >= 0 && g.pw >= 0,
               "bad conv geometry");
@@ -43,11 +43,16 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoM
     p.g = g;
     p.isa = resolve_isa(isa);
     p.wino_mode = wino;
-    // No copy of the original weights is kept (memory: peak RSS is a target); Winograd weights
-    // (4x the size) only where the channel counts can make it pay.
+    p.store = store;
+    // No copy of the original weights is kept (memory: peak RSS is a target). U is derived from
+    // the direct panels, so per-call and stored U are the same numbers.
     gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });
-    if (winograd_qualifies(g) && (wino == WinoMode::always || (wino == WinoMode::auto_ && winograd_pays_channels(g))))
-        p.wino = winograd_pack(g, w, p.isa);
+    p.wino_ok = store != WinoWeights::none && wino != WinoMode::never && winograd_qualifies(g) &&
+                (wino == WinoMode::always || winograd_pays_channels(g));
+    if (p.wino_ok && (store == WinoWeights::stored || store == WinoWeights::both)) {
+        p.wino = winograd_pack(p);
+        if (store == WinoWeights::stored) p.packed = Tensor();
+    }
     return p;
 }
 
@@ -204,8 +209,8 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
 }
 
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact) {
-    if (exact || !w.wino.defined() || w.wino_mode == WinoMode::never) return false;
-    if (w.wino_mode == WinoMode::always) return true;
+    if (exact || !w.wino_ok) return false;
+    if (w.wino_mode == WinoMode::always || !w.packed.defined()) return true;  // Winograd-only weights
     return winograd_pays(s);
 }
 
@@ -213,15 +218,24 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
                      const float* residual, Act act, float* y, Arena& scratch, bool exact) {
     if (s.n <= 0 || s.oh() <= 0 || s.ow() <= 0) return;
     if (conv2d_uses_winograd(s, w, exact)) {
-        conv2d_winograd_f43(s, x, w, bias, residual, act, y, scratch);
+        if (w.wino.defined()) {
+            conv2d_winograd_f43(s, x, w, w.wino.data(), bias, residual, act, y, scratch);
+        } else {  // per_call: this conv's U lives in scratch for the call only
+            Tensor u = scratch.alloc({winograd_u_floats(w)});
+            winograd_build_u(w, u.data());
+            conv2d_winograd_f43(s, x, w, u.data(), bias, residual, act, y, scratch);
+        }
         return;
     }
+    P3D_CHECK(w.packed.defined(), "conv ", s.g.cin, "->", s.g.cout,
+              ": the exact (direct) path was asked for, but the weights were loaded Winograd-only; load with exact");
     gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
 }
 
 void conv2d_implicit_gemm_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
                               const float* residual, Act act, float* y, Arena& scratch) {
     if (s.n <= 0 || s.oh() <= 0 || s.ow() <= 0) return;
+    P3D_CHECK(w.packed.defined(), "conv: no direct panels (Winograd-only weights)");
     gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
 }
 

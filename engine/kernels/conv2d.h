@@ -13,6 +13,7 @@
 #include "engine/arena.h"
 #include "engine/kernels/act.h"
 #include "engine/kernels/gemm.h"
+#include "engine/pack_options.h"
 #include "engine/tensor.h"
 
 namespace p3d {
@@ -35,12 +36,15 @@ struct PackedConv {
     Conv2dGeom g;
     KernelIsa isa = KernelIsa::scalar;  // micro-kernel family `packed` is laid out for
     WinoMode wino_mode = WinoMode::auto_;
-    Tensor w;       // unused (left undefined: the original weights are not kept, to save memory)
-    Tensor packed;  // [groups][ceil(cout_g/MR)][cin_g*kh*kw][MR], zero-padded rows
-    Tensor wino;    // Winograd-transformed weights, if this geometry qualifies (else undefined)
+    WinoWeights store = WinoWeights::both;
+    bool wino_ok = false;  // Winograd may run: the geometry qualifies (and its channels pay, in auto_)
+    Tensor packed;  // [groups][ceil(cout_g/MR)][cin_g*kh*kw][MR], zero-padded rows (undefined when
+                    // store == stored and Winograd is possible: then it always runs Winograd)
+    Tensor wino;    // U = G g G^T [36][ceil(cout/MR)][cin][MR] (store == stored / both), else undefined
 };
+// The original weights are not kept. `store` says which packed forms are built (pack_options.h).
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
-                       WinoMode wino = WinoMode::auto_);
+                       WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both);
 
 // Fast path. `exact` forbids Winograd (direct summation order only).
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,

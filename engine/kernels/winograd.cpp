@@ -6,6 +6,7 @@
 //   3. output transform Y = A^T M A (+bias, +residual, act) scattered into the NCHW output.
 #include "engine/kernels/winograd.h"
 
+#include <algorithm>
 #include <cstring>
 
 #include "engine/check.h"
@@ -28,31 +29,57 @@ bool winograd_pays(const Conv2dShape& s) {
 
 bool winograd_pays_channels(const Conv2dGeom& g) { return g.cin >= 32 && g.cout >= 32; }
 
-Tensor winograd_pack(const Conv2dGeom& g, const float* w, KernelIsa isa) {
-    P3D_CHECK(winograd_qualifies(g), "winograd: geometry does not qualify");
-    static const double G[6][3] = {{1.0 / 4, 0, 0},           {-1.0 / 6, -1.0 / 6, -1.0 / 6},
-                                   {-1.0 / 6, 1.0 / 6, -1.0 / 6}, {1.0 / 24, 1.0 / 12, 1.0 / 6},
-                                   {1.0 / 24, -1.0 / 12, 1.0 / 6}, {0, 0, 1}};
-    Tensor out;
-    gk::dispatch(resolve_isa(isa), [&]<class V>() {
-        constexpr int MR = gk::Cfg<V>::MR;
-        const int64_t npan = (g.cout + MR - 1) / MR, K = g.cin;
-        out = Tensor::zeros({36, npan, K, MR});
-        float* d = out.data();
-        for (int co = 0; co < g.cout; ++co)
-            for (int ci = 0; ci < g.cin; ++ci) {
-                const float* k = w + ((int64_t)co * g.cin + ci) * 9;
-                double t[6][3];  // G g
+template <class V>
+static void build_u(const PackedConv& w, float* u) {
+    constexpr int MR = gk::Cfg<V>::MR, W = V::W;
+    // G of F(4x4, 3x3); U[i*6+j] = sum_{a,b} G[i][a] g[a][b] G[j][b], lanes = output channels.
+    static const float G[6][3] = {{1.f / 4, 0, 0},           {-1.f / 6, -1.f / 6, -1.f / 6},
+                                  {-1.f / 6, 1.f / 6, -1.f / 6}, {1.f / 24, 1.f / 12, 1.f / 6},
+                                  {1.f / 24, -1.f / 12, 1.f / 6}, {0, 0, 1}};
+    const int64_t cin = w.g.cin, npan = (w.g.cout + MR - 1) / MR, xs = npan * cin * MR;
+    const float* src = w.packed.data();  // [npan][cin*9][MR]
+    parallel_for(npan, [&](int64_t p) {
+        for (int64_t ci = 0; ci < cin; ++ci) {
+            const float* g = src + (p * cin * 9 + ci * 9) * MR;  // [tap = a*3 + b][MR]
+            float* d = u + (p * cin + ci) * MR;
+            for (int l0 = 0; l0 < MR; l0 += W) {
+                const int n = std::min(W, MR - l0);
+                V gv[9], t[6][3];
+                for (int k = 0; k < 9; ++k) gv[k] = n == W ? V::load(g + k * MR + l0) : V::load_n(g + k * MR + l0, n);
                 for (int i = 0; i < 6; ++i)
-                    for (int j = 0; j < 3; ++j)
-                        t[i][j] = G[i][0] * k[0 * 3 + j] + G[i][1] * k[1 * 3 + j] + G[i][2] * k[2 * 3 + j];
+                    for (int b = 0; b < 3; ++b)
+                        t[i][b] = V::set1(G[i][0]) * gv[b] + V::set1(G[i][1]) * gv[3 + b] + V::set1(G[i][2]) * gv[6 + b];
                 for (int i = 0; i < 6; ++i)
                     for (int j = 0; j < 6; ++j) {
-                        const double u = t[i][0] * G[j][0] + t[i][1] * G[j][1] + t[i][2] * G[j][2];
-                        d[(((int64_t)(i * 6 + j) * npan + co / MR) * K + ci) * MR + co % MR] = (float)u;
+                        const V r = t[i][0] * V::set1(G[j][0]) + t[i][1] * V::set1(G[j][1]) + t[i][2] * V::set1(G[j][2]);
+                        float* o = d + (i * 6 + j) * xs + l0;
+                        if (n == W)
+                            r.store(o);
+                        else
+                            r.store_n(o, n);
                     }
             }
+        }
     });
+}
+
+int64_t winograd_u_floats(const PackedConv& w) {
+    int64_t n = 0;
+    gk::dispatch(w.isa, [&]<class V>() {
+        constexpr int MR = gk::Cfg<V>::MR;
+        n = 36 * ((w.g.cout + MR - 1) / MR) * (int64_t)w.g.cin * MR;
+    });
+    return n;
+}
+
+void winograd_build_u(const PackedConv& w, float* u) {
+    P3D_CHECK(winograd_qualifies(w.g) && w.packed.defined(), "winograd: no direct panels to derive U from");
+    gk::dispatch(w.isa, [&]<class V>() { build_u<V>(w, u); });
+}
+
+Tensor winograd_pack(const PackedConv& w) {
+    Tensor out = Tensor::empty({winograd_u_floats(w)});
+    winograd_build_u(w, out.data());
     return out;
 }
 
@@ -104,7 +131,7 @@ inline simd::Vec512 wino_gather<simd::Vec512>(const float* p, const int32_t* idx
 #endif
 
 template <class V>
-static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, const float* U, const float* bias,
                      const float* residual, Act act, float* y, Arena& scratch) {
     constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W, W = V::W;
     const Conv2dGeom& g = s.g;
@@ -132,7 +159,6 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     const int64_t vfl = 36 * vxs, mfl = 36 * mxs, per = vfl + mfl + T + 12 * (T / W) + 16;
     Tensor scr = scratch.alloc({nthr * per});
     float* scr0 = scr.data();
-    const float* U = w.wino.data();
     const bool idx32 = (int64_t)s.n * cin * HW < (int64_t(1) << 31);
     parallel_for_dynamic(jt * jm, [&](int64_t job) {
         const int64_t t0 = (job / jm) * T, c0 = (job % jm) * mb;
@@ -264,10 +290,10 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     });
 }
 
-void conv2d_winograd_f43(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
-                         const float* residual, Act act, float* y, Arena& scratch) {
-    P3D_CHECK(w.wino.defined() && winograd_qualifies(s.g), "winograd: weights not packed for it");
-    gk::dispatch(w.isa, [&]<class V>() { wino_run<V>(s, x, w, bias, residual, act, y, scratch); });
+void conv2d_winograd_f43(const Conv2dShape& s, const float* x, const PackedConv& w, const float* u,
+                         const float* bias, const float* residual, Act act, float* y, Arena& scratch) {
+    P3D_CHECK(u && winograd_qualifies(s.g), "winograd: weights not packed for it");
+    gk::dispatch(w.isa, [&]<class V>() { wino_run<V>(s, x, w, u, bias, residual, act, y, scratch); });
 }
 
 }  // namespace p3d

@@ -12,10 +12,13 @@ bool winograd_qualifies(const Conv2dGeom& g);
 bool winograd_pays(const Conv2dShape& s);
 // The channel part of winograd_pays: conv2d_pack only builds Winograd weights (4x the size) then.
 bool winograd_pays_channels(const Conv2dGeom& g);
-// U = G g G^T for every (co, ci), packed as micro-kernel A panels: [36][ceil(cout/MR)][cin][MR].
-Tensor winograd_pack(const Conv2dGeom& g, const float* w, KernelIsa isa);
-// y = act(conv(x, w) + bias + residual) using w.wino (w.packed unused).
-void conv2d_winograd_f43(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
-                         const float* residual, Act act, float* y, Arena& scratch);
+// U = G g G^T for every (co, ci), as micro-kernel A panels [36][ceil(cout/MR)][cin][MR], computed
+// in float from the direct panels w.packed (so stored and per-call U are bit-identical).
+int64_t winograd_u_floats(const PackedConv& w);
+void winograd_build_u(const PackedConv& w, float* u);  // parallel over panels
+Tensor winograd_pack(const PackedConv& w);               // a heap Tensor holding winograd_build_u
+// y = act(conv(x, w) + bias + residual) with the U panels `u` (w.packed unused).
+void conv2d_winograd_f43(const Conv2dShape& s, const float* x, const PackedConv& w, const float* u,
+                         const float* bias, const float* residual, Act act, float* y, Arena& scratch);
 
 }  // namespace p3d

@@ -55,14 +55,23 @@ void CenterHead::load(WeightStore& ws, const std::string& p, int in, int share, 
 }
 
 void CenterHead::forward(const Tensor& x, Ctx& ctx, std::vector<TaskHeadOutputs>& out, Tensor* shared_tap) const {
-    Tensor s = shared.forward(x, ctx);
+    Tensor s;
+    {
+        auto t = ctx.prof.scope("bev.head.shared");
+        s = shared.forward(x, ctx);
+    }
     if (shared_tap) *shared_tap = s;
     if (out.size() != tasks.size()) out.resize(tasks.size());  // once: the caller reuses `out`
     for (size_t t = 0; t < tasks.size(); ++t) {
         const Task& T = tasks[t];
         Tensor* dst[kBranches] = {&out[t].reg, &out[t].height, &out[t].dim, &out[t].rot, &out[t].vel, &out[t].heatmap};
         for (int b = 0; b < kBranches; ++b) {
-            Tensor m = T.mid[b].forward(s, ctx);
+            Tensor m;
+            {
+                auto tm = ctx.prof.scope("bev.head.mid");
+                m = T.mid[b].forward(s, ctx);
+            }
+            auto to = ctx.prof.scope("bev.head.out");
             *dst[b] = T.out[b].forward(m, ctx);
         }
     }
