@@ -54,7 +54,8 @@ int main(int argc, char** argv) {
         }
     }
     std::printf("%s\n", machine_line().c_str());
-    std::printf("isa %s, small-cout threshold %d\n", isa_name(isa), kConv2dSmallCoutThreshold);
+    std::printf("isa %s, small-cout threshold %d%s\n", isa_name(isa), kConv2dSmallCoutThreshold,
+                resolve_isa(isa) == resolve_isa(KernelIsa::best) ? "" : " (%peak: of the build's widest ISA)");
     std::vector<double> peak(64, 0.0);
     for (int t : threads) {
         peak[t] = measure_fma_peak_gflops(t);
