@@ -54,6 +54,8 @@ class Tensor {
     static Tensor view(const float* p, const Shape& s) { return Tensor(s, const_cast<float*>(p), nullptr); }
 
     bool defined() const { return data_ != nullptr || shape_.nd > 0; }
+    // Tensors sharing this storage (0 for unowned views): 1 means this one alone may overwrite it.
+    int use_count() const { return h_ ? h_->refs : 0; }
     float* data() { return data_; }
     const float* data() const { return data_; }
     const Shape& shape() const { return shape_; }

@@ -1,5 +1,6 @@
 #include "layers/conv.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace p3d {
@@ -18,25 +19,59 @@ void load_bn_affine(WeightStore& ws, const std::string& p, int64_t c, float eps,
     }
 }
 
-void Conv2d::load(WeightStore& ws, const std::string& prefix, const Conv2dGeom& geom, bool has_bias,
-                  const BnSpec& bn, Act a) {
-    P3D_CHECK(geom.cin > 0 && geom.cout > 0 && geom.groups > 0 && geom.cin % geom.groups == 0 &&
-                  geom.cout % geom.groups == 0,
-              prefix, ": bad conv geometry");
-    g = geom;
-    act = a;
-    Tensor wt = ws.get(prefix + ".weight", {g.cout, g.cin / g.groups, g.kh, g.kw});
-    bias = Tensor::zeros({g.cout});
-    if (has_bias) bias.copy_from(ws.get(prefix + ".bias", {g.cout}));
+namespace {
+// Reads prefix.weight [cout, cin/groups, kh, kw] (+ .bias) and folds the BatchNorm into them.
+void read_folded(WeightStore& ws, const std::string& prefix, const Conv2dGeom& g, bool has_bias, const BnSpec& bn,
+                 float* wt, float* bias) {
+    Tensor w = ws.get(prefix + ".weight", {g.cout, g.cin / g.groups, g.kh, g.kw});
+    const int64_t per = w.numel() / g.cout;
+    std::copy(w.data(), w.data() + w.numel(), wt);
+    std::fill(bias, bias + g.cout, 0.f);
+    if (has_bias) {
+        Tensor b = ws.get(prefix + ".bias", {g.cout});
+        std::copy(b.data(), b.data() + g.cout, bias);
+    }
     if (!bn.prefix.empty()) {
         Tensor scale, shift;
         load_bn_affine(ws, bn.prefix, g.cout, bn.eps, scale, shift);
-        const int64_t per = wt.numel() / g.cout;
         for (int64_t o = 0; o < g.cout; ++o) {
-            for (int64_t k = 0; k < per; ++k) wt.data()[o * per + k] *= scale.data()[o];
-            bias.data()[o] = bias.data()[o] * scale.data()[o] + shift.data()[o];
+            for (int64_t k = 0; k < per; ++k) wt[o * per + k] *= scale.data()[o];
+            bias[o] = bias[o] * scale.data()[o] + shift.data()[o];
         }
     }
+}
+void check_geom(const Conv2dGeom& geom, const std::string& prefix) {
+    P3D_CHECK(geom.cin > 0 && geom.cout > 0 && geom.groups > 0 && geom.cin % geom.groups == 0 &&
+                  geom.cout % geom.groups == 0,
+              prefix, ": bad conv geometry");
+}
+}  // namespace
+
+void Conv2d::load(WeightStore& ws, const std::string& prefix, const Conv2dGeom& geom, bool has_bias,
+                  const BnSpec& bn, Act a) {
+    check_geom(geom, prefix);
+    g = geom;
+    act = a;
+    Tensor wt = Tensor::empty({g.cout, g.cin / g.groups, g.kh, g.kw});
+    bias = Tensor::empty({g.cout});
+    read_folded(ws, prefix, g, has_bias, bn, wt.data(), bias.data());
+    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights);
+}
+
+void Conv2d::load_stacked(WeightStore& ws, const std::vector<std::string>& prefixes, const Conv2dGeom& geom,
+                          bool has_bias, const std::vector<BnSpec>& bns, Act a) {
+    P3D_CHECK(!prefixes.empty() && bns.size() == prefixes.size() && geom.groups == 1, "stacked conv: bad arguments");
+    check_geom(geom, prefixes[0]);
+    const int n = (int)prefixes.size();
+    g = geom;
+    g.cout = geom.cout * n;
+    act = a;
+    const int64_t per = (int64_t)geom.cin * geom.kh * geom.kw;
+    Tensor wt = Tensor::empty({g.cout, g.cin, g.kh, g.kw});
+    bias = Tensor::empty({g.cout});
+    for (int i = 0; i < n; ++i)
+        read_folded(ws, prefixes[i], geom, has_bias, bns[i], wt.data() + (int64_t)i * geom.cout * per,
+                    bias.data() + (int64_t)i * geom.cout);
     w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights);
 }
 
@@ -48,6 +83,23 @@ Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const 
     if (residual) P3D_CHECK(residual->shape() == y.shape(), "residual ", residual->shape().to_string(), " vs output ", y.shape().to_string());
     conv2d_nchw_f32(s, x.data(), w, bias.data(), residual ? residual->data() : nullptr, act, y.data(), ctx.arena,
                     ctx.exact);
+    return y;
+}
+
+}  // namespace p3d
+
+namespace p3d {
+
+Tensor Conv2d::forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const {
+    P3D_CHECK(x.ndim() == 4 && x.dim(1) == g.cin, "conv expects [N, ", g.cin, ", H, W], got ", x.shape().to_string());
+    Conv2dShape s{g, (int)x.dim(0), (int)x.dim(2), (int)x.dim(3)};
+    P3D_CHECK(s.oh() > 0 && s.ow() > 0, "conv input ", x.shape().to_string(), " too small for the kernel");
+    const Shape ys{x.dim(0), g.cout, s.oh(), s.ow()};
+    P3D_CHECK(residual.shape() == ys, "residual ", residual.shape().to_string(), " vs output ", ys.to_string());
+    if (residual.use_count() != 1 || residual.data() == x.data() || !conv2d_residual_in_place_ok(s, w, ctx.exact))
+        return forward(x, ctx, &residual);
+    Tensor y = std::move(residual);
+    conv2d_nchw_f32(s, x.data(), w, bias.data(), y.data(), act, y.data(), ctx.arena, ctx.exact);
     return y;
 }
 

@@ -1,6 +1,7 @@
 #pragma once
 // Conv2d layer (+ BatchNorm folded at load, + fused activation / residual add).
 #include <string>
+#include <vector>
 
 #include "engine/ctx.h"
 #include "engine/kernels/conv2d.h"
@@ -24,6 +25,14 @@ struct Conv2d {
     // Reads `prefix.weight` (and `prefix.bias` if has_bias), folds `bn` if given.
     void load(WeightStore& ws, const std::string& prefix, const Conv2dGeom& geom, bool has_bias,
               const BnSpec& bn = {}, Act a = Act::none);
+    // Several convs over the same input stacked along the output channels (one GEMM, one
+    // Winograd input transform): prefixes[i] fills output channels [i*geom.cout, (i+1)*geom.cout).
+    void load_stacked(WeightStore& ws, const std::vector<std::string>& prefixes, const Conv2dGeom& geom,
+                      bool has_bias, const std::vector<BnSpec>& bns, Act a = Act::none);
+    // As forward with a residual, but the sum is written over `residual`'s storage when this
+    // tensor is its only owner (use_count 1) and the kernel allows it (conv2d_residual_in_place_ok):
+    // a residual block then needs no third activation buffer.
+    Tensor forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const;
     // x [N, cin, H, W] -> [N, cout, OH, OW]; residual (same shape as the output) is added before act.
     Tensor forward(const Tensor& x, Ctx& ctx, const Tensor* residual = nullptr) const;
 };

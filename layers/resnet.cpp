@@ -34,10 +34,11 @@ void BasicBlock::load(WeightStore& ws, const std::string& p, int in_, int planes
     if (has_down) load_downsample(ws, p, in, planes, stride, eps, down);
 }
 
-Tensor BasicBlock::forward(const Tensor& x, Ctx& ctx) const {
+Tensor BasicBlock::forward(Tensor x, Ctx& ctx) const {
     Tensor identity = has_down ? down.forward(x, ctx) : x;
     Tensor out = conv1.forward(x, ctx);
-    return conv2.forward(out, ctx, &identity);  // relu(bn2(conv2(out)) + identity)
+    x = Tensor();                                           // identity may now own the storage alone
+    return conv2.forward_onto(out, ctx, std::move(identity));  // relu(bn2(conv2(out)) + identity)
 }
 
 void Bottleneck::load(WeightStore& ws, const std::string& p, int in_, int planes_, int stride_, bool downsample,
@@ -56,12 +57,13 @@ void Bottleneck::load(WeightStore& ws, const std::string& p, int in_, int planes
     if (has_down) load_downsample(ws, p, in, planes * kExpansion, stride, eps, down);
 }
 
-Tensor Bottleneck::forward(const Tensor& x, Ctx& ctx) const {
+Tensor Bottleneck::forward(Tensor x, Ctx& ctx) const {
     Tensor identity = has_down ? down.forward(x, ctx) : x;
     Tensor a = conv1.forward(x, ctx);
+    x = Tensor();  // identity may now own the storage alone
     Tensor b = conv2.forward(a, ctx);
-    a = Tensor();  // hand a's block back to the arena before conv3 allocates
-    return conv3.forward(b, ctx, &identity);
+    a = Tensor();  // hand a's range back to the arena before conv3 allocates
+    return conv3.forward_onto(b, ctx, std::move(identity));
 }
 
 std::array<int, 4> resnet_blocks(int depth) {
@@ -118,17 +120,14 @@ void ResNet::load(WeightStore& ws, const std::string& prefix, const ResNetConfig
     }
 }
 
-std::array<Tensor, 4> ResNet::forward(const Tensor& x, Ctx& ctx) const {
+void ResNet::check_input(const Tensor& x) const {
     P3D_CHECK(x.ndim() == 4 && x.dim(1) == cfg.in_channels, "resnet expects [N, ", cfg.in_channels, ", H, W], got ",
               x.shape().to_string());
+}
+
+std::array<Tensor, 4> ResNet::forward(const Tensor& x, Ctx& ctx) const {
     std::array<Tensor, 4> outs;
-    Tensor h = conv1.forward(x, ctx);
-    if (cfg.maxpool) h = pool.forward(h, ctx);
-    for (int s = 0; s < cfg.num_stages; ++s) {
-        for (const BasicBlock& b : basic[s]) h = b.forward(h, ctx);
-        for (const Bottleneck& b : bottleneck[s]) h = b.forward(h, ctx);
-        outs[s] = h;
-    }
+    forward_each(x, ctx, [&](int s, const Tensor& h) { outs[s] = h; });
     return outs;
 }
 

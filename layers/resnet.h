@@ -31,7 +31,9 @@ struct BasicBlock {
               float bn_eps = 1e-5f, int dilation = 1);
     int out_channels() const { return planes * kExpansion; }
     // x [N, in, H, W] -> [N, planes, H/stride, W/stride]
-    Tensor forward(const Tensor& x, Ctx& ctx) const;
+    // x by value: pass it with std::move when the caller no longer needs it, so the residual sum
+    // can overwrite the shortcut's storage (Conv2d::forward_onto).
+    Tensor forward(Tensor x, Ctx& ctx) const;
 };
 
 // conv1 1x1 -> bn1 -> ReLU -> conv2 3x3 (stride) -> bn2 -> ReLU -> conv3 1x1 (x4) -> bn3,
@@ -47,7 +49,9 @@ struct Bottleneck {
               float bn_eps = 1e-5f, int dilation = 1);
     int out_channels() const { return planes * kExpansion; }
     // x [N, in, H, W] -> [N, 4 planes, H/stride, W/stride]
-    Tensor forward(const Tensor& x, Ctx& ctx) const;
+    // x by value: pass it with std::move when the caller no longer needs it, so the residual sum
+    // can overwrite the shortcut's storage (Conv2d::forward_onto).
+    Tensor forward(Tensor x, Ctx& ctx) const;
 };
 
 struct ResNetConfig {
@@ -81,6 +85,22 @@ struct ResNet {
     // x [N, in_channels, H, W] -> C2..C5: [N, planes_s * expansion, H/4 .. H/32, W/4 .. W/32]
     // (strides 2, 4, 8, 16 without the max-pool).
     std::array<Tensor, 4> forward(const Tensor& x, Ctx& ctx) const;
+    // The same, handing each stage output to on_stage(s, const Tensor&) as soon as it exists and
+    // keeping none: a consumer (an FPN) can reduce it right away, so C2..C4 need not stay alive.
+    template <class F>
+    void forward_each(const Tensor& x, Ctx& ctx, F&& on_stage) const {
+        check_input(x);
+        Tensor h = conv1.forward(x, ctx);
+        if (cfg.maxpool) h = pool.forward(h, ctx);
+        for (int s = 0; s < cfg.num_stages; ++s) {
+            for (const BasicBlock& b : basic[s]) h = b.forward(std::move(h), ctx);
+            for (const Bottleneck& b : bottleneck[s]) h = b.forward(std::move(h), ctx);
+            on_stage(s, static_cast<const Tensor&>(h));
+        }
+    }
+
+  private:
+    void check_input(const Tensor& x) const;
 };
 
 }  // namespace p3d

@@ -175,6 +175,20 @@ TEST_CASE("bev model: no heap allocation after warm-up; 1/2/3 threads bit-identi
                 v.insert(v.end(), x->data(), x->data() + x->numel());
         heat.push_back(v);
     }
+    // With taps the backbone and neck run stage by stage the plain way (all of C2..C5 kept);
+    // without, each neck level runs as soon as its stage exists: same numbers.
+    {
+        set_num_threads(2);
+        Ctx ctx;
+        BevHeadOutputs out;
+        BevHeightTaps taps;
+        model.forward(img, cam, plan, ctx, out, &taps);
+        std::vector<float> v;
+        for (const TaskHeadOutputs& o : out.tasks)
+            for (const Tensor* x : {&o.reg, &o.height, &o.dim, &o.rot, &o.vel, &o.heatmap})
+                v.insert(v.end(), x->data(), x->data() + x->numel());
+        CHECK(v == heat[0]);
+    }
     set_num_threads(saved);
     CHECK(heat[0] == heat[1]);
     CHECK(heat[0] == heat[2]);

@@ -8,6 +8,7 @@
 #include <cstring>
 
 #include "engine/check.h"
+#include "engine/kernels/conv2d_small.h"
 #include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
 
@@ -163,24 +164,31 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     const int opg = g.cout / g.groups, cpg = g.cin / g.groups;
     const int64_t K = (int64_t)cpg * g.kh * g.kw, N = (int64_t)s.oh() * s.ow(), HW = (int64_t)s.h * s.w;
     const int64_t npan = (opg + MR - 1) / MR;
-    // Job grid over (image, group, row block, column block); row blocks shrink until every thread
-    // has a few jobs (each row block re-packs its B tiles, so they stay as tall as possible).
-    int64_t nb = NR * 8, mb = npan * MR;
-    const int64_t outer = (int64_t)s.n * g.groups, want = 4 * (int64_t)num_threads();
-    if (N < nb) nb = (N + NR - 1) / NR * NR;
-    auto jobs = [&] { return outer * ((opg + mb - 1) / mb) * ((N + nb - 1) / nb); };
-    while (jobs() < want && mb > MR) mb = std::max<int64_t>(MR, (mb / 2 + MR - 1) / MR * MR);
-    while (jobs() < want && nb > NR) nb = std::max<int64_t>(NR, nb / 2 / NR * NR);
-    const int64_t jm = (opg + mb - 1) / mb, jn = (N + nb - 1) / nb;
+    // Job grid over (image, group, row block, column block). Blocks are balanced ranges of
+    // micro-panels (row panels of MR, column panels of NR), ~8 column panels per job; row blocks
+    // split first when there are too few jobs (each row block re-packs its B tiles), and the job
+    // count is made a multiple of the thread count so the static split gives every thread the
+    // same work. None of this changes any sum (k order is fixed by K alone): bit-identical for any
+    // thread count.
+    const int64_t P = (N + NR - 1) / NR, nt = num_threads();
+    const int64_t outer = (int64_t)s.n * g.groups, want = 4 * nt;
+    int64_t jm = 1, jn = (P + 7) / 8;
+    while (outer * jm * jn < want && jm * 2 <= npan) jm *= 2;
+    while (outer * jm * jn < want && jn < P) jn = std::min(P, jn * 2);
+    while ((outer * jm * jn) % nt != 0 && jn < P) ++jn;
+    const int64_t pmax = (P + jn - 1) / jn;  // the widest column block, in panels
     const int kcb = gk::kblock(K);
-    const int64_t bfl = (int64_t)kcb * nb, nt = num_threads();
+    const int64_t bfl = (int64_t)kcb * pmax * NR;
     Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
     float* scr0 = scr.data();
     const float* apk = w.packed.data();
+    auto col0 = [&](int64_t c) { return std::min(N, c * P / jn * NR); };  // first column of block c
     parallel_for(outer * jm * jn, [&](int64_t job) {
-        const int64_t ng = job / (jm * jn), rest = job % (jm * jn);
+        const int64_t ng = job / (jm * jn), rest = job % (jm * jn), mi = rest / jn, ci = rest % jn;
         const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
-        const int64_t m0 = (rest / jn) * mb, n0 = (rest % jn) * nb;
+        const int64_t m0 = mi * npan / jm * MR, m1 = std::min<int64_t>(opg, (mi + 1) * npan / jm * MR);
+        const int64_t n0 = col0(ci), n1 = col0(ci + 1);
+        const int64_t nn0 = col0(ci + 1), nn1 = ci + 1 < jn ? col0(ci + 2) : nn0;  // the next job's columns
         const float* xg = x + ((int64_t)n * g.cin + (int64_t)gr * cpg) * HW;
         const int64_t coff = ((int64_t)n * g.cout + (int64_t)gr * opg) * N;
         const float* ag = apk + (int64_t)gr * npan * K * MR;
@@ -196,15 +204,15 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
             int64_t pn0 = nn, pk0 = k0 + kc;
             int pnb = nbb, pkc = (int)std::min<int64_t>(kcb, K - pk0);
             if (pk0 >= K) {
-                pn0 = nn + nb, pk0 = 0, pkc = (int)std::min<int64_t>(kcb, K);
-                pnb = (int)std::min<int64_t>(nb, N - pn0);
+                pn0 = nn0, pk0 = 0, pkc = (int)std::min<int64_t>(kcb, K);
+                pnb = (int)(nn1 - nn0);
                 if (pnb <= 0) pkc = 0;
             }
             pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp, pn0, pnb, pk0, pkc);
             return (const float*)sp;
         };
-        gk::macro_tile<V>(m0, std::min<int64_t>(opg, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, y + coff, N,
-                          e, nullptr, scr0 + thread_index() * bfl);
+        if (m1 > m0 && n1 > n0)
+            gk::macro_tile<V>(m0, m1, n0, n1, K, get_a, get_b, y + coff, N, e, nullptr, scr0 + thread_index() * bfl);
     });
 }
 
@@ -212,6 +220,13 @@ bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact)
     if (exact || !w.wino_ok) return false;
     if (w.wino_mode == WinoMode::always || !w.packed.defined()) return true;  // Winograd-only weights
     return winograd_pays(s);
+}
+
+bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact) {
+    if (conv2d_uses_winograd(s, w, exact)) return true;
+    if (conv2d_small_cout_applies(s.g)) return false;  // not needed there (no residual blocks so thin)
+    const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
+    return gk::kblock(K) >= K;
 }
 
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
@@ -229,6 +244,10 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
     }
     P3D_CHECK(w.packed.defined(), "conv ", s.g.cin, "->", s.g.cout,
               ": the exact (direct) path was asked for, but the weights were loaded Winograd-only; load with exact");
+    if (conv2d_small_cout_applies(s.g)) {  // bit-identical to the implicit GEMM, so also under exact
+        conv2d_small_cout_f32(s, x, w, bias, residual, act, y);
+        return;
+    }
     gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
 }
 

@@ -55,6 +55,12 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
 void conv2d_implicit_gemm_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
                               const float* residual, Act act, float* y, Arena& scratch);
 
+// Whether y may alias the residual (y == residual): true when every output element's residual is
+// read by the same thread right before that element is written, and nothing is stored to y
+// earlier (Winograd's output transform; the implicit GEMM when K fits one K-block, so no partial
+// sums are stored). Layers use it to write a residual block's sum over the dying shortcut tensor.
+bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact);
+
 // Whether conv2d_nchw_f32 would run this call with Winograd (shape-based choice).
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact);
 

@@ -163,6 +163,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     parallel_for_dynamic(jt * jm, [&](int64_t job) {
         const int64_t t0 = (job / jm) * T, c0 = (job % jm) * mb;
         const int nt_ = (int)std::min<int64_t>(T, tiles - t0);
+        const int ntp = (nt_ + NR - 1) / NR * NR;  // columns the GEMMs run (the last job is short)
         const int64_t c1 = std::min<int64_t>(cout, c0 + mb);
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
@@ -190,7 +191,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         for (int64_t ci = 0; ci < cin; ++ci) {
             const int64_t k0 = ci / kcb * kcb, kc = std::min<int64_t>(kcb, cin - k0);
             const float* xc = x + ci * HW;
-            for (int tw0 = 0; tw0 < T; tw0 += W) {
+            for (int tw0 = 0; tw0 < ntp; tw0 += W) {
                 const uint32_t* m = masks + (tw0 / W) * 12;
                 V d[6][6], t1[6][6];
                 if (idx32) {
@@ -251,7 +252,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             float* Mx = Mb + (int64_t)xi * mxs - c0 * T;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return Ux + ((m / MR) * cin + k0) * MR; };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
-            gk::macro_tile<V>(c0, c1, 0, T, cin, get_a, get_b, Mx, T, e0, nullptr, nullptr);
+            gk::macro_tile<V>(c0, c1, 0, ntp, cin, get_a, get_b, Mx, T, e0, nullptr, nullptr);
         }
         // 3. output transform, W tiles at a time, then scatter with bounds.
         for (int64_t co = c0; co < c1; ++co) {

@@ -29,15 +29,19 @@ struct CenterHead {
     static const char* const kBranchNames[kBranches];
     struct Task {
         int n_cls = 0;
-        Conv2d mid[kBranches];  // {branch}.0: ConvModule [head_conv, share, 3, 3] + BN + ReLU
+        // {branch}.0 of every branch: ConvModule [head_conv, share, 3, 3] + BN + ReLU, stacked
+        // into one conv (same input): output channels [b*head_conv, (b+1)*head_conv) = branch b
+        Conv2d mid;
         Conv2d out[kBranches];  // {branch}.1: [k, head_conv, 3, 3] + bias
     };
+    int head_conv = 0;
     Conv2d shared;  // shared_conv: [share, in, 3, 3] + BN + ReLU
     std::vector<Task> tasks;
     void load(WeightStore& ws, const std::string& prefix, int in, int share, int head_conv,
               const std::vector<int>& task_classes);
     // x [N, in, Y', X'] -> per task outputs [N, k, Y', X'] into out (sized to tasks.size()).
-    void forward(const Tensor& x, Ctx& ctx, std::vector<TaskHeadOutputs>& out, Tensor* shared_tap) const;
+    // x by value: moved in, it dies after the shared conv (the BEV neck output is large).
+    void forward(Tensor x, Ctx& ctx, std::vector<TaskHeadOutputs>& out, Tensor* shared_tap) const;
 };
 
 }  // namespace p3d

@@ -191,7 +191,7 @@ void HeightNet::forward(const Tensor& x, const Tensor& cam_vec, Ctx& ctx, Tensor
     Tensor h = ctx.arena.alloc(r.shape());
     se_gate_nchw_f32(r.data(), g.data(), n, mid, hw, h.data());
     r = Tensor();
-    for (const BasicBlock& blk : blocks) h = blk.forward(h, ctx);
+    for (const BasicBlock& blk : blocks) h = blk.forward(std::move(h), ctx);
     h = aspp.forward(h, ctx);
     h = dcn.forward(h, ctx);
     logits = height_layer.forward(h, ctx);

@@ -1,5 +1,6 @@
 #include "pro3d/bev/model.h"
 
+#include <chrono>
 #include <cmath>
 #include <cstring>
 
@@ -138,7 +139,7 @@ void BevHeightModel::forward_bev(const Tensor& bev, Ctx& ctx, BevHeadOutputs& ou
     }
     for (auto& l : levels) l = Tensor();
     auto t = ctx.prof.scope("bev.head");
-    m.head.forward(neck, ctx, out.tasks, taps ? &taps->shared : nullptr);
+    m.head.forward(std::move(neck), ctx, out.tasks, taps ? &taps->shared : nullptr);
     out.num_tasks = (int)out.tasks.size();
 }
 
@@ -153,10 +154,27 @@ void BevHeightModel::forward(const Tensor& img, const Tensor& cam_vec, const Fru
     // (and the arena's pooled blocks suffice from the second frame on).
     for (TaskHeadOutputs& t : out.tasks) t = TaskHeadOutputs{};
     Tensor neck;
-    {
+    if (taps) {
         std::array<Tensor, 4> feats = forward_backbone(img, ctx);
         neck = forward_img_neck(feats, ctx);
-        if (taps) taps->img_feats = feats;
+        taps->img_feats = feats;
+    } else {
+        // Each neck level runs as soon as its stage exists, so C2..C4 die early (peak memory).
+        P3D_CHECK(img.ndim() == 4 && img.dim(1) == 3 && img.dim(2) == c.final_h && img.dim(3) == c.final_w,
+                  "BEVHeight expects an image [B, 3, ", c.final_h, ", ", c.final_w, "], got ", img.shape().to_string());
+        using clk = std::chrono::steady_clock;
+        const auto t0 = clk::now();
+        double neck_ms = 0;
+        impl_->img.forward_each(img, ctx, [&](int s, const Tensor& h) {
+            const auto n0 = clk::now();
+            if (s == 0) neck = impl_->img_neck.alloc_output(h, ctx);
+            impl_->img_neck.forward_level(s, h, neck, ctx);
+            neck_ms += std::chrono::duration<double, std::milli>(clk::now() - n0).count();
+        });
+        if (ctx.prof.enabled) {
+            ctx.prof.add("bev.img_backbone", std::chrono::duration<double, std::milli>(clk::now() - t0).count() - neck_ms);
+            ctx.prof.add("bev.img_neck", neck_ms);
+        }
     }
     Tensor logits, context;
     {

@@ -85,27 +85,35 @@ void SecondFpn::load(WeightStore& ws, const std::string& prefix, const std::vect
     }
 }
 
+Tensor SecondFpn::alloc_output(const Tensor& x0, Ctx& ctx) const {
+    P3D_CHECK(!levels.empty() && x0.ndim() == 4, "SECONDFPN: bad level-0 input ", x0.shape().to_string());
+    const Level& L0 = levels[0];
+    const int64_t H = L0.up ? x0.dim(2) * L0.k : x0.dim(2) / L0.k;
+    const int64_t W = L0.up ? x0.dim(3) * L0.k : x0.dim(3) / L0.k;
+    return ctx.arena.alloc({x0.dim(0), (int64_t)levels.size() * out, H, W});
+}
+
+void SecondFpn::forward_level(int i, const Tensor& xi, Tensor& y, Ctx& ctx) const {
+    P3D_CHECK(i >= 0 && i < (int)levels.size(), "SECONDFPN has ", levels.size(), " levels, got level ", i);
+    const Level& L = levels[i];
+    const int64_t n = y.dim(0), H = y.dim(2), W = y.dim(3);
+    P3D_CHECK(xi.ndim() == 4 && xi.dim(0) == n, "SECONDFPN level ", i, ": input ", xi.shape().to_string());
+    if (L.up) {
+        L.deconv.forward_into(xi, y, i * out, ctx);
+    } else {
+        Tensor t = L.conv.forward(xi, ctx);
+        P3D_CHECK(t.dim(2) == H && t.dim(3) == W, "SECONDFPN level ", i, " gives ", t.shape().to_string(),
+                  ", level 0 gives ", H, "x", W);
+        for (int64_t b = 0; b < n; ++b)
+            std::memcpy(y.data() + (b * y.dim(1) + (int64_t)i * out) * H * W, t.data() + b * out * H * W,
+                        sizeof(float) * out * H * W);
+    }
+}
+
 Tensor SecondFpn::forward(const Tensor* xs, int n_levels, Ctx& ctx) const {
     P3D_CHECK(n_levels == (int)levels.size(), "SECONDFPN has ", levels.size(), " levels, got ", n_levels);
-    // output size from level 0
-    const Level& L0 = levels[0];
-    const int64_t n = xs[0].dim(0);
-    const int64_t H = L0.up ? xs[0].dim(2) * L0.k : xs[0].dim(2) / L0.k;
-    const int64_t W = L0.up ? xs[0].dim(3) * L0.k : xs[0].dim(3) / L0.k;
-    Tensor y = ctx.arena.alloc({n, (int64_t)levels.size() * out, H, W});
-    for (int i = 0; i < n_levels; ++i) {
-        const Level& L = levels[i];
-        if (L.up) {
-            L.deconv.forward_into(xs[i], y, i * out, ctx);
-        } else {
-            Tensor t = L.conv.forward(xs[i], ctx);
-            P3D_CHECK(t.dim(2) == H && t.dim(3) == W, "SECONDFPN level ", i, " gives ", t.shape().to_string(),
-                      ", level 0 gives ", H, "x", W);
-            for (int64_t b = 0; b < n; ++b)
-                std::memcpy(y.data() + (b * y.dim(1) + (int64_t)i * out) * H * W, t.data() + b * out * H * W,
-                            sizeof(float) * out * H * W);
-        }
-    }
+    Tensor y = alloc_output(xs[0], ctx);
+    for (int i = 0; i < n_levels; ++i) forward_level(i, xs[i], y, ctx);
     return y;
 }
 

@@ -42,6 +42,10 @@ struct SecondFpn {
               const std::vector<double>& strides, int out);
     // xs[i] [N, in_i, H_i, W_i] (every level must reach the same size) -> [N, levels*out, H', W']
     Tensor forward(const Tensor* xs, int n_levels, Ctx& ctx) const;
+    // The same, one level at a time (so a level's input can die as soon as it is consumed):
+    // alloc_output from level 0's input, then forward_level for every level i.
+    Tensor alloc_output(const Tensor& x0, Ctx& ctx) const;
+    void forward_level(int i, const Tensor& xi, Tensor& y, Ctx& ctx) const;
 };
 
 }  // namespace p3d
