@@ -1,14 +1,32 @@
 #include "engine/parallel.h"
 
 #include <omp.h>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #include "engine/check.h"
 
 namespace p3d {
 
+namespace {
+// Flush-to-zero + denormals-are-zero for this thread's SSE/AVX arithmetic (MXCSR bits 15 and 6).
+void flush_denormals_here() {
+#if defined(__SSE__)
+    _mm_setcsr(_mm_getcsr() | 0x8040u);
+#endif
+}
+}  // namespace
+
 void set_num_threads(int n) {
     P3D_CHECK(n >= 1, "thread count must be >= 1, got ", n);
     omp_set_num_threads(n);
+    // Denormal floats (|x| < 1.2e-38) take a slow microcode path in FMA-heavy kernels; random
+    // and trained weights produce them in deep layers. Every worker thread (libgomp keeps its
+    // pool) and the calling thread treat them as zero. See docs/architecture.md.
+    flush_denormals_here();
+#pragma omp parallel num_threads(n)
+    flush_denormals_here();
 }
 int num_threads() { return omp_get_max_threads(); }
 bool run_serial() { return omp_get_max_threads() == 1 || omp_in_parallel(); }

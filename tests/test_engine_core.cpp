@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "engine/arena.h"
+#include "engine/parallel.h"
 #include "engine/simd.h"
 #include "engine/tensor.h"
 
@@ -140,3 +141,16 @@ TEST_CASE("simd wrapper: AVX2", "[engine][simd]") { check_vec_ops<simd::Vec256>(
 #ifdef P3D_HAVE_VEC512
 TEST_CASE("simd wrapper: AVX-512", "[engine][simd]") { check_vec_ops<simd::Vec512>(); }
 #endif
+
+TEST_CASE("set_num_threads makes every worker flush denormals to zero", "[engine][threads]") {
+    for (int t : {2, 3, 1}) {
+        set_num_threads(t);
+        std::vector<float> out(64, -1.f);
+        volatile float a = 1e-30f, b = 1e-10f;  // a * b = 1e-40: a denormal
+        parallel_for(64, [&](int64_t i) { out[i] = a * b; });
+        for (float v : out) CHECK(v == 0.f);
+        volatile float d = 1e-40f;  // a denormal input reads as zero too
+        CHECK(d * 1e30f == 0.f);
+    }
+    set_num_threads(2);
+}
