@@ -5,46 +5,27 @@
 #include <cmath>
 #include <cstring>
 #include <random>
+#include <utility>
 #include <vector>
 
 #include "alloc_counter.h"
+#include "kernel_test_util.h"
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
 
 using namespace p3d;
+using testutil::isas;
+using testutil::rnd;
+using testutil::rel_err;
 
 namespace {
-
-std::vector<float> rnd(size_t n, uint32_t seed) {
-    std::mt19937 g(seed);
-    std::uniform_real_distribution<float> d(-1.f, 1.f);
-    std::vector<float> v(n);
-    for (auto& x : v) x = d(g);
-    return v;
-}
-
-std::vector<KernelIsa> isas() {
-    std::vector<KernelIsa> v{KernelIsa::scalar};
-    if (isa_available(KernelIsa::avx2)) v.push_back(KernelIsa::avx2);
-    if (isa_available(KernelIsa::avx512)) v.push_back(KernelIsa::avx512);
-    return v;
-}
 
 struct Case {
     Conv2dGeom g;
     int n, h, w;
 };
 
-// Max |a - b| over max |b| (b: the reference).
-double rel_err(const std::vector<float>& a, const std::vector<float>& b) {
-    double m = 0, s = 1e-30;
-    for (size_t i = 0; i < a.size(); ++i) {
-        m = std::max(m, (double)std::fabs(a[i] - b[i]));
-        s = std::max(s, (double)std::fabs(b[i]));
-    }
-    return m / s;
-}
 
 struct Run {
     std::vector<float> x, w, bias, res, ref;
@@ -223,10 +204,13 @@ TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][c
 TEST_CASE("conv2d makes no heap allocation after the first call", "[kernel][conv][alloc]") {
     set_num_threads(2);
     Arena arena;
-    for (WinoMode wm : {WinoMode::never, WinoMode::always}) {
+    // direct, Winograd with stored U, Winograd with U rebuilt per call (arena scratch)
+    for (auto [wm, store] : {std::pair{WinoMode::never, WinoWeights::both}, std::pair{WinoMode::always, WinoWeights::both},
+                             std::pair{WinoMode::auto_, WinoWeights::per_call}}) {
         Case c{geom(40, 48, 3, 1, 1), 1, 20, 20};
         Run r = make_run(c, true, false, Act::relu, 5);
-        PackedConv pc = conv2d_pack(c.g, r.w.data(), KernelIsa::best, wm);
+        PackedConv pc = conv2d_pack(c.g, r.w.data(), KernelIsa::best, wm, store);
+        if (store == WinoWeights::per_call) REQUIRE(conv2d_uses_winograd(Conv2dShape{c.g, c.n, c.h, c.w}, pc, false));
         std::vector<float> y(r.ref.size());
         Conv2dShape s{c.g, c.n, c.h, c.w};
         auto call = [&] { conv2d_nchw_f32(s, r.x.data(), pc, r.bias.data(), nullptr, Act::relu, y.data(), arena, false); };
@@ -281,22 +265,4 @@ TEST_CASE("winograd weight policies: per-call, stored and both give identical ou
         CHECK_FALSE(conv2d_uses_winograd(tiny, per, false));
         CHECK(conv2d_uses_winograd(tiny, sto, false));
     }
-}
-
-TEST_CASE("per-call winograd weights make no heap allocation after the first call", "[kernel][conv][alloc]") {
-    set_num_threads(2);
-    Arena arena;
-    Case c{geom(48, 40, 3, 1, 1), 1, 20, 20};
-    Run r = make_run(c, true, false, Act::relu, 6);
-    PackedConv pc = conv2d_pack(c.g, r.w.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::per_call);
-    std::vector<float> y(r.ref.size());
-    Conv2dShape s{c.g, c.n, c.h, c.w};
-    REQUIRE(conv2d_uses_winograd(s, pc, false));
-    auto call = [&] { conv2d_nchw_f32(s, r.x.data(), pc, r.bias.data(), nullptr, Act::relu, y.data(), arena, false); };
-    call();
-    long n = count_allocations([&] {
-        call();
-        call();
-    });
-    CHECK(n == 0);
 }

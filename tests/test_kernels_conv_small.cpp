@@ -9,38 +9,17 @@
 #include <vector>
 
 #include "alloc_counter.h"
+#include "kernel_test_util.h"
 #include "engine/kernels/conv2d.h"
 #include "engine/kernels/conv2d_small.h"
 #include "engine/parallel.h"
 
 using namespace p3d;
+using testutil::isas;
+using testutil::rnd;
+using testutil::rel_err;
 
 namespace {
-
-std::vector<float> rnd(size_t n, uint32_t seed) {
-    std::mt19937 g(seed);
-    std::uniform_real_distribution<float> d(-1.f, 1.f);
-    std::vector<float> v(n);
-    for (auto& x : v) x = d(g);
-    return v;
-}
-
-std::vector<KernelIsa> isas() {
-    std::vector<KernelIsa> v{KernelIsa::scalar};
-    if (isa_available(KernelIsa::avx2)) v.push_back(KernelIsa::avx2);
-    if (isa_available(KernelIsa::avx512)) v.push_back(KernelIsa::avx512);
-    return v;
-}
-
-// Max |a - b| over max |b| (b: the reference).
-double rel_err(const std::vector<float>& a, const std::vector<float>& b) {
-    double m = 0, s = 1e-30;
-    for (size_t i = 0; i < a.size(); ++i) {
-        m = std::max(m, (double)std::fabs(a[i] - b[i]));
-        s = std::max(s, (double)std::fabs(b[i]));
-    }
-    return m / s;
-}
 
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
     return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;

@@ -8,27 +8,15 @@
 #include <vector>
 
 #include "alloc_counter.h"
+#include "kernel_test_util.h"
 #include "engine/kernels/gemm.h"
 #include "engine/parallel.h"
 
 using namespace p3d;
+using testutil::isas;
+using testutil::rnd;
 
 namespace {
-
-std::vector<float> rnd(size_t n, uint32_t seed) {
-    std::mt19937 g(seed);
-    std::uniform_real_distribution<float> d(-1.f, 1.f);
-    std::vector<float> v(n);
-    for (auto& x : v) x = d(g);
-    return v;
-}
-
-std::vector<KernelIsa> isas() {
-    std::vector<KernelIsa> v{KernelIsa::scalar};
-    if (isa_available(KernelIsa::avx2)) v.push_back(KernelIsa::avx2);
-    if (isa_available(KernelIsa::avx512)) v.push_back(KernelIsa::avx512);
-    return v;
-}
 
 // max |a - b| / max(1, max |b|) over the m x n block with leading dimension ld.
 double err(const float* a, const float* b, int64_t m, int64_t n, int64_t ld) {
