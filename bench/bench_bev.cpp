@@ -99,10 +99,7 @@ int main(int argc, char** argv) {
         else if (a == "--no-ref") ref = false;
         else if (a == "--jemalloc") jemalloc = true;
         else if (a == "--wino-weights") {
-            const std::string v = next();
-            if (v == "per-call") store = WinoWeights::per_call;
-            else if (v == "stored") store = WinoWeights::stored;
-            else {
+            if (!bench::parse_wino_weights(next(), store)) {
                 std::fprintf(stderr, "bench_bev: --wino-weights: per-call or stored\n");
                 return 2;
             }

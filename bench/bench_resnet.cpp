@@ -137,10 +137,7 @@ int main(int argc, char** argv) {
         else if (a == "--reps") reps = std::atoi(next().c_str());
         else if (a == "--exact") exact = true;
         else if (a == "--wino-weights") {
-            const std::string v = next();
-            if (v == "per-call") store = WinoWeights::per_call;
-            else if (v == "stored") store = WinoWeights::stored;
-            else {
+            if (!parse_wino_weights(next(), store)) {
                 std::fprintf(stderr, "--wino-weights: per-call or stored\n");
                 return 2;
             }

@@ -142,4 +142,11 @@ std::vector<ConvCase> resnet_conv_cases(int depth, int h, int w) {
     return out;
 }
 
+bool parse_wino_weights(const std::string& v, WinoWeights& out) {
+    if (v == "per-call") out = WinoWeights::per_call;
+    else if (v == "stored") out = WinoWeights::stored;
+    else return false;
+    return true;
+}
+
 }  // namespace p3d::bench

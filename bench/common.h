@@ -15,6 +15,8 @@ double median_ms(const std::function<void()>& fn, int warmup, int reps);
 double peak_rss_mb();
 // Prints "machine: <cpu model>, <n> cpus, load <1-min load>" (other engineers share the box).
 std::string machine_line();
+// The value of --wino-weights ("per-call" or "stored"); false for anything else.
+bool parse_wino_weights(const std::string& v, WinoWeights& out);
 
 // One conv of a torchvision ResNet (v1.5: stride on the 3x3) and how often it occurs.
 struct ConvCase {

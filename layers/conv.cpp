@@ -49,25 +49,20 @@ void check_geom(const Conv2dGeom& geom, const std::string& prefix) {
 
 void Conv2d::load(WeightStore& ws, const std::string& prefix, const Conv2dGeom& geom, bool has_bias,
                   const BnSpec& bn, Act a) {
-    check_geom(geom, prefix);
-    g = geom;
-    act = a;
-    Tensor wt = Tensor::empty({g.cout, g.cin / g.groups, g.kh, g.kw});
-    bias = Tensor::empty({g.cout});
-    read_folded(ws, prefix, g, has_bias, bn, wt.data(), bias.data());
-    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights);
+    load_stacked(ws, {prefix}, geom, has_bias, {bn}, a);
 }
 
 void Conv2d::load_stacked(WeightStore& ws, const std::vector<std::string>& prefixes, const Conv2dGeom& geom,
                           bool has_bias, const std::vector<BnSpec>& bns, Act a) {
-    P3D_CHECK(!prefixes.empty() && bns.size() == prefixes.size() && geom.groups == 1, "stacked conv: bad arguments");
+    P3D_CHECK(!prefixes.empty() && bns.size() == prefixes.size() && (geom.groups == 1 || prefixes.size() == 1),
+              "stacked conv: bad arguments");
     check_geom(geom, prefixes[0]);
     const int n = (int)prefixes.size();
     g = geom;
     g.cout = geom.cout * n;
     act = a;
-    const int64_t per = (int64_t)geom.cin * geom.kh * geom.kw;
-    Tensor wt = Tensor::empty({g.cout, g.cin, g.kh, g.kw});
+    const int64_t per = (int64_t)(geom.cin / geom.groups) * geom.kh * geom.kw;
+    Tensor wt = Tensor::empty({g.cout, g.cin / g.groups, g.kh, g.kw});
     bias = Tensor::empty({g.cout});
     for (int i = 0; i < n; ++i)
         read_folded(ws, prefixes[i], geom, has_bias, bns[i], wt.data() + (int64_t)i * geom.cout * per,
@@ -75,10 +70,15 @@ void Conv2d::load_stacked(WeightStore& ws, const std::vector<std::string>& prefi
     w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights);
 }
 
-Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const {
+Conv2dShape Conv2d::call_shape(const Tensor& x) const {
     P3D_CHECK(x.ndim() == 4 && x.dim(1) == g.cin, "conv expects [N, ", g.cin, ", H, W], got ", x.shape().to_string());
     Conv2dShape s{g, (int)x.dim(0), (int)x.dim(2), (int)x.dim(3)};
     P3D_CHECK(s.oh() > 0 && s.ow() > 0, "conv input ", x.shape().to_string(), " too small for the kernel");
+    return s;
+}
+
+Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const {
+    const Conv2dShape s = call_shape(x);
     Tensor y = ctx.arena.alloc({x.dim(0), g.cout, s.oh(), s.ow()});
     if (residual) P3D_CHECK(residual->shape() == y.shape(), "residual ", residual->shape().to_string(), " vs output ", y.shape().to_string());
     conv2d_nchw_f32(s, x.data(), w, bias.data(), residual ? residual->data() : nullptr, act, y.data(), ctx.arena,
@@ -86,14 +86,8 @@ Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const 
     return y;
 }
 
-}  // namespace p3d
-
-namespace p3d {
-
 Tensor Conv2d::forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const {
-    P3D_CHECK(x.ndim() == 4 && x.dim(1) == g.cin, "conv expects [N, ", g.cin, ", H, W], got ", x.shape().to_string());
-    Conv2dShape s{g, (int)x.dim(0), (int)x.dim(2), (int)x.dim(3)};
-    P3D_CHECK(s.oh() > 0 && s.ow() > 0, "conv input ", x.shape().to_string(), " too small for the kernel");
+    const Conv2dShape s = call_shape(x);
     const Shape ys{x.dim(0), g.cout, s.oh(), s.ow()};
     P3D_CHECK(residual.shape() == ys, "residual ", residual.shape().to_string(), " vs output ", ys.to_string());
     if (residual.use_count() != 1 || residual.data() == x.data() || !conv2d_residual_in_place_ok(s, w, ctx.exact))

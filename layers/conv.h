@@ -35,6 +35,9 @@ struct Conv2d {
     Tensor forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const;
     // x [N, cin, H, W] -> [N, cout, OH, OW]; residual (same shape as the output) is added before act.
     Tensor forward(const Tensor& x, Ctx& ctx, const Tensor* residual = nullptr) const;
+
+  private:
+    Conv2dShape call_shape(const Tensor& x) const;  // checks x against g
 };
 
 // Reads a BatchNorm's four tensors (weight, bias, running_mean, running_var; skips
