@@ -4,6 +4,7 @@
 // (direct-conv FLOPs / time, also for Winograd), fraction of the measured FMA peak; Winograd's
 // max error vs the direct output. Last line: JSON summary.
 // Usage: bench_layers --peak-only | [--depth 101] [--h 864] [--w 1536] [--reps 5] [--threads 1,2]
+//                     [--only SUBSTR] (run only the cases whose name contains SUBSTR)
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -23,6 +24,7 @@ using namespace p3d::bench;
 int main(int argc, char** argv) {
     int depth = 101, H = 864, W = 1536, reps = 5;
     std::vector<int> threads = {1, 2};
+    std::string only;
     if (argc == 2 && std::string(argv[1]) == "--peak-only") {  // bench/compare's peak line
         const double p1 = measure_fma_peak_gflops(1), p2 = measure_fma_peak_gflops(2);
         std::printf("{\"peak_gflops\":{\"1\":%.1f,\"2\":%.1f}}\n", p1, p2);
@@ -34,6 +36,7 @@ int main(int argc, char** argv) {
         else if (a == "--h") H = std::atoi(argv[i + 1]);
         else if (a == "--w") W = std::atoi(argv[i + 1]);
         else if (a == "--reps") reps = std::atoi(argv[i + 1]);
+        else if (a == "--only") only = argv[i + 1];
         else if (a == "--threads") {
             threads.clear();
             for (char* t = std::strtok(argv[i + 1], ","); t; t = std::strtok(nullptr, ",")) threads.push_back(std::atoi(t));
@@ -59,6 +62,7 @@ int main(int argc, char** argv) {
     std::mt19937 rng(1);
     std::uniform_real_distribution<float> ud(-1.f, 1.f);
     for (const ConvCase& c : cases) {
+        if (!only.empty() && c.name.find(only) == std::string::npos) continue;
         Conv2dShape s{c.g, 1, c.h, c.w};
         std::vector<float> x((size_t)c.g.cin * c.h * c.w), wt((size_t)c.g.cout * c.g.cin * c.g.kh * c.g.kw), b(c.g.cout);
         for (auto& v : x) v = ud(rng);

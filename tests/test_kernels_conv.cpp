@@ -135,6 +135,8 @@ TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[k
         {geom(8, 5, 3, 1, 2), 1, 1, 1},      // 1-pixel input, big padding
         {geom(128, 64, 3, 1, 1), 1, 12, 20},
         {geom(400, 16, 3, 1, 1), 1, 5, 7},   // K-blocked input transform
+        {geom(32, 24, 3, 1, 1), 2, 9, 70},   // wide rows: vector output runs, quads across rows/images
+        {geom(36, 33, 3, 1, 1), 1, 14, 67},  // partial last tile column, odd channels
     };
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];

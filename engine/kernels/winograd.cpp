@@ -1,19 +1,21 @@
 // Winograd F(4x4, 3x3). Per job (a block of T output tiles x a block of output channels):
 //   1. input transform: V[xi][ci][t] = (B^T d_{ci,t} B)[xi], written straight into micro-kernel B
-//      panels (tiles are the vector lanes: each 6x6 patch is gathered once, then transformed with
-//      Vec arithmetic over W tiles at a time);
+//      panels (tiles are the vector lanes: W side-by-side tiles load their 6x6 patches from 6
+//      contiguous input rows and deinterleave them, other groups gather; then Vec arithmetic);
 //   2. 36 GEMMs on the shared micro-kernel: M[xi][co][t] = sum_ci U[xi][co][ci] V[xi][ci][t];
-//   3. output transform Y = A^T M A (+bias, +residual, act) scattered into the NCHW output.
+//   3. output transform Y = A^T M A, transposed back to pixel order, +bias, +residual, act, stored
+//      as vector runs of 16 output pixels (scalar at ragged edges).
+// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
 #include "engine/kernels/winograd.h"
 
 #include <algorithm>
 #include <cstring>
 
 #include "engine/check.h"
+#include "engine/kernels/winograd_simd.h"
 #include "engine/parallel.h"
-
-// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 namespace p3d {
 
@@ -106,30 +108,6 @@ static inline void at6(const V* m, V* o) {
     o[3] = fma(c8, d34, d12) + m[5];
 }
 
-// d[l] = mask bit l ? p[idx[l]] : 0 for the W lanes (tiles) of a vector.
-template <class V>
-static inline V wino_gather(const float* p, const int32_t* idx, uint32_t m);
-template <>
-inline simd::VecScalar wino_gather<simd::VecScalar>(const float* p, const int32_t* idx, uint32_t m) {
-    return {(m & 1u) ? p[idx[0]] : 0.f};
-}
-#ifdef P3D_HAVE_VEC256
-template <>
-inline simd::Vec256 wino_gather<simd::Vec256>(const float* p, const int32_t* idx, uint32_t m) {
-    const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
-    const __m256i on = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32((int)m), bits), bits);
-    const __m256i vi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx));
-    return {_mm256_mask_i32gather_ps(_mm256_setzero_ps(), p, vi, _mm256_castsi256_ps(on), 4)};
-}
-#endif
-#ifdef P3D_HAVE_VEC512
-template <>
-inline simd::Vec512 wino_gather<simd::Vec512>(const float* p, const int32_t* idx, uint32_t m) {
-    const __m512i vi = _mm512_loadu_si512(idx);
-    return {_mm512_mask_i32gather_ps(_mm512_setzero_ps(), (__mmask16)m, vi, p, 4)};
-}
-#endif
-
 template <class V>
 static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, const float* U, const float* bias,
                      const float* residual, Act act, float* y, Arena& scratch) {
@@ -138,37 +116,58 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     const int H = s.h, Wd = s.w, OH = s.oh(), OW = s.ow(), TH = (OH + 3) / 4, TW = (OW + 3) / 4;
     const int64_t cin = g.cin, cout = g.cout, HW = (int64_t)H * Wd, OHW = (int64_t)OH * OW;
     const int64_t tiles = (int64_t)s.n * TH * TW, npan = (cout + MR - 1) / MR;
-    // Job grid: blocks of T tiles x mb output channels. U (36*cout*cin floats, up to 38 MB) is
-    // streamed once per job, so T is large (up to 128-256 tiles: each U panel feeds T/NR kernel calls)
-    // and parallelism comes from splitting cout (which repeats the cheap input transform).
-    const int64_t nthr = num_threads(), want = 2 * nthr;
-    // Up to 128 tiles per job; 256 when U is large (the 512-channel convs: 38 MB streamed per job).
-    const int64_t tmax = 36 * cout * cin * 4 > (8 << 20) ? 256 : 128;
-    const int64_t tblk = (tiles + tmax - 1) / tmax;
-    int64_t T = ((tiles + tblk - 1) / tblk + NR - 1) / NR * NR, mb = npan * MR;
-    auto jobs = [&] { return ((tiles + T - 1) / T) * ((cout + mb - 1) / mb); };
-    while (jobs() < want && mb > 4 * MR) mb = std::max<int64_t>(MR, (mb / 2 + MR - 1) / MR * MR);
-    while (jobs() < want && T > NR) T = std::max<int64_t>(NR, (T / 2 + NR - 1) / NR * NR);
-    const int64_t jt = (tiles + T - 1) / T, jm = (cout + mb - 1) / mb;
+    // Job grid: jt balanced tile ranges (at most T tiles, T a multiple of NR) x jm balanced ranges
+    // of output-channel panels. A job transforms its tiles' input once and streams U for its
+    // channels once (measured trade-offs, docs/perf.md):
+    //  - U small (<= 8 MB): all channels per job; T <= 128 minimises the per-thread makespan,
+    //    rounds x (GEMM columns + ~8 tiles of per-job overhead);
+    //  - U large (the 512-channel convs: 38 MB, from DRAM): few tile ranges of up to 256 tiles,
+    //    channels split until there are 2 jobs per thread, so U is streamed about once in all
+    //    (each split repeats the cheaper input transform).
+    // Dynamic scheduling; every output's sums are fixed: bit-identical for any thread count.
+    const int64_t nthr = num_threads();
+    int64_t jt = 1, jm = 1, T = NR;
+    if (36 * cout * cin * 4 <= (8 << 20)) {
+        int64_t best = INT64_MAX;
+        for (int64_t tc = NR; tc <= 128; tc += NR) {
+            const int64_t j = (tiles + tc - 1) / tc, per_job = ((tiles + j - 1) / j + NR - 1) / NR * NR;
+            const int64_t cost = (j + nthr - 1) / nthr * (per_job + 8);
+            if (cost < best) best = cost, jt = j, T = per_job;
+            if (j == 1) break;
+        }
+    } else {
+        jt = (tiles + 255) / 256;
+        T = ((tiles + jt - 1) / jt + NR - 1) / NR * NR;
+        while (jt * jm < 2 * nthr && npan / (jm * 2) >= 4) jm *= 2;
+        while (jt * jm < 2 * nthr && T > NR) {
+            ++jt;
+            T = ((tiles + jt - 1) / jt + NR - 1) / NR * NR;
+        }
+    }
     const int kcb = gk::kblock(cin);
     // Per thread: V [36][T*cin] (k-blocked panel layout), M [36][mb][T], per-group gather
-    // offsets [T] and lane masks [T/W][12].
+    // offsets [T], lane masks [T/W][12] and row runs [T/W][2].
     // The 36 per-xi slices are padded by 48 floats (192 B) so the transforms' 36 loads/stores
     // per tile group do not all fall into one cache set (slice sizes are multiples of 4 KiB).
+    const int64_t mb = (npan + jm - 1) / jm * MR;  // the widest channel range
     const int64_t vxs = T * cin + 48, mxs = mb * T + 48;
-    const int64_t vfl = 36 * vxs, mfl = 36 * mxs, per = vfl + mfl + T + 12 * (T / W) + 16;
+    const int64_t ng = T / W, runfl = (ng * 2 * (int64_t)sizeof(WinoRun) + ng * 4 + 3) / 4;
+    const int64_t vfl = 36 * vxs, mfl = 36 * mxs, per = (vfl + mfl + T + 12 * ng + runfl + 16 + 15) / 16 * 16;
     Tensor scr = scratch.alloc({nthr * per});
     float* scr0 = scr.data();
     const bool idx32 = (int64_t)s.n * cin * HW < (int64_t(1) << 31);
     parallel_for_dynamic(jt * jm, [&](int64_t job) {
-        const int64_t t0 = (job / jm) * T, c0 = (job % jm) * mb;
-        const int nt_ = (int)std::min<int64_t>(T, tiles - t0);
+        const int64_t ti = job / jm, mi = job % jm;
+        const int64_t t0 = ti * tiles / jt, c0 = mi * npan / jm * MR;
+        const int nt_ = (int)((ti + 1) * tiles / jt - t0);
         const int ntp = (nt_ + NR - 1) / NR * NR;  // columns the GEMMs run (the last job is short)
-        const int64_t c1 = std::min<int64_t>(cout, c0 + mb);
+        const int64_t c1 = std::min<int64_t>(cout, (mi + 1) * npan / jm * MR);
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
         int32_t* offs = reinterpret_cast<int32_t*>(Mb + mfl);
         uint32_t* masks = reinterpret_cast<uint32_t*>(offs + T);  // [group][rows 0..5, cols 0..5]
+        int32_t* nruns = reinterpret_cast<int32_t*>(masks + 12 * ng);  // per group: 1 or 2 runs, 0 = gather
+        WinoRun* runs = reinterpret_cast<WinoRun*>(nruns + ng + (ng & 1));  // [group][2]
         // Lane geometry, shared by every input channel: tile -> offset of its top-left input
         // pixel (may be negative: padding) and which of its 6 rows / 6 columns exist.
         for (int tw0 = 0; tw0 < T; tw0 += W) {
@@ -187,6 +186,27 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 }
             }
         }
+        // Runs of side-by-side tiles per group (vector row loads instead of gathers).
+        for (int gi = 0; gi < ng; ++gi) {
+            int cnt = 0;
+            const int lend = std::min(W, nt_ - gi * W);
+            for (int l = 0; l < lend && cnt <= 2;) {
+                const int64_t t = t0 + gi * W + l;
+                const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
+                const int len = std::min(lend - l, TW - r % TW);
+                if (cnt < 2) {
+                    WinoRun& u = runs[gi * 2 + cnt];
+                    const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
+                    u.a0 = l, u.a1 = l + len, u.ih0 = ih0;
+                    u.off = (int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0 - 4 * l;
+                    u.lo = std::max(4 * l, 4 * l - iw0);
+                    u.hi = std::min(4 * (l + len) + 2, 4 * l + Wd - iw0);
+                }
+                ++cnt;
+                l += len;
+            }
+            nruns[gi] = (V::W >= 8 && cnt <= 2) ? cnt : 0;
+        }
         // 1. input transform, W tiles at a time (masked gathers; padding reads as zero).
         for (int64_t ci = 0; ci < cin; ++ci) {
             const int64_t k0 = ci / kcb * kcb, kc = std::min<int64_t>(kcb, cin - k0);
@@ -194,7 +214,36 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             for (int tw0 = 0; tw0 < ntp; tw0 += W) {
                 const uint32_t* m = masks + (tw0 / W) * 12;
                 V d[6][6], t1[6][6];
-                if (idx32) {
+                const int nr = nruns[tw0 / W];
+                if (nr > 0) {
+                    const WinoRun* ru = runs + (tw0 / W) * 2;
+                    const float* xc0 = x + ci * HW;
+                    if (ci + 1 < cin)  // next channel's rows (hardware prefetchers miss the plane jumps)
+                        for (int q = 0; q < nr; ++q)
+                            for (int i = 0; i < 6; ++i)
+                                for (int e = ru[q].lo; e < ru[q].hi; e += 16)
+                                    __builtin_prefetch(xc0 + HW + ru[q].off + (int64_t)i * Wd + e, 0, 3);
+                    for (int i = 0; i < 6; ++i) {
+                        const int ih = ru[0].ih0 + i;
+                        if (ih >= 0 && ih < H)
+                            wino_load_row<V>(xc0 + ru[0].off + (int64_t)i * Wd, ru[0].lo, ru[0].hi, d[i]);
+                        else
+                            for (int j = 0; j < 6; ++j) d[i][j] = V::zero();
+                        const uint32_t keep0 = (1u << ru[0].a1) - 1;  // lanes of run 0
+                        if (nr == 2) {
+                            V d2[6];
+                            const int ih2 = ru[1].ih0 + i;
+                            if (ih2 >= 0 && ih2 < H)
+                                wino_load_row<V>(xc0 + ru[1].off + (int64_t)i * Wd, ru[1].lo, ru[1].hi, d2);
+                            else
+                                for (int j = 0; j < 6; ++j) d2[j] = V::zero();
+                            const uint32_t m2 = ((1u << ru[1].a1) - 1) & ~keep0;
+                            for (int j = 0; j < 6; ++j) d[i][j] = wino_blend<V>(m2, wino_blend<V>(keep0, V::zero(), d[i][j]), d2[j]);
+                        } else if (ru[0].a1 < W) {
+                            for (int j = 0; j < 6; ++j) d[i][j] = wino_blend<V>(keep0, V::zero(), d[i][j]);
+                        }
+                    }
+                } else if (idx32) {
                     // Prefetch this group's 6 input rows of the next channel (gathers are not
                     // followed by the hardware prefetchers; each channel plane is a new stream).
                     if (ci + 1 < cin) {
@@ -254,8 +303,12 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
             gk::macro_tile<V>(c0, c1, 0, ntp, cin, get_a, get_b, Mx, T, e0, nullptr, nullptr);
         }
-        // 3. output transform, W tiles at a time, then scatter with bounds.
+        // 3. output transform, W tiles at a time. Each output row i of a group is transposed into
+        // pixel order (tr[i][4l + j] = tile l's column j), so 4 tiles side by side in one tile row
+        // make 16 consecutive output pixels: bias, residual, act and the store run on vectors.
+        // Quads of tiles that straddle a tile row, an image or the end take the scalar path.
         for (int64_t co = c0; co < c1; ++co) {
+            const float bv = bias ? bias[co] : 0.f;
             for (int tw0 = 0; tw0 < nt_; tw0 += W) {
                 V m[6][6], t1[4][6], o[4][4];
                 for (int e = 0; e < 36; ++e) {
@@ -270,21 +323,34 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                     for (int i = 0; i < 4; ++i) t1[i][j] = r4[i];
                 }
                 for (int i = 0; i < 4; ++i) at6(t1[i], o[i]);
-                alignas(64) float ob[16][W];
-                for (int e = 0; e < 16; ++e) o[e / 4][e % 4].store(ob[e]);
-                const float bv = bias ? bias[co] : 0.f;
-                for (int l = 0; l < W && tw0 + l < nt_; ++l) {
-                    const int64_t t = t0 + tw0 + l;
+                alignas(64) float tr[4][4 * W];
+                for (int i = 0; i < 4; ++i) wino_rows_to_pixels(o[i], tr[i]);
+                for (int q = 0; q * 4 < W && tw0 + q * 4 < nt_; ++q) {
+                    const int64_t t = t0 + tw0 + q * 4;
                     const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
                     const int oh0 = (r / TW) * 4, ow0 = (r % TW) * 4;
                     const int64_t base = ((int64_t)n * cout + co) * OHW;
-                    for (int i = 0; i < 4 && oh0 + i < OH; ++i)
-                        for (int j = 0; j < 4 && ow0 + j < OW; ++j) {
-                            const int64_t idx = base + (int64_t)(oh0 + i) * OW + ow0 + j;
-                            float v = ob[i * 4 + j][l] + bv;
-                            if (residual) v += residual[idx];
-                            y[idx] = apply_act(v, act);
+                    if (W >= 4 && tw0 + q * 4 + 4 <= nt_ && r % TW + 4 <= TW) {  // 4 tiles in one row
+                        const int ncol = std::min(16, OW - ow0);
+                        for (int i = 0; i < 4 && oh0 + i < OH; ++i) {
+                            const int64_t idx = base + (int64_t)(oh0 + i) * OW + ow0;
+                            wino_store_run<V>(tr[i] + q * 16, ncol, bv, residual ? residual + idx : nullptr, act, y + idx);
                         }
+                        continue;
+                    }
+                    for (int l = q * 4; l < std::min(W, q * 4 + 4) && tw0 + l < nt_; ++l) {
+                        const int64_t tl = t0 + tw0 + l;
+                        const int nl = (int)(tl / (TH * TW)), rl = (int)(tl % (TH * TW));
+                        const int lh0 = (rl / TW) * 4, lw0 = (rl % TW) * 4;
+                        const int64_t lbase = ((int64_t)nl * cout + co) * OHW;
+                        for (int i = 0; i < 4 && lh0 + i < OH; ++i)
+                            for (int j = 0; j < 4 && lw0 + j < OW; ++j) {
+                                const int64_t idx = lbase + (int64_t)(lh0 + i) * OW + lw0 + j;
+                                float v = tr[i][4 * l + j] + bv;
+                                if (residual) v += residual[idx];
+                                y[idx] = apply_act(v, act);
+                            }
+                    }
                 }
             }
         }

@@ -1,0 +1,189 @@
+#pragma once
+// Internal to winograd.cpp: the vector moves of the F(4x4, 3x3) transforms. Lanes are tiles.
+//   wino_gather:          d[l] = p[idx[l]] under a lane mask (any tile layout)
+//   wino_load_row:        d[j][l] = p[4l + j], j < 6, from one contiguous input row (side-by-side tiles)
+//   wino_blend:           lane select
+//   wino_rows_to_pixels:  out[4l + j] = o[j][l] (one output row of W tiles in pixel order)
+//   wino_store_run:       y = act(v + bias + res) over a run of <= 16 output pixels
+// Each has a plain generic version; AVX2 / AVX-512 specialisations are shuffles of the same data.
+#include <algorithm>
+#include <cstdint>
+
+#include "engine/kernels/act.h"
+#include "engine/simd.h"
+
+namespace p3d {
+
+// d[l] = mask bit l ? p[idx[l]] : 0 for the W lanes (tiles) of a vector.
+template <class V>
+static inline V wino_gather(const float* p, const int32_t* idx, uint32_t m);
+template <>
+inline simd::VecScalar wino_gather<simd::VecScalar>(const float* p, const int32_t* idx, uint32_t m) {
+    return {(m & 1u) ? p[idx[0]] : 0.f};
+}
+#ifdef P3D_HAVE_VEC256
+template <>
+inline simd::Vec256 wino_gather<simd::Vec256>(const float* p, const int32_t* idx, uint32_t m) {
+    const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    const __m256i on = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32((int)m), bits), bits);
+    const __m256i vi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx));
+    return {_mm256_mask_i32gather_ps(_mm256_setzero_ps(), p, vi, _mm256_castsi256_ps(on), 4)};
+}
+#endif
+#ifdef P3D_HAVE_VEC512
+template <>
+inline simd::Vec512 wino_gather<simd::Vec512>(const float* p, const int32_t* idx, uint32_t m) {
+    const __m512i vi = _mm512_loadu_si512(idx);
+    return {_mm512_mask_i32gather_ps(_mm512_setzero_ps(), (__mmask16)m, vi, p, 4)};
+}
+#endif
+
+// out[4l + j] = o[j] lane l (l < W, j < 4): one output row of W tiles in pixel order.
+template <class V>
+static inline void wino_rows_to_pixels(const V* o, float* out) {
+    for (int j = 0; j < 4; ++j) {
+        alignas(64) float b[V::W];
+        o[j].store(b);
+        for (int l = 0; l < V::W; ++l) out[4 * l + j] = b[l];
+    }
+}
+#ifdef P3D_HAVE_VEC256
+template <>
+inline void wino_rows_to_pixels<simd::Vec256>(const simd::Vec256* o, float* out) {
+    // 4x4 transposes inside each 128-bit half, then the halves regrouped
+    const __m256 t0 = _mm256_unpacklo_ps(o[0].v, o[1].v), t1 = _mm256_unpackhi_ps(o[0].v, o[1].v);
+    const __m256 t2 = _mm256_unpacklo_ps(o[2].v, o[3].v), t3 = _mm256_unpackhi_ps(o[2].v, o[3].v);
+    const __m256 a = _mm256_shuffle_ps(t0, t2, 0x44), b = _mm256_shuffle_ps(t0, t2, 0xEE);  // tiles 0|4, 1|5
+    const __m256 c = _mm256_shuffle_ps(t1, t3, 0x44), d = _mm256_shuffle_ps(t1, t3, 0xEE);  // tiles 2|6, 3|7
+    _mm256_storeu_ps(out, _mm256_permute2f128_ps(a, b, 0x20));
+    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(c, d, 0x20));
+    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(a, b, 0x31));
+    _mm256_storeu_ps(out + 24, _mm256_permute2f128_ps(c, d, 0x31));
+}
+#endif
+#ifdef P3D_HAVE_VEC512
+template <>
+inline void wino_rows_to_pixels<simd::Vec512>(const simd::Vec512* o, float* out) {
+    const __m512 t0 = _mm512_unpacklo_ps(o[0].v, o[1].v), t1 = _mm512_unpackhi_ps(o[0].v, o[1].v);
+    const __m512 t2 = _mm512_unpacklo_ps(o[2].v, o[3].v), t3 = _mm512_unpackhi_ps(o[2].v, o[3].v);
+    // 128-bit chunk k of a/b/c/d holds tile 4k + 0/1/2/3 (its 4 columns)
+    const __m512 a = _mm512_shuffle_ps(t0, t2, 0x44), b = _mm512_shuffle_ps(t0, t2, 0xEE);
+    const __m512 c = _mm512_shuffle_ps(t1, t3, 0x44), d = _mm512_shuffle_ps(t1, t3, 0xEE);
+    const __m512 ab02 = _mm512_shuffle_f32x4(a, b, 0x88), cd02 = _mm512_shuffle_f32x4(c, d, 0x88);  // tiles 0 8 1 9 | 2 10 3 11
+    const __m512 ab13 = _mm512_shuffle_f32x4(a, b, 0xDD), cd13 = _mm512_shuffle_f32x4(c, d, 0xDD);  // 4 12 5 13 | 6 14 7 15
+    _mm512_storeu_ps(out, _mm512_shuffle_f32x4(ab02, cd02, 0x88));
+    _mm512_storeu_ps(out + 16, _mm512_shuffle_f32x4(ab13, cd13, 0x88));
+    _mm512_storeu_ps(out + 32, _mm512_shuffle_f32x4(ab02, cd02, 0xDD));
+    _mm512_storeu_ps(out + 48, _mm512_shuffle_f32x4(ab13, cd13, 0xDD));
+}
+#endif
+
+// y[0:n] = act(v[0:n] + bias + res[0:n]) for one run of n <= 16 output pixels (res may be null);
+// the same operations in the same order as the scalar path.
+template <class V>
+static inline void wino_store_run(const float* v, int n, float bias, const float* res, Act act, float* y) {
+    const V bv = V::set1(bias);
+    for (int o = 0; o < 16 && o < n; o += V::W) {
+        const int c = std::min(V::W, n - o);
+        V x = (c == V::W ? V::load(v + o) : V::load_n(v + o, c)) + bv;
+        if (res) x = x + (c == V::W ? V::load(res + o) : V::load_n(res + o, c));
+        if (act == Act::relu) x = max(x, V::zero());
+        if (c == V::W)
+            x.store(y + o);
+        else
+            x.store_n(y + o, c);
+    }
+}
+
+// Side-by-side tiles load their 6x6 patches from contiguous input rows: lane l of a run reads
+// row[4l + j], j = 0..5. wino_load_row deinterleaves 4W+2 consecutive floats into d[j][l] =
+// p[4l + j]; elements outside [lo, hi) read as zero (masked loads: padding, and nothing outside
+// the run is touched). Runs of tiles across tile rows use two loads blended by lane.
+template <class V>
+static inline void wino_load_row(const float* p, int lo, int hi, V* d) {  // generic (unused below W = 8)
+    for (int j = 0; j < 6; ++j) {
+        alignas(64) float b[V::W];
+        for (int l = 0; l < V::W; ++l) b[l] = (4 * l + j >= lo && 4 * l + j < hi) ? p[4 * l + j] : 0.f;
+        d[j] = V::load(b);
+    }
+}
+template <class V>
+static inline V wino_blend(uint32_t m, V a, V b) {  // lanes in m from b, the rest from a
+    alignas(64) float x[V::W], y[V::W];
+    a.store(x);
+    b.store(y);
+    for (int l = 0; l < V::W; ++l)
+        if (m >> l & 1u) x[l] = y[l];
+    return V::load(x);
+}
+#ifdef P3D_HAVE_VEC256
+static inline __m256 wino_range8(const float* p, int a, int b) {  // lanes [a, b) of p[0:8]
+    const __m256i idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    const __m256i on = _mm256_andnot_si256(_mm256_cmpgt_epi32(_mm256_set1_epi32(a), idx),
+                                           _mm256_cmpgt_epi32(_mm256_set1_epi32(b), idx));
+    return _mm256_maskload_ps(p, on);
+}
+template <>
+inline void wino_load_row<simd::Vec256>(const float* p, int lo, int hi, simd::Vec256* d) {
+    __m256 r[5];
+    for (int k = 0; k < 5; ++k) r[k] = wino_range8(p + 8 * k, lo - 8 * k, hi - 8 * k);
+    // r[k] halves are tiles 2k, 2k+1 (4 floats each); regroup to tiles 0|4, 1|5, 2|6, 3|7
+    const __m256 A = _mm256_permute2f128_ps(r[0], r[2], 0x20), B = _mm256_permute2f128_ps(r[0], r[2], 0x31);
+    const __m256 C = _mm256_permute2f128_ps(r[1], r[3], 0x20), D = _mm256_permute2f128_ps(r[1], r[3], 0x31);
+    const __m256 t0 = _mm256_unpacklo_ps(A, B), t1 = _mm256_unpackhi_ps(A, B);
+    const __m256 t2 = _mm256_unpacklo_ps(C, D), t3 = _mm256_unpackhi_ps(C, D);
+    d[0].v = _mm256_shuffle_ps(t0, t2, 0x44);
+    d[1].v = _mm256_shuffle_ps(t0, t2, 0xEE);
+    d[2].v = _mm256_shuffle_ps(t1, t3, 0x44);
+    d[3].v = _mm256_shuffle_ps(t1, t3, 0xEE);
+    const __m256i rot = _mm256_setr_epi32(1, 2, 3, 4, 5, 6, 7, 0);  // d4 = d0 shifted one lane, + p[32]
+    const __m256 e32 = _mm256_permutevar8x32_ps(r[4], _mm256_setzero_si256());
+    const __m256 e33 = _mm256_permutevar8x32_ps(r[4], _mm256_set1_epi32(1));
+    d[4].v = _mm256_blend_ps(_mm256_permutevar8x32_ps(d[0].v, rot), e32, 0x80);
+    d[5].v = _mm256_blend_ps(_mm256_permutevar8x32_ps(d[1].v, rot), e33, 0x80);
+}
+template <>
+inline simd::Vec256 wino_blend<simd::Vec256>(uint32_t m, simd::Vec256 a, simd::Vec256 b) {
+    const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    const __m256i on = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32((int)m), bits), bits);
+    return {_mm256_blendv_ps(a.v, b.v, _mm256_castsi256_ps(on))};
+}
+#endif
+#ifdef P3D_HAVE_VEC512
+template <>
+inline void wino_load_row<simd::Vec512>(const float* p, int lo, int hi, simd::Vec512* d) {
+    __m512 r[5];
+    for (int k = 0; k < 5; ++k) {
+        const int a = std::clamp(lo - 16 * k, 0, 16), b = std::clamp(hi - 16 * k, 0, 16);
+        const __mmask16 m = (__mmask16)(((1u << b) - 1) & ~((1u << a) - 1));
+        r[k] = _mm512_maskz_loadu_ps(m, p + 16 * k);
+    }
+    // chunk c of r[k] is tile 4k + c; regroup to A = tiles 0 4 8 12, B = 1 5 9 13, C, D
+    const __m512 u0 = _mm512_shuffle_f32x4(r[0], r[1], 0x88), v0 = _mm512_shuffle_f32x4(r[2], r[3], 0x88);
+    const __m512 u1 = _mm512_shuffle_f32x4(r[0], r[1], 0xDD), v1 = _mm512_shuffle_f32x4(r[2], r[3], 0xDD);
+    const __m512 A = _mm512_shuffle_f32x4(u0, v0, 0x88), C = _mm512_shuffle_f32x4(u0, v0, 0xDD);
+    const __m512 B = _mm512_shuffle_f32x4(u1, v1, 0x88), D = _mm512_shuffle_f32x4(u1, v1, 0xDD);
+    const __m512 t0 = _mm512_unpacklo_ps(A, B), t1 = _mm512_unpackhi_ps(A, B);
+    const __m512 t2 = _mm512_unpacklo_ps(C, D), t3 = _mm512_unpackhi_ps(C, D);
+    d[0].v = _mm512_shuffle_ps(t0, t2, 0x44);
+    d[1].v = _mm512_shuffle_ps(t0, t2, 0xEE);
+    d[2].v = _mm512_shuffle_ps(t1, t3, 0x44);
+    d[3].v = _mm512_shuffle_ps(t1, t3, 0xEE);
+    // d4[l] = p[4l + 4] = d0[l + 1] (lane 15: p[64] = r4[0]); d5 likewise from d1 and p[65]
+    const __m512i r4 = _mm512_castps_si512(r[4]);
+    d[4].v = _mm512_castsi512_ps(_mm512_alignr_epi32(r4, _mm512_castps_si512(d[0].v), 1));
+    d[5].v = _mm512_castsi512_ps(_mm512_alignr_epi32(_mm512_alignr_epi32(r4, r4, 1), _mm512_castps_si512(d[1].v), 1));
+}
+template <>
+inline simd::Vec512 wino_blend<simd::Vec512>(uint32_t m, simd::Vec512 a, simd::Vec512 b) {
+    return {_mm512_mask_blend_ps((__mmask16)m, a.v, b.v)};
+}
+#endif
+
+// A run of lanes [a0, a1) of one tile group whose tiles are side by side in one tile row.
+struct WinoRun {
+    int a0 = 0, a1 = 0, ih0 = 0, lo = 0, hi = 0;
+    int64_t off = 0;  // x offset of the run's first patch origin (top-left, may be in the padding)
+};
+
+}  // namespace p3d
