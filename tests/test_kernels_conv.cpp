@@ -78,6 +78,12 @@ std::vector<Case> sweep() {
     v.push_back({geom(5, 9, 3, 2, 1), 1, 9, 81});    // stride 2, output rows wider than a panel (41)
     v.push_back({geom(3, 6, 1, 2, 0), 2, 3, 131});   // strided 1x1, 66-wide output rows
     v.push_back({geom(3, 8, 7, 2, 3), 1, 6, 97});    // stem-like, 49-wide output rows
+    // 1x1 stride 1 with whole panels: B read in place (no packing), also across K-blocks,
+    // groups and images; and a map whose last panel is partial (packed) next to in-place blocks
+    v.push_back({geom(40, 24, 1, 1, 0), 2, 16, 64});
+    v.push_back({geom(450, 20, 1, 1, 0), 1, 8, 24});
+    v.push_back({geom(32, 48, 1, 1, 0, 1, 4), 1, 12, 40});
+    v.push_back({geom(20, 30, 1, 1, 0), 1, 10, 70});
     Conv2dGeom a = geom(9, 13, 1, 1, 0);
     a.kh = 5, a.kw = 3, a.sh = 1, a.sw = 2, a.ph = 2, a.pw = 1;  // asymmetric kernel/stride/pad
     v.push_back({a, 1, 13, 6});
@@ -182,6 +188,7 @@ TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][c
     Arena arena;
     std::vector<Case> cases = {{geom(35, 70, 3, 1, 1), 2, 19, 23},  // direct + winograd
                                {geom(64, 96, 1, 1, 0), 1, 17, 31},
+                               {geom(48, 40, 1, 1, 0), 2, 16, 32},  // in-place B
                                {geom(16, 16, 3, 2, 1, 1, 4), 1, 15, 15}};
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];

@@ -92,13 +92,17 @@ static inline void put_run(float* drow, int64_t pstride, int col, int len, const
     }
 }
 
+static inline bool conv_is_plain_1x1(const Conv2dGeom& g) {
+    return g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0;
+}
+
 // Software prefetch (into L2) of the input that packing row k of columns [n0, n0+nb) will read:
 // every K row is its own DRAM stream, far more than the hardware prefetchers track.
 static void prefetch_row(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k) {
     const Conv2dGeom& g = s.g;
     const int khw = g.kh * g.kw, OW = s.ow();
     const int64_t HW = (int64_t)s.h * s.w;
-    if (g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0) {
+    if (conv_is_plain_1x1(g)) {
         const float* p = xg + k * HW + n0;
         for (int o = 0; o < nb; o += 16) __builtin_prefetch(p + o, 0, 2);
         return;
@@ -110,19 +114,16 @@ static void prefetch_row(const Conv2dShape& s, const float* xg, int64_t n0, int 
     for (int64_t o = (int64_t)ih0 * s.w; o < (int64_t)(ih1 + 1) * s.w; o += 16) __builtin_prefetch(p + o, 0, 2);
 }
 
-// Packs B[k0:k0+kc, n0:n0+nb] (see top) into [ceil(nb/NR)][kc][NR] panels, zero-padded, and
-// prefetches the rows [pk0, pk0 + pkc) of columns [pn0, pn0 + pnb) that will be packed next.
+// Packs B[k0:k0+kc, n0:n0+nb] (see top) into [ceil(nb/NR)][kc][NR] panels, zero-padded.
 template <class V>
-static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k0, int kc, float* dst,
-                        int64_t pn0, int pnb, int64_t pk0, int pkc) {
+static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k0, int kc, float* dst) {
     constexpr int NR = gk::Cfg<V>::NV * V::W;
     const Conv2dGeom& g = s.g;
     const int OW = s.ow(), H = s.h, W = s.w, khw = g.kh * g.kw;
     const int64_t HW = (int64_t)H * W, pstride = (int64_t)kc * NR;
     const int nbp = (nb + NR - 1) / NR * NR;
-    const bool plain = g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0;
+    const bool plain = conv_is_plain_1x1(g);
     for (int kk = 0; kk < kc; ++kk) {
-        if (kk < pkc) prefetch_row(s, xg, pn0, pnb, pk0 + kk);
         const int64_t k = k0 + kk;
         const int ci = (int)(k / khw), r = (int)(k % khw), ki = r / g.kw, kj = r % g.kw;
         const float* xc = xg + ci * HW;
@@ -177,6 +178,7 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     while (outer * jm * jn < want && jn < P) jn = std::min(P, jn * 2);
     while ((outer * jm * jn) % nt != 0 && jn < P) ++jn;
     const int64_t pmax = (P + jn - 1) / jn;  // the widest column block, in panels
+    const bool plain = conv_is_plain_1x1(g);
     const int kcb = gk::kblock(K);
     const int64_t bfl = (int64_t)kcb * pmax * NR;
     Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
@@ -198,21 +200,42 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
         e.ldr = N;
         e.act = act;
         auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + ((m / MR) * K + k0) * MR; };
-        auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
-            // next pack of this thread: the next K-block, else the next column block (jobs are
-            // statically split into contiguous ranges, so that is usually this thread's next job)
-            int64_t pn0 = nn, pk0 = k0 + kc;
-            int pnb = nbb, pkc = (int)std::min<int64_t>(kcb, K - pk0);
+        // The next pack (or in-place read) of this thread: the next K-block, else the next
+        // column block (jobs are statically split into contiguous ranges, so that is usually this
+        // thread's next job); its input rows are prefetched a slice per kernel call.
+        int64_t pn0 = 0, pk0 = 0;
+        int pnb = 0, pkc = 0;
+        auto next_block = [&](int64_t nn, int nbb, int64_t k0, int kc) {
+            pn0 = nn, pk0 = k0 + kc;
+            pnb = nbb, pkc = (int)std::min<int64_t>(kcb, K - pk0);
             if (pk0 >= K) {
                 pn0 = nn0, pk0 = 0, pkc = (int)std::min<int64_t>(kcb, K);
                 pnb = (int)(nn1 - nn0);
                 if (pnb <= 0) pkc = 0;
             }
-            pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp, pn0, pnb, pk0, pkc);
-            return (const float*)sp;
         };
-        if (m1 > m0 && n1 > n0)
-            gk::macro_tile<V>(m0, m1, n0, n1, K, get_a, get_b, y + coff, N, e, nullptr, scr0 + thread_index() * bfl);
+        auto on_step = [&](int i, int n) {
+            const int r0 = (int)((int64_t)pkc * i / n), r1 = (int)((int64_t)pkc * (i + 1) / n);
+            for (int r = r0; r < r1; ++r) prefetch_row(s, xg, pn0, pnb, pk0 + r);
+        };
+        if (m1 <= m0 || n1 <= n0) return;
+        float* bscr = scr0 + thread_index() * bfl;
+        // 1x1 stride-1 convs read B = x in place (row k = channel k, ldb = H*W): no copy. Not for
+        // a block whose last panel is partial: the kernel reads whole NR-float rows.
+        if (plain && (n1 - n0) % NR == 0) {
+            auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
+                next_block(nn, nbb, k0, kc);
+                return gk::BView{xg + k0 * HW + nn, HW};
+            };
+            gk::macro_tile<V>(m0, m1, n0, n1, K, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+        } else {
+            auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
+                next_block(nn, nbb, k0, kc);
+                pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp);
+                return (const float*)sp;
+            };
+            gk::macro_tile<V>(m0, m1, n0, n1, K, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+        }
     });
 }
 

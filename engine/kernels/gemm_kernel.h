@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
+#include <type_traits>
 #include <utility>
 
 #include "engine/check.h"
@@ -54,12 +55,14 @@ struct Epi {
     Act act = Act::none;
 };
 
-// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width).
+// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), b row
+// stride NR (a packed panel) or, when Strided, ldb (B read in place: NR valid floats per row).
 // nvalid: columns of the tile that exist in C (the rest is padding, never stored).
-template <class V, int MRT>
-void ukernel(int kc, const float* __restrict a, const float* __restrict b, float* __restrict c, int64_t ldc,
-             int nvalid, bool first, bool last, const Epi& e, int64_t m0, int64_t n0) {
+template <class V, int MRT, bool Strided = false>
+void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64_t ldb, float* __restrict c,
+             int64_t ldc, int nvalid, bool first, bool last, const Epi& e, int64_t m0, int64_t n0) {
     constexpr int MR = Cfg<V>::MR, NV = Cfg<V>::NV, W = V::W, NR = NV * W;
+    const int64_t bs = Strided ? ldb : NR;
     V acc[MRT][NV];
     auto lanes = [&](int v) { return std::clamp(nvalid - v * W, 0, W); };
     if (first && e.beta == 0.f) {
@@ -81,7 +84,7 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, float
     for (int k = 0; k < kc; ++k) {
         V bv[NV];
 #pragma GCC unroll 4
-        for (int v = 0; v < NV; ++v) bv[v] = V::load(b + k * NR + v * W);
+        for (int v = 0; v < NV; ++v) bv[v] = V::load(b + k * bs + v * W);
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
             const V ai = V::set1(a[k * MR + i]);
@@ -122,18 +125,26 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, float
 }
 
 template <class V>
-using UkFn = void (*)(int, const float*, const float*, float*, int64_t, int, bool, bool, const Epi&, int64_t, int64_t);
+using UkFn = void (*)(int, const float*, const float*, int64_t, float*, int64_t, int, bool, bool, const Epi&, int64_t,
+                      int64_t);
 
-template <class V, int... I>
+template <class V, bool Strided, int... I>
 constexpr auto make_table(std::integer_sequence<int, I...>) {
-    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1>...};
+    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Strided>...};
 }
-// table[mr - 1] runs an mr-row tile.
-template <class V>
+// table[mr - 1] runs an mr-row tile (Strided: B read in place with row stride ldb).
+template <class V, bool Strided = false>
 inline const auto& ukernels() {
-    static constexpr auto t = make_table<V>(std::make_integer_sequence<int, Cfg<V>::MR>{});
+    static constexpr auto t = make_table<V, Strided>(std::make_integer_sequence<int, Cfg<V>::MR>{});
     return t;
 }
+
+// What get_b may return instead of packed panels: B read in place, panel p at p + p * NR,
+// row k at + k * ldb (every panel must have NR readable floats per row).
+struct BView {
+    const float* p;
+    int64_t ldb;
+};
 
 // Packs rows [m0, m0+mr) x k [k0, k0+kc) of a row-major (or transposed) A into an [kc][MR] panel.
 template <class V>
@@ -185,26 +196,41 @@ inline int kblock(int64_t K) {
 }
 
 // One job's macro tile: C[m0:m1, n0:n1] over all K.
-//   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> panels.
+//   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> packed
+//   panels (const float*) or a BView of B in place;
+//   on_step(i, n) after the i-th of the n kernel calls of each K-block (spreads prefetches).
 // C points at element (0, 0); rows stride ldc.
-template <class V, class GetA, class GetB>
+struct NoStep {
+    void operator()(int, int) const {}
+};
+template <class V, class GetA, class GetB, class OnStep = NoStep>
 void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, GetA&& get_a, GetB&& get_b, float* C,
-                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch) {
+                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch, OnStep&& on_step = OnStep()) {
     constexpr int MR = Cfg<V>::MR, NR = Cfg<V>::NV * V::W;
-    const auto& uk = ukernels<V>();
     const int kcb = kblock(K);
     const int nb = (int)(n1 - n0);
     for (int64_t k0 = 0; k0 < std::max<int64_t>(K, 1); k0 += kcb) {
         const int kc = (int)std::min<int64_t>(kcb, K - k0);
         const bool first = k0 == 0, last = k0 + kcb >= K;
-        const float* bp = get_b(n0, nb, k0, kc, b_scratch);
+        const auto bret = get_b(n0, nb, k0, kc, b_scratch);
+        constexpr bool strided = std::is_same_v<std::decay_t<decltype(bret)>, BView>;
+        const auto& uk = ukernels<V, strided>();
+        const float* bp;
+        int64_t ldb, pstride;
+        if constexpr (strided)
+            bp = bret.p, ldb = bret.ldb, pstride = NR;
+        else
+            bp = bret, ldb = NR, pstride = (int64_t)kc * NR;
+        const int nsteps = (int)((m1 - m0 + MR - 1) / MR) * ((nb + NR - 1) / NR);
+        int step = 0;
         for (int64_t m = m0; m < m1; m += MR) {
             const int mr = (int)std::min<int64_t>(MR, m1 - m);
             const float* ap = get_a(m, mr, k0, kc, a_scratch);
             for (int p = 0; p * NR < nb; ++p) {
                 const int64_t n = n0 + p * NR;
-                uk[mr - 1](kc, ap, bp + (int64_t)p * kc * NR, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
+                uk[mr - 1](kc, ap, bp + p * pstride, ldb, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
                            first, last, e, m, n);
+                on_step(step++, nsteps);
             }
         }
     }
