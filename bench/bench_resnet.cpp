@@ -6,6 +6,7 @@
 //             one case on exported weights (bench/compare): prints one JSON line with the median
 //             and the peak RSS; --input/--output are raw float32 [1,3,H,W] / C5 tensors.
 //   --exact   disables Winograd.
+//   --profile (one case) also prints, before the JSON line, the per-stage mean ms (stem, layer1-4)
 //   --wino-weights per-call|stored   how Winograd weights are kept (engine/pack_options.h; default per-call)
 // Last line: JSON summary.
 #include <cmath>
@@ -118,6 +119,7 @@ int main(int argc, char** argv) {
     int depth = 0, H = 0, W = 0, threads = 0, reps = 0;
     bool exact = false;
     WinoWeights store = WinoWeights::per_call;
+    bool profile = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -136,6 +138,7 @@ int main(int argc, char** argv) {
         else if (a == "--threads") threads = std::atoi(next().c_str());
         else if (a == "--reps") reps = std::atoi(next().c_str());
         else if (a == "--exact") exact = true;
+        else if (a == "--profile") profile = true;
         else if (a == "--wino-weights") {
             if (!parse_wino_weights(next(), store)) {
                 std::fprintf(stderr, "--wino-weights: per-call or stored\n");
@@ -162,6 +165,14 @@ int main(int argc, char** argv) {
         }
         Tensor y;
         double ms = median_ms([&] { y = r.run(x); }, 2, reps > 0 ? reps : 7);
+        if (profile) {  // separate runs, so the timed ones above carry no profiler cost
+            const int pr = reps > 0 ? reps : 7;
+            r.ctx.prof.reset();
+            r.ctx.prof.enabled = true;
+            for (int i = 0; i < pr; ++i) y = r.run(x);
+            r.ctx.prof.enabled = false;
+            for (const auto& e : r.ctx.prof.entries()) std::printf("stage %-16s %9.2f ms\n", e.name, e.total_ms / pr);
+        }
         if (!output.empty()) {
             std::ofstream f(output, std::ios::binary);
             f.write(reinterpret_cast<const char*>(y.data()), (std::streamsize)(y.numel() * 4));

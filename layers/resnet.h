@@ -90,11 +90,19 @@ struct ResNet {
     template <class F>
     void forward_each(const Tensor& x, Ctx& ctx, F&& on_stage) const {
         check_input(x);
-        Tensor h = conv1.forward(x, ctx);
-        if (cfg.maxpool) h = pool.forward(h, ctx);
+        static constexpr const char* kStage[4] = {"resnet.layer1", "resnet.layer2", "resnet.layer3", "resnet.layer4"};
+        Tensor h;
+        {
+            auto t = ctx.prof.scope("resnet.stem");
+            h = conv1.forward(x, ctx);
+            if (cfg.maxpool) h = pool.forward(h, ctx);
+        }
         for (int s = 0; s < cfg.num_stages; ++s) {
-            for (const BasicBlock& b : basic[s]) h = b.forward(std::move(h), ctx);
-            for (const Bottleneck& b : bottleneck[s]) h = b.forward(std::move(h), ctx);
+            {
+                auto t = ctx.prof.scope(kStage[s < 4 ? s : 3]);
+                for (const BasicBlock& b : basic[s]) h = b.forward(std::move(h), ctx);
+                for (const Bottleneck& b : bottleneck[s]) h = b.forward(std::move(h), ctx);
+            }
             on_stage(s, static_cast<const Tensor&>(h));
         }
     }

@@ -43,6 +43,27 @@ TEST_CASE("maxpool2d fast == ref (bit-exact) over kernel/stride/pad/dilation/cei
     CHECK(tested > 500);
 }
 
+TEST_CASE("maxpool2d 3x3/2 vector path (16 outputs per step) == ref, bit-exact with NaNs and -inf", "[kernel]") {
+    uint32_t seed = 7000;
+    for (int w : {33, 34, 35, 64, 97, 130})
+        for (int h : {5, 8})
+            for (int p : {0, 1})
+                for (bool ceil : {false, true}) {
+                    Pool2dShape ps{2, 3, h, w, 3, 3, 2, 2, p, p, 1, 1, ceil};
+                    Tensor x = rand_tensor({2, 3, h, w}, seed++);
+                    float* d = x.data();
+                    d[(w + 5) % x.numel()] = NAN;  // two different NaN payloads: the later one wins
+                    d[(w + 6) % x.numel()] = -NAN;
+                    d[(3 * w + 20) % x.numel()] = -INFINITY;
+                    d[x.numel() - 1] = NAN;  // in the last window of the last plane
+                    std::vector<float> a((size_t)2 * 3 * ps.oh() * ps.ow()), b(a.size());
+                    maxpool2d_nchw_f32(ps, x.data(), a.data());
+                    maxpool2d_nchw_f32_ref(ps, x.data(), b.data());
+                    INFO(h << "x" << w << " p" << p << " ceil" << ceil);
+                    REQUIRE(test::bit_equal(a.data(), b.data(), (int64_t)a.size(), "maxpool 3x3/2"));
+                }
+}
+
 TEST_CASE("maxpool2d output size follows PyTorch (ceil_mode drops windows starting in the padding)", "[kernel]") {
     // Values from torch.nn.MaxPool2d on these sizes.
     CHECK(Pool2dShape::out_size(7, 2, 2, 0, 1, true) == 4);

@@ -4,6 +4,7 @@
 #include <limits>
 
 #include "engine/parallel.h"
+#include "engine/simd.h"
 
 namespace p3d {
 
@@ -62,13 +63,39 @@ static void maxpool_plane(const Pool2dShape& s, const float* x, float* y) {
         for (int ow = 0; ow < ow_lo && ow < OW; ++ow) border(ow);
         // Interior: the output row itself accumulates, tap by tap, so the inner loop runs over
         // output columns (vectorisable, also for stride 2) in the same (i, j) order per output.
-        for (int ow = ow_lo; ow < ow_hi; ++ow) yr[ow] = ninf;
+        int ow_v = ow_lo;  // columns [ow_lo, ow_v) done by the vector path below
+#ifdef P3D_HAVE_VEC512
+        if (s.kw == 3 && s.sw == 2 && s.dw == 1) {
+            // ResNet's 3x3/2 pool: 16 outputs at a time; taps j = 0, 1, 2 are the even, odd and
+            // shifted-even lanes of the row, visited in the same (i, j) order with the same
+            // update rule as the scalar loop (so also NaN-exact). Loads stay inside the taps.
+            const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+            const __m512i od = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+            for (; ow_v + 16 <= ow_hi; ow_v += 16) {
+                __m512 m = _mm512_set1_ps(ninf);
+                for (int i = i0; i < i1; ++i) {
+                    const float* b = x + (int64_t)(oh * s.sh - s.ph + i * s.dh) * s.w + (int64_t)ow_v * 2 - s.pw;
+                    const __m512 a0 = _mm512_loadu_ps(b), a1 = _mm512_loadu_ps(b + 16);
+                    const __m512 c0 = _mm512_loadu_ps(b + 2), c1 = _mm512_maskz_loadu_ps(0x7fff, b + 18);
+                    const __m512 tap[3] = {_mm512_permutex2var_ps(a0, ev, a1), _mm512_permutex2var_ps(a0, od, a1),
+                                           _mm512_permutex2var_ps(c0, ev, c1)};
+                    for (int j = 0; j < 3; ++j) {
+                        const __mmask16 take = _mm512_cmp_ps_mask(tap[j], m, _CMP_GT_OQ) |
+                                               _mm512_cmp_ps_mask(tap[j], tap[j], _CMP_UNORD_Q);
+                        m = _mm512_mask_blend_ps(take, m, tap[j]);
+                    }
+                }
+                _mm512_storeu_ps(yr + ow_v, m);
+            }
+        }
+#endif
+        for (int ow = ow_v; ow < ow_hi; ++ow) yr[ow] = ninf;
         for (int i = i0; i < i1; ++i) {
             const float* xr = x + (int64_t)(oh * s.sh - s.ph + i * s.dh) * s.w;
             for (int j = 0; j < s.kw; ++j) {
                 const int64_t off = (int64_t)j * s.dw - s.pw;  // ow*sw + off >= 0 for interior columns
                 const int sw = s.sw;
-                for (int ow = ow_lo; ow < ow_hi; ++ow) {
+                for (int ow = ow_v; ow < ow_hi; ++ow) {
                     const float v = xr[(int64_t)ow * sw + off], m = yr[ow];
                     yr[ow] = (v > m || v != v) ? v : m;
                 }
