@@ -123,37 +123,60 @@ static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int n
     const int64_t HW = (int64_t)H * W, pstride = (int64_t)kc * NR;
     const int nbp = (nb + NR - 1) / NR * NR;
     const bool plain = conv_is_plain_1x1(g);
+    if (plain) {
+        for (int kk = 0; kk < kc; ++kk) {
+            float* drow = dst + kk * NR;
+            put_run<NR>(drow, pstride, 0, nb, xg + (k0 + kk) * HW + n0, 1);
+            if (nbp > nb) put_run<NR>(drow, pstride, nb, nbp - nb, nullptr, 0);
+        }
+        return;
+    }
+    // Per kernel column kj, the valid output columns t of a segment starting at output column
+    // ow0 (0 <= ow0*sw - pw + kj*dw + t*sw < W): for the block's first segment and for the rest
+    // (which start at ow = 0). No divisions in the row loop below.
+    const int oh_first = (int)(n0 / OW), ow_first = (int)(n0 % OW);
+    constexpr int kMaxKw = 16;
+    int lo_f[kMaxKw], hi_f[kMaxKw], lo_0[kMaxKw], hi_0[kMaxKw];
+    auto range = [&](int ow0, int kj, int& lo, int& hi) {
+        const int iw0 = ow0 * g.sw - g.pw + kj * g.dw;
+        lo = iw0 >= 0 ? 0 : (-iw0 + g.sw - 1) / g.sw;
+        hi = iw0 >= W ? 0 : (W - iw0 + g.sw - 1) / g.sw;
+    };
+    const bool tab = g.kw <= kMaxKw;
+    if (tab)
+        for (int kj = 0; kj < g.kw; ++kj) range(ow_first, kj, lo_f[kj], hi_f[kj]), range(0, kj, lo_0[kj], hi_0[kj]);
+    int ci = (int)(k0 / khw), ki = (int)(k0 % khw) / g.kw, kj = (int)(k0 % khw) % g.kw;
     for (int kk = 0; kk < kc; ++kk) {
-        const int64_t k = k0 + kk;
-        const int ci = (int)(k / khw), r = (int)(k % khw), ki = r / g.kw, kj = r % g.kw;
         const float* xc = xg + ci * HW;
         float* drow = dst + kk * NR;
-        if (plain) {
-            put_run<NR>(drow, pstride, 0, nb, xc + n0, 1);
-        } else {
-            int j = 0, oh = (int)(n0 / OW), ow = (int)(n0 % OW);
-            while (j < nb) {
-                const int seg = std::min(OW - ow, nb - j);
-                const int ih = oh * g.sh - g.ph + ki * g.dh;
-                if (ih < 0 || ih >= H) {
-                    put_run<NR>(drow, pstride, j, seg, nullptr, 0);
-                } else {
-                    // valid t: 0 <= iw0 + t*sw < W
-                    const int iw0 = ow * g.sw - g.pw + kj * g.dw;
-                    int lo = iw0 >= 0 ? 0 : (-iw0 + g.sw - 1) / g.sw;
-                    int hi = iw0 >= W ? 0 : (W - iw0 + g.sw - 1) / g.sw;
-                    lo = std::min(lo, seg);
-                    hi = std::clamp(hi, lo, seg);
-                    put_run<NR>(drow, pstride, j, lo, nullptr, 0);
-                    put_run<NR>(drow, pstride, j + lo, hi - lo, xc + (int64_t)ih * W + iw0 + lo * g.sw, g.sw);
-                    put_run<NR>(drow, pstride, j + hi, seg - hi, nullptr, 0);
-                }
-                j += seg;
-                ow = 0;
-                ++oh;
+        int j = 0, oh = oh_first, ow = ow_first;
+        while (j < nb) {
+            const int seg = std::min(OW - ow, nb - j);
+            const int ih = oh * g.sh - g.ph + ki * g.dh;
+            if (ih < 0 || ih >= H) {
+                put_run<NR>(drow, pstride, j, seg, nullptr, 0);
+            } else {
+                int lo, hi;
+                if (tab)
+                    lo = j == 0 ? lo_f[kj] : lo_0[kj], hi = j == 0 ? hi_f[kj] : hi_0[kj];
+                else
+                    range(ow, kj, lo, hi);
+                lo = std::min(lo, seg);
+                hi = std::clamp(hi, lo, seg);
+                const int iw0 = ow * g.sw - g.pw + kj * g.dw;
+                put_run<NR>(drow, pstride, j, lo, nullptr, 0);
+                put_run<NR>(drow, pstride, j + lo, hi - lo, xc + (int64_t)ih * W + iw0 + lo * g.sw, g.sw);
+                put_run<NR>(drow, pstride, j + hi, seg - hi, nullptr, 0);
             }
+            j += seg;
+            ow = 0;
+            ++oh;
         }
         if (nbp > nb) put_run<NR>(drow, pstride, nb, nbp - nb, nullptr, 0);
+        if (++kj == g.kw) {  // next k = (ci*kh + ki)*kw + kj
+            kj = 0;
+            if (++ki == g.kh) ki = 0, ++ci;
+        }
     }
 }
 
