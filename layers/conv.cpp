@@ -77,10 +77,18 @@ Conv2dShape Conv2d::call_shape(const Tensor& x) const {
     return s;
 }
 
+// Profiler stage of one call, by the path the kernel takes (names are literals).
+static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, bool exact) {
+    if (conv2d_uses_winograd(s, w, exact)) return "conv.winograd";
+    if (s.g.kh == 1 && s.g.kw == 1) return s.g.sh == 1 && s.g.sw == 1 ? "conv.1x1" : "conv.1x1.strided";
+    return s.g.sh == 1 && s.g.sw == 1 ? "conv.kxk" : "conv.kxk.strided";
+}
+
 Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const {
     const Conv2dShape s = call_shape(x);
     Tensor y = ctx.arena.alloc({x.dim(0), g.cout, s.oh(), s.ow()});
     if (residual) P3D_CHECK(residual->shape() == y.shape(), "residual ", residual->shape().to_string(), " vs output ", y.shape().to_string());
+    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact) : "");
     conv2d_nchw_f32(s, x.data(), w, bias.data(), residual ? residual->data() : nullptr, act, y.data(), ctx.arena,
                     ctx.exact);
     return y;
@@ -93,6 +101,7 @@ Tensor Conv2d::forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const 
     if (residual.use_count() != 1 || residual.data() == x.data() || !conv2d_residual_in_place_ok(s, w, ctx.exact))
         return forward(x, ctx, &residual);
     Tensor y = std::move(residual);
+    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact) : "");
     conv2d_nchw_f32(s, x.data(), w, bias.data(), y.data(), act, y.data(), ctx.arena, ctx.exact);
     return y;
 }
