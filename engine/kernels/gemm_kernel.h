@@ -228,6 +228,25 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, GetA&
             const float* ap = get_a(m, mr, k0, kc, a_scratch);
             for (int p = 0; p * NR < nb; ++p) {
                 const int64_t n = n0 + p * NR;
+                {  // the next tile's C rows (and residual rows on the last K-block) are requested
+                   // now, so its epilogue and stores do not wait on memory: rows are ldc apart,
+                   // every one its own stream
+                    int64_t mn = m, nn = n + NR;
+                    if (nn >= n1) mn = m + MR, nn = n0;
+                    if (mn < m1) {
+                        const int rows = (int)std::min<int64_t>(MR, m1 - mn);
+                        for (int i = 0; i < rows; ++i) {
+                            float* cr = C + (mn + i) * ldc + nn;
+                            __builtin_prefetch(cr, 1, 3);
+                            __builtin_prefetch(cr + NR - 1, 1, 3);
+                            if (last && e.res) {
+                                const float* rr = e.res + (mn + i) * e.ldr + nn;
+                                __builtin_prefetch(rr, 0, 3);
+                                __builtin_prefetch(rr + NR - 1, 0, 3);
+                            }
+                        }
+                    }
+                }
                 uk[mr - 1](kc, ap, bp + p * pstride, ldb, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
                            first, last, e, m, n);
                 on_step(step++, nsteps);

@@ -310,6 +310,18 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         for (int64_t co = c0; co < c1; ++co) {
             const float bv = bias ? bias[co] : 0.f;
             for (int tw0 = 0; tw0 < nt_; tw0 += W) {
+                if (tw0 + W < nt_) {  // the next group's output (and residual) rows, requested now
+                    const int64_t t = t0 + tw0 + W;
+                    const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
+                    const int64_t o0 = ((int64_t)n * cout + co) * OHW + (int64_t)(r / TW) * 4 * OW + (r % TW) * 4;
+                    for (int i = 0; i < 4; ++i)
+                        for (int c = 0; c < 4 * W; c += 16) {
+                            const int64_t o = o0 + (int64_t)i * OW + c;
+                            if (o >= (int64_t)s.n * cout * OHW) break;
+                            __builtin_prefetch(y + o, 1, 3);
+                            if (residual) __builtin_prefetch(residual + o, 0, 3);
+                        }
+                }
                 V m[6][6], t1[4][6], o[4][4];
                 for (int e = 0; e < 36; ++e) {
                     const float* mp = Mb + (int64_t)e * mxs + (co - c0) * T + tw0;
