@@ -88,7 +88,7 @@ std::vector<Case> sweep() {
     a.kh = 5, a.kw = 3, a.sh = 1, a.sw = 2, a.ph = 2, a.pw = 1;  // asymmetric kernel/stride/pad
     v.push_back({a, 1, 13, 6});
     Conv2dGeom wide = geom(3, 5, 1, 1, 0);
-    wide.kw = 17, wide.pw = 8, wide.sw = 2;  // kernel wider than the packer's per-column table (16)
+    wide.kw = 17, wide.pw = 8, wide.sw = 2;  // a 1x17 kernel, stride 2, wide padding
     v.push_back({wide, 1, 4, 45});
     return v;
 }

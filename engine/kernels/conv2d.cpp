@@ -131,20 +131,14 @@ static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int n
         }
         return;
     }
-    // Per kernel column kj, the valid output columns t of a segment starting at output column
-    // ow0 (0 <= ow0*sw - pw + kj*dw + t*sw < W): for the block's first segment and for the rest
-    // (which start at ow = 0). No divisions in the row loop below.
+    // Valid output columns t of a segment starting at output column ow0 for kernel column kj:
+    // 0 <= ow0*sw - pw + kj*dw + t*sw < W.
     const int oh_first = (int)(n0 / OW), ow_first = (int)(n0 % OW);
-    constexpr int kMaxKw = 16;
-    int lo_f[kMaxKw], hi_f[kMaxKw], lo_0[kMaxKw], hi_0[kMaxKw];
     auto range = [&](int ow0, int kj, int& lo, int& hi) {
         const int iw0 = ow0 * g.sw - g.pw + kj * g.dw;
         lo = iw0 >= 0 ? 0 : (-iw0 + g.sw - 1) / g.sw;
         hi = iw0 >= W ? 0 : (W - iw0 + g.sw - 1) / g.sw;
     };
-    const bool tab = g.kw <= kMaxKw;
-    if (tab)
-        for (int kj = 0; kj < g.kw; ++kj) range(ow_first, kj, lo_f[kj], hi_f[kj]), range(0, kj, lo_0[kj], hi_0[kj]);
     int ci = (int)(k0 / khw), ki = (int)(k0 % khw) / g.kw, kj = (int)(k0 % khw) % g.kw;
     for (int kk = 0; kk < kc; ++kk) {
         const float* xc = xg + ci * HW;
@@ -157,10 +151,7 @@ static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int n
                 put_run<NR>(drow, pstride, j, seg, nullptr, 0);
             } else {
                 int lo, hi;
-                if (tab)
-                    lo = j == 0 ? lo_f[kj] : lo_0[kj], hi = j == 0 ? hi_f[kj] : hi_0[kj];
-                else
-                    range(ow, kj, lo, hi);
+                range(ow, kj, lo, hi);
                 lo = std::min(lo, seg);
                 hi = std::clamp(hi, lo, seg);
                 const int iw0 = ow * g.sw - g.pw + kj * g.dw;

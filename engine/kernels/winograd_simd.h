@@ -14,6 +14,24 @@
 
 namespace p3d {
 
+// 4x4 transpose inside every 128-bit lane: o[j] lane-quad k = (x0[4k+j], x1[4k+j], x2[4k+j], x3[4k+j]).
+#ifdef P3D_HAVE_VEC256
+static inline void wino_tr4_lanes(__m256 x0, __m256 x1, __m256 x2, __m256 x3, __m256* o) {
+    const __m256 t0 = _mm256_unpacklo_ps(x0, x1), t1 = _mm256_unpackhi_ps(x0, x1);
+    const __m256 t2 = _mm256_unpacklo_ps(x2, x3), t3 = _mm256_unpackhi_ps(x2, x3);
+    o[0] = _mm256_shuffle_ps(t0, t2, 0x44), o[1] = _mm256_shuffle_ps(t0, t2, 0xEE);
+    o[2] = _mm256_shuffle_ps(t1, t3, 0x44), o[3] = _mm256_shuffle_ps(t1, t3, 0xEE);
+}
+#endif
+#ifdef P3D_HAVE_VEC512
+static inline void wino_tr4_lanes(__m512 x0, __m512 x1, __m512 x2, __m512 x3, __m512* o) {
+    const __m512 t0 = _mm512_unpacklo_ps(x0, x1), t1 = _mm512_unpackhi_ps(x0, x1);
+    const __m512 t2 = _mm512_unpacklo_ps(x2, x3), t3 = _mm512_unpackhi_ps(x2, x3);
+    o[0] = _mm512_shuffle_ps(t0, t2, 0x44), o[1] = _mm512_shuffle_ps(t0, t2, 0xEE);
+    o[2] = _mm512_shuffle_ps(t1, t3, 0x44), o[3] = _mm512_shuffle_ps(t1, t3, 0xEE);
+}
+#endif
+
 // d[l] = mask bit l ? p[idx[l]] : 0 for the W lanes (tiles) of a vector.
 template <class V>
 static inline V wino_gather(const float* p, const int32_t* idx, uint32_t m);
@@ -50,11 +68,10 @@ static inline void wino_rows_to_pixels(const V* o, float* out) {
 #ifdef P3D_HAVE_VEC256
 template <>
 inline void wino_rows_to_pixels<simd::Vec256>(const simd::Vec256* o, float* out) {
-    // 4x4 transposes inside each 128-bit half, then the halves regrouped
-    const __m256 t0 = _mm256_unpacklo_ps(o[0].v, o[1].v), t1 = _mm256_unpackhi_ps(o[0].v, o[1].v);
-    const __m256 t2 = _mm256_unpacklo_ps(o[2].v, o[3].v), t3 = _mm256_unpackhi_ps(o[2].v, o[3].v);
-    const __m256 a = _mm256_shuffle_ps(t0, t2, 0x44), b = _mm256_shuffle_ps(t0, t2, 0xEE);  // tiles 0|4, 1|5
-    const __m256 c = _mm256_shuffle_ps(t1, t3, 0x44), d = _mm256_shuffle_ps(t1, t3, 0xEE);  // tiles 2|6, 3|7
+    // 4x4 transposes inside each 128-bit half (tiles 0|4, 1|5, 2|6, 3|7), then the halves regrouped
+    __m256 q[4];
+    wino_tr4_lanes(o[0].v, o[1].v, o[2].v, o[3].v, q);
+    const __m256 a = q[0], b = q[1], c = q[2], d = q[3];
     _mm256_storeu_ps(out, _mm256_permute2f128_ps(a, b, 0x20));
     _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(c, d, 0x20));
     _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(a, b, 0x31));
@@ -64,11 +81,10 @@ inline void wino_rows_to_pixels<simd::Vec256>(const simd::Vec256* o, float* out)
 #ifdef P3D_HAVE_VEC512
 template <>
 inline void wino_rows_to_pixels<simd::Vec512>(const simd::Vec512* o, float* out) {
-    const __m512 t0 = _mm512_unpacklo_ps(o[0].v, o[1].v), t1 = _mm512_unpackhi_ps(o[0].v, o[1].v);
-    const __m512 t2 = _mm512_unpacklo_ps(o[2].v, o[3].v), t3 = _mm512_unpackhi_ps(o[2].v, o[3].v);
     // 128-bit chunk k of a/b/c/d holds tile 4k + 0/1/2/3 (its 4 columns)
-    const __m512 a = _mm512_shuffle_ps(t0, t2, 0x44), b = _mm512_shuffle_ps(t0, t2, 0xEE);
-    const __m512 c = _mm512_shuffle_ps(t1, t3, 0x44), d = _mm512_shuffle_ps(t1, t3, 0xEE);
+    __m512 q[4];
+    wino_tr4_lanes(o[0].v, o[1].v, o[2].v, o[3].v, q);
+    const __m512 a = q[0], b = q[1], c = q[2], d = q[3];
     const __m512 ab02 = _mm512_shuffle_f32x4(a, b, 0x88), cd02 = _mm512_shuffle_f32x4(c, d, 0x88);  // tiles 0 8 1 9 | 2 10 3 11
     const __m512 ab13 = _mm512_shuffle_f32x4(a, b, 0xDD), cd13 = _mm512_shuffle_f32x4(c, d, 0xDD);  // 4 12 5 13 | 6 14 7 15
     _mm512_storeu_ps(out, _mm512_shuffle_f32x4(ab02, cd02, 0x88));
@@ -130,12 +146,9 @@ inline void wino_load_row<simd::Vec256>(const float* p, int lo, int hi, simd::Ve
     // r[k] halves are tiles 2k, 2k+1 (4 floats each); regroup to tiles 0|4, 1|5, 2|6, 3|7
     const __m256 A = _mm256_permute2f128_ps(r[0], r[2], 0x20), B = _mm256_permute2f128_ps(r[0], r[2], 0x31);
     const __m256 C = _mm256_permute2f128_ps(r[1], r[3], 0x20), D = _mm256_permute2f128_ps(r[1], r[3], 0x31);
-    const __m256 t0 = _mm256_unpacklo_ps(A, B), t1 = _mm256_unpackhi_ps(A, B);
-    const __m256 t2 = _mm256_unpacklo_ps(C, D), t3 = _mm256_unpackhi_ps(C, D);
-    d[0].v = _mm256_shuffle_ps(t0, t2, 0x44);
-    d[1].v = _mm256_shuffle_ps(t0, t2, 0xEE);
-    d[2].v = _mm256_shuffle_ps(t1, t3, 0x44);
-    d[3].v = _mm256_shuffle_ps(t1, t3, 0xEE);
+    __m256 q[4];
+    wino_tr4_lanes(A, B, C, D, q);
+    for (int j = 0; j < 4; ++j) d[j].v = q[j];
     const __m256i rot = _mm256_setr_epi32(1, 2, 3, 4, 5, 6, 7, 0);  // d4 = d0 shifted one lane, + p[32]
     const __m256 e32 = _mm256_permutevar8x32_ps(r[4], _mm256_setzero_si256());
     const __m256 e33 = _mm256_permutevar8x32_ps(r[4], _mm256_set1_epi32(1));
@@ -163,12 +176,9 @@ inline void wino_load_row<simd::Vec512>(const float* p, int lo, int hi, simd::Ve
     const __m512 u1 = _mm512_shuffle_f32x4(r[0], r[1], 0xDD), v1 = _mm512_shuffle_f32x4(r[2], r[3], 0xDD);
     const __m512 A = _mm512_shuffle_f32x4(u0, v0, 0x88), C = _mm512_shuffle_f32x4(u0, v0, 0xDD);
     const __m512 B = _mm512_shuffle_f32x4(u1, v1, 0x88), D = _mm512_shuffle_f32x4(u1, v1, 0xDD);
-    const __m512 t0 = _mm512_unpacklo_ps(A, B), t1 = _mm512_unpackhi_ps(A, B);
-    const __m512 t2 = _mm512_unpacklo_ps(C, D), t3 = _mm512_unpackhi_ps(C, D);
-    d[0].v = _mm512_shuffle_ps(t0, t2, 0x44);
-    d[1].v = _mm512_shuffle_ps(t0, t2, 0xEE);
-    d[2].v = _mm512_shuffle_ps(t1, t3, 0x44);
-    d[3].v = _mm512_shuffle_ps(t1, t3, 0xEE);
+    __m512 q[4];
+    wino_tr4_lanes(A, B, C, D, q);
+    for (int j = 0; j < 4; ++j) d[j].v = q[j];
     // d4[l] = p[4l + 4] = d0[l + 1] (lane 15: p[64] = r4[0]); d5 likewise from d1 and p[65]
     const __m512i r4 = _mm512_castps_si512(r[4]);
     d[4].v = _mm512_castsi512_ps(_mm512_alignr_epi32(r4, _mm512_castps_si512(d[0].v), 1));
