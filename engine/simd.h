@@ -8,7 +8,13 @@
 #include <cmath>
 #include <cstdint>
 #if defined(__AVX2__) || defined(__AVX512F__)
+// GCC 12 warns that the _mm512_undefined_ps() operand inside _mm512_max_ps and friends "may be
+// used uninitialized" wherever they are inlined; the warning is located in the intrinsics header,
+// so it is silenced for that header only.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <immintrin.h>
+#pragma GCC diagnostic pop
 #endif
 
 namespace p3d::simd {

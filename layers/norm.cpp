@@ -51,7 +51,7 @@ void GroupNorm::load(WeightStore& ws, const std::string& prefix, int64_t groups_
 
 Tensor GroupNorm::forward(const Tensor& x, Ctx& ctx) const {
     P3D_CHECK(x.ndim() >= 2 && x.dim(1) == c, "GroupNorm expects [N, ", c, ", ...], got ", x.shape().to_string());
-    const int64_t n = x.dim(0), hw = n * c ? x.numel() / (n * c) : 0;
+    const int64_t n = x.dim(0), hw = n * c != 0 ? x.numel() / (n * c) : 0;
     Tensor y = ctx.arena.alloc(x.shape());
     if (hw > 0) groupnorm_nchw_f32(n, c, hw, groups, x.data(), weight.data(), bias.data(), eps, y.data());
     return y;

@@ -11,6 +11,7 @@
 #include "alloc_counter.h"
 #include "kernel_test_util.h"
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_phased.h"
 #include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
 
@@ -119,6 +120,60 @@ TEST_CASE("conv2d fast path matches the naive twin on awkward shapes, every ISA"
             }
         }
     }
+}
+
+// The phased path (phase-split input read in place, widened output) must give exactly the
+// implicit GEMM's numbers: same k order, same K-blocks, same epilogue. Both are run directly here,
+// whatever conv2d_nchw_f32 would pick, on the sweep plus strides 3, dilation with stride, and
+// maps whose widened grid is mostly waste.
+TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kernel][conv][phased]") {
+    set_num_threads(2);
+    Arena arena;
+    auto cases = sweep();
+    cases.push_back({geom(10, 18, 3, 3, 1), 2, 17, 20});     // stride 3: 9 phases
+    cases.push_back({geom(12, 16, 3, 2, 2, 2), 1, 15, 22});  // dilation 2 with stride 2
+    cases.push_back({geom(6, 20, 5, 1, 2), 1, 2, 3});        // tiny map, widened 2x
+    cases.push_back({geom(70, 33, 3, 1, 1), 1, 21, 40});     // K = 630: two K-blocks, partial panels
+    int phased_picked = 0;
+    for (size_t ci = 0; ci < cases.size(); ++ci) {
+        const Case& c = cases[ci];
+        Conv2dShape s{c.g, c.n, c.h, c.w};
+        phased_picked += conv2d_phased_applies(s);
+        for (int ei = 0; ei < 4; ++ei) {
+            const Epilogue& ep = kEpis[ei];
+            Run r = make_run(c, ep.bias, ep.res, ep.act, 300 + (uint32_t)ci * 10 + ei);
+            const float* b = r.bias.empty() ? nullptr : r.bias.data();
+            const float* res = r.res.empty() ? nullptr : r.res.data();
+            for (KernelIsa isa : isas()) {
+                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, WinoMode::never);
+                std::vector<float> yp(r.ref.size(), std::nanf("")), yg(r.ref.size(), std::nanf(""));
+                conv2d_phased_f32(s, r.x.data(), pc, b, res, ep.act, yp.data(), arena);
+                conv2d_implicit_gemm_f32(s, r.x.data(), pc, b, res, ep.act, yg.data(), arena);
+                INFO("case " << ci << " epilogue " << ei << " isa " << isa_name(isa));
+                CHECK(std::memcmp(yp.data(), yg.data(), yp.size() * 4) == 0);
+                CHECK(rel_err(yp, r.ref) < 2e-6);
+                if (res) {  // y over its own residual (what residual blocks do)
+                    std::vector<float> yi = r.res;
+                    conv2d_phased_f32(s, r.x.data(), pc, b, yi.data(), ep.act, yi.data(), arena);
+                    CHECK(std::memcmp(yi.data(), yg.data(), yi.size() * 4) == 0);
+                }
+            }
+        }
+    }
+    CHECK(phased_picked >= 5);  // conv2d_nchw_f32 runs these on this path (the rest: tiny maps)
+    CHECK(phased_picked < (int)cases.size());  // and some on the packed im2col path
+}
+
+TEST_CASE("phased conv cost rule: stride 1 and the stem yes, large strided inputs packed", "[kernel][conv][phased]") {
+    auto applies = [](Conv2dGeom g, int h, int w) { return conv2d_phased_applies(Conv2dShape{g, 1, h, w}); };
+    CHECK(applies(geom(256, 256, 3, 1, 1), 54, 96));        // ResNet layer3 3x3
+    CHECK(applies(geom(3, 64, 7, 2, 3), 864, 1536));        // the stem: im2col duplicates 12x
+    CHECK(applies(geom(1024, 2048, 1, 2, 0), 54, 96));      // 5 MB copy: stays in cache
+    CHECK_FALSE(applies(geom(256, 512, 1, 2, 0), 216, 384));  // 21 MB strided copy: packed
+    CHECK_FALSE(applies(geom(128, 128, 3, 2, 1), 216, 384));  // 43 MB strided copy: packed
+    CHECK_FALSE(applies(geom(64, 64, 1, 1, 0), 20, 20));    // plain 1x1: read in place already
+    CHECK_FALSE(applies(geom(8, 8, 3, 1, 1), 4, 4));        // widened grid wastes 2 of 6 columns
+    CHECK_FALSE(applies(geom(64, 64, 3, 1, 1), 512, 512));  // 64 MB copy: over the memory cap
 }
 
 TEST_CASE("conv2d: weights with a zero-padded last panel and cout < MR", "[kernel][conv]") {

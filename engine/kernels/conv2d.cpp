@@ -8,12 +8,12 @@
 #include <cstring>
 
 #include "engine/check.h"
+#include "engine/kernels/conv2d_grid.h"
+#include "engine/kernels/conv2d_phased.h"
 #include "engine/kernels/conv2d_small.h"
 #include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
 
-// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 namespace p3d {
 
@@ -179,30 +179,20 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     const int opg = g.cout / g.groups, cpg = g.cin / g.groups;
     const int64_t K = (int64_t)cpg * g.kh * g.kw, N = (int64_t)s.oh() * s.ow(), HW = (int64_t)s.h * s.w;
     const int64_t npan = (opg + MR - 1) / MR;
-    // Job grid over (image, group, row block, column block). Blocks are balanced ranges of
-    // micro-panels (row panels of MR, column panels of NR), ~8 column panels per job; row blocks
-    // split first when there are too few jobs (each row block re-packs its B tiles), and the job
-    // count is made a multiple of the thread count so the static split gives every thread the
-    // same work. None of this changes any sum (k order is fixed by K alone): bit-identical for any
-    // thread count.
-    const int64_t P = (N + NR - 1) / NR, nt = num_threads();
-    const int64_t outer = (int64_t)s.n * g.groups, want = 4 * nt;
-    int64_t jm = 1, jn = (P + 7) / 8;
-    while (outer * jm * jn < want && jm * 2 <= npan) jm *= 2;
-    while (outer * jm * jn < want && jn < P) jn = std::min(P, jn * 2);
-    while ((outer * jm * jn) % nt != 0 && jn < P) ++jn;
-    const int64_t pmax = (P + jn - 1) / jn;  // the widest column block, in panels
+    const int64_t nt = num_threads(), outer = (int64_t)s.n * g.groups;
+    const gk::ConvGrid grid(outer, N, npan, MR, NR, nt);  // conv2d_grid.h: fixed sums, any thread count
+    const int64_t jm = grid.jm, jn = grid.jn;
     const bool plain = conv_is_plain_1x1(g);
     const int kcb = gk::kblock(K);
-    const int64_t bfl = (int64_t)kcb * pmax * NR;
+    const int64_t bfl = (int64_t)kcb * grid.pmax() * NR;
     Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
     float* scr0 = scr.data();
     const float* apk = w.packed.data();
-    auto col0 = [&](int64_t c) { return std::min(N, c * P / jn * NR); };  // first column of block c
+    auto col0 = [&](int64_t c) { return grid.col0(c); };
     parallel_for(outer * jm * jn, [&](int64_t job) {
         const int64_t ng = job / (jm * jn), rest = job % (jm * jn), mi = rest / jn, ci = rest % jn;
         const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
-        const int64_t m0 = mi * npan / jm * MR, m1 = std::min<int64_t>(opg, (mi + 1) * npan / jm * MR);
+        const int64_t m0 = grid.row0(mi, opg), m1 = grid.row0(mi + 1, opg);
         const int64_t n0 = col0(ci), n1 = col0(ci + 1);
         const int64_t nn0 = col0(ci + 1), nn1 = ci + 1 < jn ? col0(ci + 2) : nn0;  // the next job's columns
         const float* xg = x + ((int64_t)n * g.cin + (int64_t)gr * cpg) * HW;
@@ -262,6 +252,7 @@ bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact)
 bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact) {
     if (conv2d_uses_winograd(s, w, exact)) return true;
     if (conv2d_small_cout_applies(s.g)) return false;  // not needed there (no residual blocks so thin)
+    if (conv2d_phased_applies(s)) return true;  // y is written only by the compaction, element after its residual
     const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
     return gk::kblock(K) >= K;
 }
@@ -283,6 +274,10 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
               ": the exact (direct) path was asked for, but the weights were loaded Winograd-only; load with exact");
     if (conv2d_small_cout_applies(s.g)) {  // bit-identical to the implicit GEMM, so also under exact
         conv2d_small_cout_f32(s, x, w, bias, residual, act, y);
+        return;
+    }
+    if (conv2d_phased_applies(s)) {  // bit-identical to the implicit GEMM, so also under exact
+        conv2d_phased_f32(s, x, w, bias, residual, act, y, scratch);
         return;
     }
     gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });

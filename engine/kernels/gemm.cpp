@@ -9,8 +9,6 @@
 #include "engine/check.h"
 #include "engine/parallel.h"
 
-// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 namespace p3d {
 

@@ -55,14 +55,19 @@ struct Epi {
     Act act = Act::none;
 };
 
-// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), b row
-// stride NR (a packed panel) or, when Strided, ldb (B read in place: NR valid floats per row).
+// How the micro-kernel finds row k of its B panel: packed (b + k*NR), strided (B read in place,
+// b + k*ldb) or offsets (B read in place through a row table, b + boff[k]; the phased conv).
+enum class BMode { packed, strided, offsets };
+
+// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), B rows
+// as `Mode` says (in place: NR readable floats per row).
 // nvalid: columns of the tile that exist in C (the rest is padding, never stored).
-template <class V, int MRT, bool Strided = false>
-void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64_t ldb, float* __restrict c,
-             int64_t ldc, int nvalid, bool first, bool last, const Epi& e, int64_t m0, int64_t n0) {
+template <class V, int MRT, BMode Mode = BMode::packed>
+void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64_t ldb,
+             const int64_t* __restrict boff, float* __restrict c, int64_t ldc, int nvalid, bool first, bool last,
+             const Epi& e, int64_t m0, int64_t n0) {
     constexpr int MR = Cfg<V>::MR, NV = Cfg<V>::NV, W = V::W, NR = NV * W;
-    const int64_t bs = Strided ? ldb : NR;
+    const int64_t bs = Mode == BMode::strided ? ldb : NR;
     V acc[MRT][NV];
     auto lanes = [&](int v) { return std::clamp(nvalid - v * W, 0, W); };
     if (first && e.beta == 0.f) {
@@ -83,8 +88,9 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
     }
     for (int k = 0; k < kc; ++k) {
         V bv[NV];
+        const float* bk = Mode == BMode::offsets ? b + boff[k] : b + k * bs;
 #pragma GCC unroll 4
-        for (int v = 0; v < NV; ++v) bv[v] = V::load(b + k * bs + v * W);
+        for (int v = 0; v < NV; ++v) bv[v] = V::load(bk + v * W);
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
             const V ai = V::set1(a[k * MR + i]);
@@ -125,17 +131,17 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
 }
 
 template <class V>
-using UkFn = void (*)(int, const float*, const float*, int64_t, float*, int64_t, int, bool, bool, const Epi&, int64_t,
-                      int64_t);
+using UkFn = void (*)(int, const float*, const float*, int64_t, const int64_t*, float*, int64_t, int, bool, bool,
+                      const Epi&, int64_t, int64_t);
 
-template <class V, bool Strided, int... I>
+template <class V, BMode Mode, int... I>
 constexpr auto make_table(std::integer_sequence<int, I...>) {
-    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Strided>...};
+    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode>...};
 }
-// table[mr - 1] runs an mr-row tile (Strided: B read in place with row stride ldb).
-template <class V, bool Strided = false>
+// table[mr - 1] runs an mr-row tile.
+template <class V, BMode Mode = BMode::packed>
 inline const auto& ukernels() {
-    static constexpr auto t = make_table<V, Strided>(std::make_integer_sequence<int, Cfg<V>::MR>{});
+    static constexpr auto t = make_table<V, Mode>(std::make_integer_sequence<int, Cfg<V>::MR>{});
     return t;
 }
 
@@ -144,6 +150,12 @@ inline const auto& ukernels() {
 struct BView {
     const float* p;
     int64_t ldb;
+};
+// Or B read in place through a row table: panel p at p + p * NR, row k at + off[k] (off already
+// points at the K-block's first row).
+struct BOffs {
+    const float* p;
+    const int64_t* off;
 };
 
 // Packs rows [m0, m0+mr) x k [k0, k0+kc) of a row-major (or transposed) A into an [kc][MR] panel.
@@ -197,7 +209,7 @@ inline int kblock(int64_t K) {
 
 // One job's macro tile: C[m0:m1, n0:n1] over all K.
 //   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> packed
-//   panels (const float*) or a BView of B in place;
+//   panels (const float*), a BView or a BOffs of B in place;
 //   on_step(i, n) after the i-th of the n kernel calls of each K-block (spreads prefetches).
 // C points at element (0, 0); rows stride ldc.
 struct NoStep {
@@ -213,12 +225,18 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, GetA&
         const int kc = (int)std::min<int64_t>(kcb, K - k0);
         const bool first = k0 == 0, last = k0 + kcb >= K;
         const auto bret = get_b(n0, nb, k0, kc, b_scratch);
-        constexpr bool strided = std::is_same_v<std::decay_t<decltype(bret)>, BView>;
-        const auto& uk = ukernels<V, strided>();
+        using BR = std::decay_t<decltype(bret)>;
+        constexpr BMode mode = std::is_same_v<BR, BView>   ? BMode::strided
+                               : std::is_same_v<BR, BOffs> ? BMode::offsets
+                                                           : BMode::packed;
+        const auto& uk = ukernels<V, mode>();
         const float* bp;
+        const int64_t* boff = nullptr;
         int64_t ldb, pstride;
-        if constexpr (strided)
+        if constexpr (mode == BMode::strided)
             bp = bret.p, ldb = bret.ldb, pstride = NR;
+        else if constexpr (mode == BMode::offsets)
+            bp = bret.p, boff = bret.off, ldb = 0, pstride = NR;
         else
             bp = bret, ldb = NR, pstride = (int64_t)kc * NR;
         const int nsteps = (int)((m1 - m0 + MR - 1) / MR) * ((nb + NR - 1) / NR);
@@ -247,7 +265,7 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, GetA&
                         }
                     }
                 }
-                uk[mr - 1](kc, ap, bp + p * pstride, ldb, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
+                uk[mr - 1](kc, ap, bp + p * pstride, ldb, boff, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
                            first, last, e, m, n);
                 on_step(step++, nsteps);
             }

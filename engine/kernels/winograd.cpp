@@ -5,8 +5,6 @@
 //   2. 36 GEMMs on the shared micro-kernel: M[xi][co][t] = sum_ci U[xi][co][ci] V[xi][ci][t];
 //   3. output transform Y = A^T M A, transposed back to pixel order, +bias, +residual, act, stored
 //      as vector runs of 16 output pixels (scalar at ragged edges).
-// GCC 12 false positive on _mm512_undefined_ps inside max_ps (inlined into the kernels).
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
 #include "engine/kernels/winograd.h"
 

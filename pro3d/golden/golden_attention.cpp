@@ -73,7 +73,7 @@ Tensor swap01(const Tensor& x, Ctx& ctx) {
     Shape s = x.shape();
     std::swap(s.d[0], s.d[1]);
     Tensor y = ctx.arena.alloc(s);
-    const int64_t A = x.dim(0), B = x.dim(1), inner = A * B ? x.numel() / (A * B) : 0;
+    const int64_t A = x.dim(0), B = x.dim(1), inner = A * B != 0 ? x.numel() / (A * B) : 0;
     for (int64_t a = 0; a < A; ++a)
         for (int64_t b = 0; b < B; ++b)
             for (int64_t i = 0; i < inner; ++i) y.data()[(b * A + a) * inner + i] = x.data()[(a * B + b) * inner + i];
