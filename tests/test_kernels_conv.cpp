@@ -61,7 +61,7 @@ Conv2dGeom geom(int cin, int cout, int k, int s, int p, int d = 1, int groups = 
 }
 
 // Awkward shapes: channels not multiples of 16, 1-pixel maps and outputs, odd sizes, stride 2,
-// dilation 2, padding, groups (DCN's 4) and depthwise, batch 2, K above one K-block (384).
+// dilation 2, padding, groups (DCN's 4) and depthwise, batch 2, K above one K-block (384 packed, 640 read in place).
 std::vector<Case> sweep() {
     std::vector<Case> v;
     v.push_back({geom(3, 17, 7, 2, 3), 1, 23, 19});  // stem-like 7x7/2
@@ -82,7 +82,7 @@ std::vector<Case> sweep() {
     // 1x1 stride 1 with whole panels: B read in place (no packing), also across K-blocks,
     // groups and images; and a map whose last panel is partial (packed) next to in-place blocks
     v.push_back({geom(40, 24, 1, 1, 0), 2, 16, 64});
-    v.push_back({geom(450, 20, 1, 1, 0), 1, 8, 24});
+    v.push_back({geom(700, 20, 1, 1, 0), 1, 8, 24});  // K = 700: two in-place K-blocks
     v.push_back({geom(32, 48, 1, 1, 0, 1, 4), 1, 12, 40});
     v.push_back({geom(20, 30, 1, 1, 0), 1, 10, 70});
     Conv2dGeom a = geom(9, 13, 1, 1, 0);
@@ -133,7 +133,7 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
     cases.push_back({geom(10, 18, 3, 3, 1), 2, 17, 20});     // stride 3: 9 phases
     cases.push_back({geom(12, 16, 3, 2, 2, 2), 1, 15, 22});  // dilation 2 with stride 2
     cases.push_back({geom(6, 20, 5, 1, 2), 1, 2, 3});        // tiny map, widened 2x
-    cases.push_back({geom(70, 33, 3, 1, 1), 1, 21, 40});     // K = 630: two K-blocks, partial panels
+    cases.push_back({geom(80, 33, 3, 1, 1), 1, 21, 40});     // K = 720: two K-blocks, partial panels
     int phased_picked = 0;
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
@@ -162,6 +162,32 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
     }
     CHECK(phased_picked >= 5);  // conv2d_nchw_f32 runs these on this path (the rest: tiny maps)
     CHECK(phased_picked < (int)cases.size());  // and some on the packed im2col path
+}
+
+// Residual blocks write the sum over the dying shortcut (y == residual) whenever the kernel says it
+// may: the result must be exactly the out-of-place one.
+TEST_CASE("conv2d over its own residual, wherever residual_in_place_ok allows it", "[kernel][conv]") {
+    set_num_threads(2);
+    Arena arena;
+    auto cases = sweep();
+    cases.push_back({geom(64, 64, 3, 1, 1), 1, 24, 24});  // Winograd in auto mode
+    int allowed = 0;
+    for (size_t ci = 0; ci < cases.size(); ++ci) {
+        const Case& c = cases[ci];
+        Conv2dShape s{c.g, c.n, c.h, c.w};
+        Run r = make_run(c, true, true, Act::relu, 700 + (uint32_t)ci);
+        for (WinoMode wm : {WinoMode::never, WinoMode::auto_}) {
+            PackedConv pc = conv2d_pack(c.g, r.w.data(), KernelIsa::best, wm);
+            if (!conv2d_residual_in_place_ok(s, pc, false)) continue;
+            ++allowed;
+            auto y = run_fast(c, r, pc, Act::relu, false, arena);
+            std::vector<float> yi = r.res;
+            conv2d_nchw_f32(s, r.x.data(), pc, r.bias.data(), yi.data(), Act::relu, yi.data(), arena, false);
+            INFO("case " << ci);
+            CHECK(std::memcmp(yi.data(), y.data(), y.size() * 4) == 0);
+        }
+    }
+    CHECK(allowed >= 10);
 }
 
 TEST_CASE("phased conv cost rule: stride 1 and the stem yes, large strided inputs packed", "[kernel][conv][phased]") {

@@ -171,6 +171,11 @@ static void pack_im2col(const Conv2dShape& s, const float* xg, int64_t n0, int n
     }
 }
 
+int conv2d_kblock(const Conv2dShape& s) {
+    const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
+    return conv_is_plain_1x1(s.g) || conv2d_phased_applies(s) ? gk::kblock_in_place(K) : gk::kblock(K);
+}
+
 template <class V>
 static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
                                const float* residual, Act act, float* y, Arena& scratch) {
@@ -183,7 +188,7 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     const gk::ConvGrid grid(outer, N, npan, MR, NR, nt);  // conv2d_grid.h: fixed sums, any thread count
     const int64_t jm = grid.jm, jn = grid.jn;
     const bool plain = conv_is_plain_1x1(g);
-    const int kcb = gk::kblock(K);
+    const int kcb = conv2d_kblock(s);
     const int64_t bfl = (int64_t)kcb * grid.pmax() * NR;
     Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
     float* scr0 = scr.data();
@@ -231,14 +236,14 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
                 next_block(nn, nbb, k0, kc);
                 return gk::BView{xg + k0 * HW + nn, HW};
             };
-            gk::macro_tile<V>(m0, m1, n0, n1, K, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+            gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
         } else {
             auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
                 next_block(nn, nbb, k0, kc);
                 pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp);
                 return (const float*)sp;
             };
-            gk::macro_tile<V>(m0, m1, n0, n1, K, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+            gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
         }
     });
 }
@@ -254,7 +259,7 @@ bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool
     if (conv2d_small_cout_applies(s.g)) return false;  // not needed there (no residual blocks so thin)
     if (conv2d_phased_applies(s)) return true;  // y is written only by the compaction, element after its residual
     const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
-    return gk::kblock(K) >= K;
+    return conv2d_kblock(s) >= K;
 }
 
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,

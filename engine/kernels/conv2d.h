@@ -61,6 +61,10 @@ void conv2d_implicit_gemm_f32(const Conv2dShape& s, const float* x, const Packed
 // sums are stored). Layers use it to write a residual block's sum over the dying shortcut tensor.
 bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact);
 
+// K-block length of the direct paths for this call (longer where B is read in place: plain 1x1
+// and phased convs). Every direct path of one shape uses it, so they sum in the same order.
+int conv2d_kblock(const Conv2dShape& s);
+
 // Whether conv2d_nchw_f32 would run this call with Winograd (shape-based choice).
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact);
 

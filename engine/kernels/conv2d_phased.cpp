@@ -140,7 +140,7 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
     float* C0 = ct.data();
     const float* apk = w.packed.data();
     const int64_t cpl = (int64_t)cpg * p.nph * p.PS;  // floats of one group's planes
-    const int kcb = gk::kblock(K), tapw = (g.kw - 1) * g.dw / g.sw + 1;
+    const int kcb = conv2d_kblock(s), tapw = (g.kw - 1) * g.dw / g.sw + 1;
     parallel_for((int64_t)s.n * g.groups * grid.per_outer(), [&](int64_t job) {
         const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
         const int64_t mi = rest / grid.jn, cj = rest % grid.jn;
@@ -170,7 +170,7 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
                 for (int64_t o = 0; o < plen + tapw; o += 16) __builtin_prefetch(q + o, 0, 2);
             }
         };
-        gk::macro_tile<V>(0, m1 - m0, 0, n1 - n0, K, get_a,
+        gk::macro_tile<V>(0, m1 - m0, 0, n1 - n0, K, kcb, get_a,
                           [&](int64_t nn, int nbb, int64_t k0, int kc, float*) { return get_b(nn, nbb, k0, kc); }, cs,
                           ldc, gk::Epi{}, nullptr, nullptr, on_step);
         const int64_t co = (int64_t)n * g.cout + (int64_t)gr * opg + m0;

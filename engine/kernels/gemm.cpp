@@ -142,7 +142,7 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) {
                 return panels + k0 * npad + (n / NR) * kc * NR;
             };
-            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, C, ldc, e, as,
+            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e, as,
                               nullptr);
         });
     });
@@ -173,7 +173,7 @@ void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool
                 gk::pack_b_block<V>(B, ldb, trans_b, n, nbb, k0, kc, s);
                 return (const float*)s;
             };
-            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, get_a, get_b, C, ldc, e, as,
+            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e, as,
                               bs);
         });
     });

@@ -299,7 +299,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             float* Mx = Mb + (int64_t)xi * mxs - c0 * T;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return Ux + ((m / MR) * cin + k0) * MR; };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
-            gk::macro_tile<V>(c0, c1, 0, ntp, cin, get_a, get_b, Mx, T, e0, nullptr, nullptr);
+            gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr);
         }
         // 3. output transform, W tiles at a time. Each output row i of a group is transposed into
         // pixel order (tr[i][4l + j] = tile l's column j), so 4 tiles side by side in one tile row
