@@ -189,6 +189,7 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     const int64_t jm = grid.jm, jn = grid.jn;
     const bool plain = conv_is_plain_1x1(g);
     const int kcb = conv2d_kblock(s);
+    const bool b_outer = gk::b_outer_pays(kcb, grid.rows_max());
     const int64_t bfl = (int64_t)kcb * grid.pmax() * NR;
     Tensor scr = scratch.alloc({nt * bfl});  // before the parallel region: Arena is not thread-safe
     float* scr0 = scr.data();
@@ -236,7 +237,10 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
                 next_block(nn, nbb, k0, kc);
                 return gk::BView{xg + k0 * HW + nn, HW};
             };
-            gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+            if (b_outer)
+                gk::macro_tile<V, true>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+            else
+                gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
         } else {
             auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
                 next_block(nn, nbb, k0, kc);

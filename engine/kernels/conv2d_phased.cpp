@@ -141,6 +141,7 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
     const float* apk = w.packed.data();
     const int64_t cpl = (int64_t)cpg * p.nph * p.PS;  // floats of one group's planes
     const int kcb = conv2d_kblock(s), tapw = (g.kw - 1) * g.dw / g.sw + 1;
+    const bool b_outer = gk::b_outer_pays(kcb, grid.rows_max());
     parallel_for((int64_t)s.n * g.groups * grid.per_outer(), [&](int64_t job) {
         const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
         const int64_t mi = rest / grid.jn, cj = rest % grid.jn;
@@ -170,9 +171,11 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
                 for (int64_t o = 0; o < plen + tapw; o += 16) __builtin_prefetch(q + o, 0, 2);
             }
         };
-        gk::macro_tile<V>(0, m1 - m0, 0, n1 - n0, K, kcb, get_a,
-                          [&](int64_t nn, int nbb, int64_t k0, int kc, float*) { return get_b(nn, nbb, k0, kc); }, cs,
-                          ldc, gk::Epi{}, nullptr, nullptr, on_step);
+        auto gb = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) { return get_b(nn, nbb, k0, kc); };
+        if (b_outer)
+            gk::macro_tile<V, true>(0, m1 - m0, 0, n1 - n0, K, kcb, get_a, gb, cs, ldc, gk::Epi{}, nullptr, nullptr, on_step);
+        else
+            gk::macro_tile<V>(0, m1 - m0, 0, n1 - n0, K, kcb, get_a, gb, cs, ldc, gk::Epi{}, nullptr, nullptr, on_step);
         const int64_t co = (int64_t)n * g.cout + (int64_t)gr * opg + m0;
         compact<V>(p, cs, ldc, (int)(m1 - m0), n0, n1, bias ? bias + gr * opg + m0 : nullptr,
                    residual ? residual + co * Ny : nullptr, act, y + co * Ny);

@@ -211,6 +211,11 @@ inline int kblock(int64_t K, int64_t one = 384, int64_t blk = 256) {
 }
 inline int kblock_in_place(int64_t K) { return kblock(K, 640, 512); }
 
+// macro_tile's B-outer order pays for long K-blocks (the kernel, not C traffic, dominates) whose
+// weight block for the job's rows stays in L2 (measured on ResNet-101's convs: 3-6 % on the
+// layer1-3 reduce 1x1s and phased 3x3s; worse for short K-blocks and 1 MB weight blocks).
+inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc * 4 <= (768 << 10); }
+
 // One job's macro tile: C[m0:m1, n0:n1] over all K, in K-blocks of kcb (the last may be short).
 //   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> packed
 //   panels (const float*), a BView or a BOffs of B in place;
@@ -219,7 +224,7 @@ inline int kblock_in_place(int64_t K) { return kblock(K, 640, 512); }
 struct NoStep {
     void operator()(int, int) const {}
 };
-template <class V, class GetA, class GetB, class OnStep = NoStep>
+template <class V, bool BOuter = false, class GetA, class GetB, class OnStep = NoStep>
 void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int kcb, GetA&& get_a, GetB&& get_b, float* C,
                 int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch, OnStep&& on_step = OnStep()) {
     constexpr int MR = Cfg<V>::MR, NR = Cfg<V>::NV * V::W;
@@ -242,36 +247,47 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
             bp = bret.p, boff = bret.off, ldb = 0, pstride = NR;
         else
             bp = bret, ldb = NR, pstride = (int64_t)kc * NR;
-        const int nsteps = (int)((m1 - m0 + MR - 1) / MR) * ((nb + NR - 1) / NR);
-        int step = 0;
-        for (int64_t m = m0; m < m1; m += MR) {
+        const int nmp = (int)((m1 - m0 + MR - 1) / MR), npp = (nb + NR - 1) / NR, nsteps = nmp * npp;
+        // Tile order: m-panel outer (the A panel stays in L1 across the row of B panels) or, with
+        // BOuter, B panel outer (the B panel is reused by every m-panel while hot; A, the whole
+        // K-block of weights for m0..m1, stays in L2): needs get_a to be a pure lookup.
+        auto tile_mp = [&](int t, int64_t& m, int& p) {
+            if (BOuter)
+                m = m0 + (int64_t)(t % nmp) * MR, p = t / nmp;
+            else
+                m = m0 + (int64_t)(t / npp) * MR, p = t % npp;
+        };
+        const float* ap = nullptr;
+        int64_t am = -1;
+        for (int t = 0; t < nsteps; ++t) {
+            int64_t m;
+            int p;
+            tile_mp(t, m, p);
             const int mr = (int)std::min<int64_t>(MR, m1 - m);
-            const float* ap = get_a(m, mr, k0, kc, a_scratch);
-            for (int p = 0; p * NR < nb; ++p) {
-                const int64_t n = n0 + p * NR;
-                {  // the next tile's C rows (and residual rows on the last K-block) are requested
-                   // now, so its epilogue and stores do not wait on memory: rows are ldc apart,
-                   // every one its own stream
-                    int64_t mn = m, nn = n + NR;
-                    if (nn >= n1) mn = m + MR, nn = n0;
-                    if (mn < m1) {
-                        const int rows = (int)std::min<int64_t>(MR, m1 - mn);
-                        for (int i = 0; i < rows; ++i) {
-                            float* cr = C + (mn + i) * ldc + nn;
-                            __builtin_prefetch(cr, 1, 3);
-                            __builtin_prefetch(cr + NR - 1, 1, 3);
-                            if (last && e.res) {
-                                const float* rr = e.res + (mn + i) * e.ldr + nn;
-                                __builtin_prefetch(rr, 0, 3);
-                                __builtin_prefetch(rr + NR - 1, 0, 3);
-                            }
-                        }
+            if (m != am) ap = get_a(m, mr, k0, kc, a_scratch), am = m;
+            const int64_t n = n0 + p * NR;
+            if (t + 1 < nsteps) {  // the next tile's C rows (and residual rows on the last K-block)
+                                   // are requested now, so its epilogue and stores do not wait on
+                                   // memory: rows are ldc apart, every one its own stream
+                int64_t mn;
+                int pn;
+                tile_mp(t + 1, mn, pn);
+                const int64_t nn = n0 + pn * NR;
+                const int rows = (int)std::min<int64_t>(MR, m1 - mn);
+                for (int i = 0; i < rows; ++i) {
+                    float* cr = C + (mn + i) * ldc + nn;
+                    __builtin_prefetch(cr, 1, 3);
+                    __builtin_prefetch(cr + NR - 1, 1, 3);
+                    if (last && e.res) {
+                        const float* rr = e.res + (mn + i) * e.ldr + nn;
+                        __builtin_prefetch(rr, 0, 3);
+                        __builtin_prefetch(rr + NR - 1, 0, 3);
                     }
                 }
-                uk[mr - 1](kc, ap, bp + p * pstride, ldb, boff, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
-                           first, last, e, m, n);
-                on_step(step++, nsteps);
             }
+            uk[mr - 1](kc, ap, bp + p * pstride, ldb, boff, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
+                       first, last, e, m, n);
+            on_step(t, nsteps);
         }
     }
 }
