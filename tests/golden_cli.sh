@@ -55,6 +55,7 @@ EDITS=(
     cfg_output_padding "$G/layers_deconv_k2s2.safetensors" "$(cfg "c['output_padding'] = 2")"
     cfg_padding "$G/layers_maxpool_3x3_s2_p1.safetensors" "$(cfg "c['padding'] = 2")"
     cfg_cout "$ok1" "$(cfg "del c['cout']")"
+    small "$ok1" "$(cfg "c['padding'] = 0"); t['in/x'] = t['in/x'][:, :, :1, :1].copy()"
 )
 $PY - "$SRC/reference" "$TMP" "${EDITS[@]}" <<'PYEOF' || fail "python edits of goldens failed"
 import json, sys
@@ -100,6 +101,8 @@ bad_input "no expected outputs" golden "$TMP/noout.safetensors"
 bad_input "in/x" golden "$TMP/noin.safetensors"
 bad_input "conv.weight" golden "$TMP/badw.safetensors"
 bad_input "'config' is not valid JSON" golden "$TMP/badjson.safetensors"
+# inputs the graph cannot run (smaller than the kernel): bad input too, named
+bad_input "small.safetensors: graph 'layers_conv2d' cannot run these inputs: conv input \[1, 4, 1, 1\] too small" golden "$TMP/small.safetensors"
 
 # --- bad config values: exit 2, the message names the key
 for k in groups stride act bias kernel bn_eps depth base_width scale_factor output_padding padding; do

@@ -65,6 +65,13 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
         ws.check_all_used();
     } catch (const InputError&) {
         throw;
+    } catch (const ShapeError& e) {
+        // A layer boundary check: the golden's inputs or config do not fit its graph (e.g. an
+        // input smaller than a kernel). That is a bad file, not a numeric mismatch.
+        std::string msg = e.what();
+        const size_t at = msg.find("' failed: ");
+        if (at != std::string::npos) msg = msg.substr(at + 10);
+        throw_input(path, ": graph '", rep.graph, "' cannot run these inputs: ", msg);
     } catch (const std::exception& e) {
         rep.error = e.what();
         return rep;
