@@ -134,6 +134,9 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
     cases.push_back({geom(12, 16, 3, 2, 2, 2), 1, 15, 22});  // dilation 2 with stride 2
     cases.push_back({geom(6, 20, 5, 1, 2), 1, 2, 3});        // tiny map, widened 2x
     cases.push_back({geom(80, 33, 3, 1, 1), 1, 21, 40});     // K = 720: two K-blocks, partial panels
+    cases.push_back({geom(16, 24, 3, 1, 1), 2, 20, 40});     // stride 1, batch 2
+    cases.push_back({geom(256, 40, 1, 2, 0), 1, 10, 34});    // a wide strided 1x1 (the phased kind)
+    cases.push_back({geom(3, 20, 7, 2, 3), 1, 30, 70});      // the stem's geometry
     int phased_picked = 0;
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
@@ -190,13 +193,15 @@ TEST_CASE("conv2d over its own residual, wherever residual_in_place_ok allows it
     CHECK(allowed >= 10);
 }
 
-TEST_CASE("phased conv cost rule: stride 1 and the stem yes, large strided inputs packed", "[kernel][conv][phased]") {
+TEST_CASE("phased conv cost rule: stride 1 and the stem yes, most strided convs packed", "[kernel][conv][phased]") {
     auto applies = [](Conv2dGeom g, int h, int w) { return conv2d_phased_applies(Conv2dShape{g, 1, h, w}); };
     CHECK(applies(geom(256, 256, 3, 1, 1), 54, 96));        // ResNet layer3 3x3
     CHECK(applies(geom(3, 64, 7, 2, 3), 864, 1536));        // the stem: im2col duplicates 12x
     CHECK(applies(geom(1024, 2048, 1, 2, 0), 54, 96));      // 5 MB copy: stays in cache
     CHECK_FALSE(applies(geom(256, 512, 1, 2, 0), 216, 384));  // 21 MB strided copy: packed
     CHECK_FALSE(applies(geom(128, 128, 3, 2, 1), 216, 384));  // 43 MB strided copy: packed
+    CHECK_FALSE(applies(geom(256, 512, 3, 2, 1), 54, 96));    // 3x3/2: packed even when small
+    CHECK_FALSE(applies(geom(64, 128, 1, 2, 0), 216, 384));   // thin strided 1x1: the copy dominates
     CHECK_FALSE(applies(geom(64, 64, 1, 1, 0), 20, 20));    // plain 1x1: read in place already
     CHECK_FALSE(applies(geom(8, 8, 3, 1, 1), 4, 4));        // widened grid wastes 2 of 6 columns
     CHECK_FALSE(applies(geom(64, 64, 3, 1, 1), 512, 512));  // 64 MB copy: over the memory cap

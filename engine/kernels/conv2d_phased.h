@@ -16,7 +16,7 @@ namespace p3d {
 
 // Whether conv2d_nchw_f32 runs this (non-Winograd) conv on the phased path: not the plain 1x1
 // stride-1 conv (read in place already); the widened grid wastes <= 1/8; and the cost rule in
-// conv2d_phased.cpp (stride 1 up to 32 MB of phase copy; strided only when small or kernel >> stride).
+// conv2d_phased.cpp (stride 1 up to 32 MB of phase copy; strided: the stem, small wide 1x1s).
 bool conv2d_phased_applies(const Conv2dShape& s);
 // Scratch bytes of the phase copy (-1: stride too large for the phase table).
 int64_t conv2d_phased_bytes(const Conv2dShape& s);
