@@ -14,7 +14,6 @@
 #include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
 
-
 namespace p3d {
 
 template <class V>
@@ -237,10 +236,8 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
                 next_block(nn, nbb, k0, kc);
                 return gk::BView{xg + k0 * HW + nn, HW};
             };
-            if (b_outer)
-                gk::macro_tile<V, true>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
-            else
-                gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+            gk::macro_tile_ordered<V>(b_outer, m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr,
+                                      on_step);
         } else {
             auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
                 next_block(nn, nbb, k0, kc);

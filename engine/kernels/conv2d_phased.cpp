@@ -158,7 +158,7 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
         // per kernel call, one run per (channel, phase, tap row): the taps of a row overlap.
         const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
         int64_t pb = 0, pk0 = 0, pk1 = 0, plen = 0;
-        auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc) {
+        auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
             pk0 = k0 + kc, pk1 = std::min<int64_t>(K, pk0 + kcb), pb = n0 + nn, plen = nbb;
             if (pk0 >= K) pk0 = 0, pk1 = nn1 > nn0 ? std::min<int64_t>(K, kcb) : 0, pb = nn0, plen = nn1 - nn0;
             return gk::BOffs{qg + n0 + nn, koff + k0};
@@ -171,11 +171,8 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
                 for (int64_t o = 0; o < plen + tapw; o += 16) __builtin_prefetch(q + o, 0, 2);
             }
         };
-        auto gb = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) { return get_b(nn, nbb, k0, kc); };
-        if (b_outer)
-            gk::macro_tile<V, true>(0, m1 - m0, 0, n1 - n0, K, kcb, get_a, gb, cs, ldc, gk::Epi{}, nullptr, nullptr, on_step);
-        else
-            gk::macro_tile<V>(0, m1 - m0, 0, n1 - n0, K, kcb, get_a, gb, cs, ldc, gk::Epi{}, nullptr, nullptr, on_step);
+        gk::macro_tile_ordered<V>(b_outer, 0, m1 - m0, 0, n1 - n0, K, kcb, get_a, get_b, cs, ldc, gk::Epi{}, nullptr,
+                                  nullptr, on_step);
         const int64_t co = (int64_t)n * g.cout + (int64_t)gr * opg + m0;
         compact<V>(p, cs, ldc, (int)(m1 - m0), n0, n1, bias ? bias + gr * opg + m0 : nullptr,
                    residual ? residual + co * Ny : nullptr, act, y + co * Ny);

@@ -292,6 +292,15 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
     }
 }
 
+// macro_tile in the tile order chosen at run time (b_outer: see b_outer_pays).
+template <class V, class... Args>
+void macro_tile_ordered(bool b_outer, Args&&... args) {
+    if (b_outer)
+        macro_tile<V, true>(std::forward<Args>(args)...);
+    else
+        macro_tile<V, false>(std::forward<Args>(args)...);
+}
+
 // Calls fn.template operator()<V>() for the Vec type of `isa`.
 // isa must be resolved (not best).
 template <class F>
