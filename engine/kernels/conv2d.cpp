@@ -95,22 +95,20 @@ static inline bool conv_is_plain_1x1(const Conv2dGeom& g) {
     return g.kh == 1 && g.kw == 1 && g.sh == 1 && g.sw == 1 && g.ph == 0 && g.pw == 0;
 }
 
-// Software prefetch (into L2) of the input that packing row k of columns [n0, n0+nb) will read:
-// every K row is its own DRAM stream, far more than the hardware prefetchers track.
-static void prefetch_row(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k) {
+// Points the prefetch stream at the input that rows [k0, k0+kc) x columns [n0, n0+nb) of B read:
+// for a 1x1 stride-1 conv each K row is its own DRAM stream (far more than the hardware
+// prefetchers track); otherwise, per input channel, the rows its taps read.
+static void prefetch_block(const Conv2dShape& s, const float* xg, int64_t n0, int nb, int64_t k0, int kc,
+                           gk::PfWalk& pw) {
     const Conv2dGeom& g = s.g;
     const int khw = g.kh * g.kw, OW = s.ow();
     const int64_t HW = (int64_t)s.h * s.w;
-    if (conv_is_plain_1x1(g)) {
-        const float* p = xg + k * HW + n0;
-        for (int o = 0; o < nb; o += 16) __builtin_prefetch(p + o, 0, 2);
-        return;
-    }
-    if (k % khw) return;  // once per input channel: the rows all its taps read
+    if (kc <= 0 || nb <= 0) return pw.set(nullptr, nullptr, 0, 0, 0);
+    if (conv_is_plain_1x1(g)) return pw.set(xg + k0 * HW + n0, nullptr, HW, kc, nb);
     const int ih0 = std::max(0, (int)(n0 / OW) * g.sh - g.ph);
     const int ih1 = std::min(s.h - 1, (int)((n0 + nb - 1) / OW) * g.sh - g.ph + (g.kh - 1) * g.dh);
-    const float* p = xg + (k / khw) * HW;
-    for (int64_t o = (int64_t)ih0 * s.w; o < (int64_t)(ih1 + 1) * s.w; o += 16) __builtin_prefetch(p + o, 0, 2);
+    const int64_t c0 = k0 / khw, c1 = (k0 + kc - 1) / khw;
+    pw.set(xg + c0 * HW + (int64_t)ih0 * s.w, nullptr, HW, (int)(c1 - c0 + 1), std::max(0, ih1 - ih0 + 1) * s.w);
 }
 
 // Packs B[k0:k0+kc, n0:n0+nb] (see top) into [ceil(nb/NR)][kc][NR] panels, zero-padded.
@@ -211,21 +209,13 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
         auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + ((m / MR) * K + k0) * MR; };
         // The next pack (or in-place read) of this thread: the next K-block, else the next
         // column block (jobs are statically split into contiguous ranges, so that is usually this
-        // thread's next job); its input rows are prefetched a slice per kernel call.
-        int64_t pn0 = 0, pk0 = 0;
-        int pnb = 0, pkc = 0;
+        // thread's next job); the kernel calls of this block prefetch its input, a line per k.
+        gk::PfWalk pw;
         auto next_block = [&](int64_t nn, int nbb, int64_t k0, int kc) {
-            pn0 = nn, pk0 = k0 + kc;
-            pnb = nbb, pkc = (int)std::min<int64_t>(kcb, K - pk0);
-            if (pk0 >= K) {
-                pn0 = nn0, pk0 = 0, pkc = (int)std::min<int64_t>(kcb, K);
-                pnb = (int)(nn1 - nn0);
-                if (pnb <= 0) pkc = 0;
-            }
-        };
-        auto on_step = [&](int i, int n) {
-            const int r0 = (int)((int64_t)pkc * i / n), r1 = (int)((int64_t)pkc * (i + 1) / n);
-            for (int r = r0; r < r1; ++r) prefetch_row(s, xg, pn0, pnb, pk0 + r);
+            int64_t pk0 = k0 + kc, pn0 = nn;
+            int pnb = nbb;
+            if (pk0 >= K) pk0 = 0, pn0 = nn0, pnb = (int)(nn1 - nn0);
+            prefetch_block(s, xg, pn0, pnb, pk0, (int)std::min<int64_t>(kcb, K - pk0), pw);
         };
         if (m1 <= m0 || n1 <= n0) return;
         float* bscr = scr0 + thread_index() * bfl;
@@ -236,15 +226,14 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
                 next_block(nn, nbb, k0, kc);
                 return gk::BView{xg + k0 * HW + nn, HW};
             };
-            gk::macro_tile_ordered<V>(b_outer, m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr,
-                                      on_step);
+            gk::macro_tile_ordered<V>(b_outer, m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, &pw);
         } else {
             auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float* sp) {
                 next_block(nn, nbb, k0, kc);
                 pack_im2col<V>(s, xg, nn, nbb, k0, kc, sp);
                 return (const float*)sp;
             };
-            gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, on_step);
+            gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, y + coff, N, e, nullptr, bscr, &pw);
         }
     });
 }

@@ -134,6 +134,17 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
         const int ph = p.pidx[(ki * g.dh % g.sh) * g.sw + kj * g.dw % g.sw];
         koff[k] = ((int64_t)ci * p.nph + ph) * p.PS + (int64_t)(ki * g.dh / g.sh) * p.Wq + kj * g.dw / g.sw;
     }
+    // The rows to prefetch: one per (channel, phase, tap row), as the taps of a row share lines.
+    // uoff[j]: row offset of the j-th such k; ucnt[k]: how many come before k.
+    Tensor ut = scratch.alloc({4 * std::max<int64_t>(K, 1) + 2});
+    int64_t* uoff = reinterpret_cast<int64_t*>(ut.data());
+    int64_t* ucnt = uoff + K;
+    int64_t nu = 0;
+    for (int64_t k = 0; k < K; ++k) {
+        ucnt[k] = nu;
+        if (k % g.kw == 0 || koff[k] - koff[k - 1] >= 16) uoff[nu++] = koff[k];
+    }
+    ucnt[K] = nu;
     const gk::ConvGrid grid((int64_t)s.n * g.groups, p.N, npan, MR, NR, nt);
     const int64_t ldc = grid.pmax() * NR, cfl = grid.rows_max() * ldc;
     Tensor ct = scratch.alloc({nt * cfl});
@@ -153,26 +164,20 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
         const float* ag = apk + (int64_t)gr * npan * K * MR;
         float* cs = C0 + thread_index() * cfl;
         auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + (((m0 + m) / MR) * K + k0) * MR; };
-        // B rows are read in place, one demand miss per new line: the next block this thread
-        // reads (the next K-block, else the next job's first one) is prefetched into L2 a slice
-        // per kernel call, one run per (channel, phase, tap row): the taps of a row overlap.
+        // B rows are read in place, one demand miss per new line: the kernel calls of each block
+        // prefetch, a line per k, the block this thread reads next (the next K-block, else the
+        // next job's first one).
         const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
-        int64_t pb = 0, pk0 = 0, pk1 = 0, plen = 0;
+        gk::PfWalk pw;
         auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
-            pk0 = k0 + kc, pk1 = std::min<int64_t>(K, pk0 + kcb), pb = n0 + nn, plen = nbb;
-            if (pk0 >= K) pk0 = 0, pk1 = nn1 > nn0 ? std::min<int64_t>(K, kcb) : 0, pb = nn0, plen = nn1 - nn0;
+            int64_t pk0 = k0 + kc, pb = n0 + nn, plen = nbb;
+            if (pk0 >= K) pk0 = 0, pb = nn0, plen = nn1 - nn0;
+            const int64_t pk1 = std::min<int64_t>(K, pk0 + kcb);
+            pw.set(qg + pb, uoff + ucnt[pk0], 0, (int)(ucnt[pk1] - ucnt[pk0]), plen > 0 ? (int)(plen + tapw) : 0);
             return gk::BOffs{qg + n0 + nn, koff + k0};
         };
-        auto on_step = [&](int i, int nsteps) {
-            const int64_t r0 = pk0 + (pk1 - pk0) * i / nsteps, r1 = pk0 + (pk1 - pk0) * (i + 1) / nsteps;
-            for (int64_t k = r0; k < r1; ++k) {
-                if (k % g.kw && koff[k] - koff[k - 1] < 16) continue;  // same lines as the previous tap
-                const float* q = qg + koff[k] + pb;
-                for (int64_t o = 0; o < plen + tapw; o += 16) __builtin_prefetch(q + o, 0, 2);
-            }
-        };
         gk::macro_tile_ordered<V>(b_outer, 0, m1 - m0, 0, n1 - n0, K, kcb, get_a, get_b, cs, ldc, gk::Epi{}, nullptr,
-                                  nullptr, on_step);
+                                  nullptr, &pw);
         const int64_t co = (int64_t)n * g.cout + (int64_t)gr * opg + m0;
         compact<V>(p, cs, ldc, (int)(m1 - m0), n0, n1, bias ? bias + gr * opg + m0 : nullptr,
                    residual ? residual + co * Ny : nullptr, act, y + co * Ny);

@@ -62,10 +62,25 @@ enum class BMode { packed, strided, offsets };
 // acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), B rows
 // as `Mode` says (in place: NR readable floats per row).
 // nvalid: columns of the tile that exist in C (the rest is padding, never stored).
+// A software-prefetch stream (into L2) that the kernel spreads over its k loop, one cache line
+// per k step: the lines of the block the thread reads next. Row r of the stream starts at
+// base + off[r] (or base + r * ld without a table) and is `cols` floats long. Issued in bursts
+// between kernel calls instead, the prefetches fill the miss queue and stall the FMA loop
+// (measured 2x slower on a 256-row 1x1 conv whose B streams from DRAM).
+struct PfWalk {
+    const float* base = nullptr;
+    const int64_t* off = nullptr;
+    int64_t ld = 0;
+    int rows = 0, cols = 0, r = 0, c = 0;
+    void set(const float* b, const int64_t* o, int64_t l, int nrows, int ncols) {
+        base = b, off = o, ld = l, rows = ncols > 0 ? nrows : 0, cols = ncols, r = 0, c = 0;
+    }
+};
+
 template <class V, int MRT, BMode Mode = BMode::packed>
 void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64_t ldb,
              const int64_t* __restrict boff, float* __restrict c, int64_t ldc, int nvalid, bool first, bool last,
-             const Epi& e, int64_t m0, int64_t n0) {
+             const Epi& e, int64_t m0, int64_t n0, PfWalk* __restrict pw) {
     constexpr int MR = Cfg<V>::MR, NV = Cfg<V>::NV, W = V::W, NR = NV * W;
     const int64_t bs = Mode == BMode::strided ? ldb : NR;
     V acc[MRT][NV];
@@ -86,7 +101,16 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
                 acc[i][v] = first ? x * bt : x;
             }
     }
+    const float* pbase = pw ? pw->base : nullptr;
+    const int64_t* poff = pw ? pw->off : nullptr;
+    const int64_t pld = pw ? pw->ld : 0;
+    int prow = pw ? pw->r : 0, pcol = pw ? pw->c : 0;
+    const int prows = pw ? pw->rows : 0, pcols = pw ? pw->cols : 0;
     for (int k = 0; k < kc; ++k) {
+        if (prow < prows) {
+            __builtin_prefetch(pbase + (poff ? poff[prow] : prow * pld) + pcol, 0, 2);
+            if ((pcol += 16) >= pcols) pcol = 0, ++prow;
+        }
         V bv[NV];
         const float* bk = Mode == BMode::offsets ? b + boff[k] : b + k * bs;
 #pragma GCC unroll 4
@@ -98,6 +122,7 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
             for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
         }
     }
+    if (pw) pw->r = prow, pw->c = pcol;
     if (last) {
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
@@ -132,7 +157,7 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
 
 template <class V>
 using UkFn = void (*)(int, const float*, const float*, int64_t, const int64_t*, float*, int64_t, int, bool, bool,
-                      const Epi&, int64_t, int64_t);
+                      const Epi&, int64_t, int64_t, PfWalk*);
 
 template <class V, BMode Mode, int... I>
 constexpr auto make_table(std::integer_sequence<int, I...>) {
@@ -219,14 +244,11 @@ inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc *
 // One job's macro tile: C[m0:m1, n0:n1] over all K, in K-blocks of kcb (the last may be short).
 //   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> packed
 //   panels (const float*), a BView or a BOffs of B in place;
-//   on_step(i, n) after the i-th of the n kernel calls of each K-block (spreads prefetches).
+//   pw: a prefetch stream the kernel calls advance (get_b may set it for the block after this one).
 // C points at element (0, 0); rows stride ldc.
-struct NoStep {
-    void operator()(int, int) const {}
-};
-template <class V, bool BOuter = false, class GetA, class GetB, class OnStep = NoStep>
+template <class V, bool BOuter = false, class GetA, class GetB>
 void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int kcb, GetA&& get_a, GetB&& get_b, float* C,
-                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch, OnStep&& on_step = OnStep()) {
+                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch, PfWalk* pw = nullptr) {
     constexpr int MR = Cfg<V>::MR, NR = Cfg<V>::NV * V::W;
     const int nb = (int)(n1 - n0);
     for (int64_t k0 = 0; k0 < std::max<int64_t>(K, 1); k0 += kcb) {
@@ -286,8 +308,7 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
                 }
             }
             uk[mr - 1](kc, ap, bp + p * pstride, ldb, boff, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
-                       first, last, e, m, n);
-            on_step(t, nsteps);
+                       first, last, e, m, n, pw);
         }
     }
 }
