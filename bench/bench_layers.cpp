@@ -64,8 +64,12 @@ int main(int argc, char** argv) {
     for (const ConvCase& c : cases) {
         if (!only.empty() && c.name.find(only) == std::string::npos) continue;
         Conv2dShape s{c.g, 1, c.h, c.w};
-        std::vector<float> x((size_t)c.g.cin * c.h * c.w), wt((size_t)c.g.cout * c.g.cin * c.g.kh * c.g.kw), b(c.g.cout);
-        for (auto& v : x) v = ud(rng);
+        // The input lives in the arena, as activations do in the network (huge pages where the
+        // kernel grants them: a 4 KB-page input costs the in-place B reads a TLB miss per row).
+        Tensor xt = arena.alloc({(int64_t)c.g.cin * c.h * c.w});
+        std::vector<float> wt((size_t)c.g.cout * c.g.cin * c.g.kh * c.g.kw), b(c.g.cout);
+        for (int64_t i = 0; i < xt.numel(); ++i) xt.data()[i] = ud(rng);
+        const Tensor& x = xt;
         // He-style scale so outputs stay O(1), like a trained net's activations
         const float ws = std::sqrt(2.f / (c.g.cin * c.g.kh * c.g.kw));
         for (auto& v : wt) v = ud(rng) * ws;

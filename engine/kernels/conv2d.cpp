@@ -105,9 +105,16 @@ static void prefetch_block(const Conv2dShape& s, const float* xg, int64_t n0, in
     const int64_t HW = (int64_t)s.h * s.w;
     if (kc <= 0 || nb <= 0) return pw.set(nullptr, nullptr, 0, 0, 0);
     if (conv_is_plain_1x1(g)) return pw.set(xg + k0 * HW + n0, nullptr, HW, kc, nb);
-    const int ih0 = std::max(0, (int)(n0 / OW) * g.sh - g.ph);
-    const int ih1 = std::min(s.h - 1, (int)((n0 + nb - 1) / OW) * g.sh - g.ph + (g.kh - 1) * g.dh);
+    const int oh0 = (int)(n0 / OW), oh1 = (int)((n0 + nb - 1) / OW);
     const int64_t c0 = k0 / khw, c1 = (k0 + kc - 1) / khw;
+    if ((g.kh - 1) * g.dh < g.sh) {  // the taps skip input rows: only the rows read, one run each
+        const int ih = oh0 * g.sh - g.ph;
+        const int r0 = std::max(0, (-ih + g.sh - 1) / g.sh), r1 = std::min(oh1 - oh0 + 1, (s.h - 1 - ih) / g.sh + 1);
+        return pw.set(xg + c0 * HW + (int64_t)(ih + r0 * g.sh) * s.w, nullptr, HW, (int)(c1 - c0 + 1),
+                      (g.kh - 1) * g.dh * s.w + s.w, std::max(0, r1 - r0), (int64_t)g.sh * s.w);
+    }
+    const int ih0 = std::max(0, oh0 * g.sh - g.ph);
+    const int ih1 = std::min(s.h - 1, oh1 * g.sh - g.ph + (g.kh - 1) * g.dh);
     pw.set(xg + c0 * HW + (int64_t)ih0 * s.w, nullptr, HW, (int)(c1 - c0 + 1), std::max(0, ih1 - ih0 + 1) * s.w);
 }
 

@@ -41,6 +41,23 @@ bool phase_geom(const Conv2dShape& s, PhaseGeom& p) {
     return true;
 }
 
+// d[t] = src[t * st] for t in [lo, hi): the phase's columns of one input row.
+void gather_strided(const float* src, int st, int lo, int hi, float* d) {
+    int t = lo;
+#ifdef P3D_HAVE_VEC512
+    if (st == 2) {  // 16 even lanes of src[2t .. 2t+31] per step; the last load is masked to 15
+                    // lanes, so nothing past src[2(t+15)] is read
+        const __m512i ev = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+        for (; t + 16 <= hi; t += 16) {
+            const float* s2 = src + 2 * (int64_t)t;
+            const __m512 a0 = _mm512_loadu_ps(s2), a1 = _mm512_maskz_loadu_ps(0x7fff, s2 + 16);
+            _mm512_storeu_ps(d + t, _mm512_permutex2var_ps(a0, ev, a1));
+        }
+    }
+#endif
+    for (; t < hi; ++t) d[t] = src[(int64_t)t * st];
+}
+
 // Rows [r0, r1) of one plane: Q[s][q] = x[s*sh + a - ph][q*sw + c - pw], zero outside the input.
 void build_plane(const Conv2dShape& s, const float* xc, int a, int c, const PhaseGeom& p, int r0, int r1, float* q) {
     const Conv2dGeom& g = s.g;
@@ -60,7 +77,7 @@ void build_plane(const Conv2dShape& s, const float* xc, int a, int c, const Phas
         if (g.sw == 1) {
             std::memcpy(d + lo, src + lo, sizeof(float) * (hi - lo));
         } else {
-            for (int t = lo; t < hi; ++t) d[t] = src[(int64_t)t * g.sw];
+            gather_strided(src, g.sw, lo, hi, d);
         }
         std::memset(d + hi, 0, sizeof(float) * (p.Wq - hi));
     }

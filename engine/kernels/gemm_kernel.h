@@ -59,24 +59,29 @@ struct Epi {
 // b + k*ldb) or offsets (B read in place through a row table, b + boff[k]; the phased conv).
 enum class BMode { packed, strided, offsets };
 
-// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), B rows
-// as `Mode` says (in place: NR readable floats per row).
-// nvalid: columns of the tile that exist in C (the rest is padding, never stored).
 // A software-prefetch stream (into L2) that the kernel spreads over its k loop, one cache line
-// per k step: the lines of the block the thread reads next. Row r of the stream starts at
-// base + off[r] (or base + r * ld without a table) and is `cols` floats long. Issued in bursts
-// between kernel calls instead, the prefetches fill the miss queue and stall the FMA loop
-// (measured 2x slower on a 256-row 1x1 conv whose B streams from DRAM).
+// per k step: the lines of the block the thread reads next. Line run (r, j) starts at
+// base + off[r] (or base + r * ld without a table) + j * ld2 and is `cols` floats long; r < rows,
+// j < nsub. The first `delay` k steps issue nothing, so the lines arrive shortly before use and
+// are not evicted by the block in flight (macro_tile sets it). Issued in bursts between kernel
+// calls instead, the prefetches fill the miss queue and stall the FMA loop (measured 2x slower on
+// a 256-row 1x1 conv whose B streams from DRAM).
 struct PfWalk {
     const float* base = nullptr;
     const int64_t* off = nullptr;
-    int64_t ld = 0;
-    int rows = 0, cols = 0, r = 0, c = 0;
-    void set(const float* b, const int64_t* o, int64_t l, int nrows, int ncols) {
-        base = b, off = o, ld = l, rows = ncols > 0 ? nrows : 0, cols = ncols, r = 0, c = 0;
+    int64_t ld = 0, ld2 = 0, delay = 0;
+    int rows = 0, nsub = 1, cols = 0, r = 0, j = 0, c = 0;
+    void set(const float* b, const int64_t* o, int64_t l, int nrows, int ncols, int nsub_ = 1, int64_t l2 = 0) {
+        base = b, off = o, ld = l, ld2 = l2, rows = ncols > 0 && nsub_ > 0 ? nrows : 0, nsub = std::max(nsub_, 1);
+        cols = ncols, r = j = c = 0, delay = 0;
     }
+    int64_t lines() const { return (int64_t)rows * nsub * ((cols + 15) / 16); }
 };
 
+// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), B rows
+// as `Mode` says (in place: NR readable floats per row).
+// nvalid: columns of the tile that exist in C (the rest is padding, never stored).
+// pw: the prefetch stream to advance, or null.
 template <class V, int MRT, BMode Mode = BMode::packed>
 void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64_t ldb,
              const int64_t* __restrict boff, float* __restrict c, int64_t ldc, int nvalid, bool first, bool last,
@@ -103,13 +108,18 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
     }
     const float* pbase = pw ? pw->base : nullptr;
     const int64_t* poff = pw ? pw->off : nullptr;
-    const int64_t pld = pw ? pw->ld : 0;
-    int prow = pw ? pw->r : 0, pcol = pw ? pw->c : 0;
-    const int prows = pw ? pw->rows : 0, pcols = pw ? pw->cols : 0;
+    const int64_t pld = pw ? pw->ld : 0, pld2 = pw ? pw->ld2 : 0;
+    int prow = pw ? pw->r : 0, psub = pw ? pw->j : 0, pcol = pw ? pw->c : 0;
+    const int prows = pw ? pw->rows : 0, pnsub = pw ? pw->nsub : 1, pcols = pw ? pw->cols : 0;
+    const int kskip = pw ? (int)std::min<int64_t>(kc, pw->delay) : 0;
+    if (pw) pw->delay -= kskip;
     for (int k = 0; k < kc; ++k) {
-        if (prow < prows) {
-            __builtin_prefetch(pbase + (poff ? poff[prow] : prow * pld) + pcol, 0, 2);
-            if ((pcol += 16) >= pcols) pcol = 0, ++prow;
+        if (k >= kskip && prow < prows) {
+            __builtin_prefetch(pbase + (poff ? poff[prow] : prow * pld) + psub * pld2 + pcol, 0, 2);
+            if ((pcol += 16) >= pcols) {
+                pcol = 0;
+                if (++psub == pnsub) psub = 0, ++prow;
+            }
         }
         V bv[NV];
         const float* bk = Mode == BMode::offsets ? b + boff[k] : b + k * bs;
@@ -122,7 +132,7 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
             for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
         }
     }
-    if (pw) pw->r = prow, pw->c = pcol;
+    if (pw) pw->r = prow, pw->j = psub, pw->c = pcol;
     if (last) {
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
@@ -270,6 +280,8 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
         else
             bp = bret, ldb = NR, pstride = (int64_t)kc * NR;
         const int nmp = (int)((m1 - m0 + MR - 1) / MR), npp = (nb + NR - 1) / NR, nsteps = nmp * npp;
+        // the prefetch stream get_b set up ends by 3/4 of this block's k steps
+        if (pw) pw->delay = std::max<int64_t>(0, (int64_t)nsteps * kc * 3 / 4 - pw->lines());
         // Tile order: m-panel outer (the A panel stays in L1 across the row of B panels) or, with
         // BOuter, B panel outer (the B panel is reused by every m-panel while hot; A, the whole
         // K-block of weights for m0..m1, stays in L2): needs get_a to be a pure lookup.
