@@ -137,7 +137,11 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
     cases.push_back({geom(16, 24, 3, 1, 1), 2, 20, 40});     // stride 1, batch 2
     cases.push_back({geom(256, 40, 1, 2, 0), 1, 10, 34});    // a wide strided 1x1 (the phased kind)
     cases.push_back({geom(3, 20, 7, 2, 3), 1, 30, 70});      // the stem's geometry
-    int phased_picked = 0;
+    // output rows of whole 32-column panels: y written directly by the kernel on every ISA
+    cases.push_back({geom(16, 24, 3, 1, 1), 1, 9, 64});      // one K-block
+    cases.push_back({geom(80, 33, 3, 1, 1), 2, 6, 32});      // K = 720: partial sums live in y
+    cases.push_back({geom(8, 16, 3, 2, 1), 1, 10, 128});     // strided, OW = 64
+    int phased_picked = 0, in_place_runs = 0, in_place_refused = 0;
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
         Conv2dShape s{c.g, c.n, c.h, c.w};
@@ -155,15 +159,20 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
                 INFO("case " << ci << " epilogue " << ei << " isa " << isa_name(isa));
                 CHECK(std::memcmp(yp.data(), yg.data(), yp.size() * 4) == 0);
                 CHECK(rel_err(yp, r.ref) < 2e-6);
-                if (res) {  // y over its own residual (what residual blocks do)
+                if (res && conv2d_phased_in_place_ok(s, isa)) {  // y over its own residual (residual blocks)
                     std::vector<float> yi = r.res;
                     conv2d_phased_f32(s, r.x.data(), pc, b, yi.data(), ep.act, yi.data(), arena);
                     CHECK(std::memcmp(yi.data(), yg.data(), yi.size() * 4) == 0);
+                    ++in_place_runs;
+                } else if (res) {
+                    ++in_place_refused;
                 }
             }
         }
     }
     CHECK(phased_picked >= 5);  // conv2d_nchw_f32 runs these on this path (the rest: tiny maps)
+    CHECK(in_place_runs >= 20);
+    CHECK(in_place_refused >= 2);  // direct output with two K-blocks (K = 720) on every ISA
     CHECK(phased_picked < (int)cases.size());  // and some on the packed im2col path
 }
 

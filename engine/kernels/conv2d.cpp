@@ -254,7 +254,7 @@ bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact)
 bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact) {
     if (conv2d_uses_winograd(s, w, exact)) return true;
     if (conv2d_small_cout_applies(s.g)) return false;  // not needed there (no residual blocks so thin)
-    if (conv2d_phased_applies(s)) return true;  // y is written only by the compaction, element after its residual
+    if (conv2d_phased_applies(s)) return conv2d_phased_in_place_ok(s, w.isa);
     const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
     return conv2d_kblock(s) >= K;
 }

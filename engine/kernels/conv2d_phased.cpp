@@ -83,6 +83,13 @@ void build_plane(const Conv2dShape& s, const float* xc, int a, int c, const Phas
     }
 }
 
+// Whether the kernel writes y directly (panels per output row), rather than computing the widened
+// grid into scratch and compacting it: when rounding each row up to whole panels wastes <= 1/16.
+bool direct_out(const PhaseGeom& p, int NR) {
+    const int64_t RW = (p.OW + NR - 1) / NR * NR;
+    return (RW - p.OW) * 16 <= p.OW;
+}
+
 // y rows [co0, co0+rows) for widened columns [n0, n1) = act(cs + bias + residual); the extra
 // columns (ow >= OW) are dropped. Same arithmetic, in the same order, as the ukernel epilogue.
 template <class V>
@@ -162,13 +169,59 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
         if (k % g.kw == 0 || koff[k] - koff[k - 1] >= 16) uoff[nu++] = koff[k];
     }
     ucnt[K] = nu;
+    const float* apk = w.packed.data();
+    const int64_t cpl = (int64_t)cpg * p.nph * p.PS;  // floats of one group's planes
+    const int kcb = conv2d_kblock(s), tapw = (g.kw - 1) * g.dw / g.sw + 1;
+    if (direct_out(p, NR)) {
+        // Panels per output row, written straight into y by the kernel's epilogue: virtual column
+        // n = oh*RW + ow (RW = NR * panels per row) is y column oh*OW + ow and Q column oh*Wq + ow.
+        const int64_t RW = (p.OW + NR - 1) / NR * NR;
+        struct RowCols {
+            int64_t RW, OW, Wq;
+            int64_t c(int64_t n) const { return n / RW * OW + n % RW; }
+            int64_t b(int64_t n) const { return n / RW * Wq + n % RW; }
+            int valid(int64_t n, int64_t n1, int nr) const {
+                return (int)std::min({(int64_t)nr, n1 - n, OW - n % RW});
+            }
+        } const cm{RW, p.OW, p.Wq};
+        const gk::ConvGrid grid((int64_t)s.n * g.groups, p.OH * RW, npan, MR, NR, nt);
+        const bool b_outer = gk::b_outer_pays(kcb, grid.rows_max());
+        parallel_for((int64_t)s.n * g.groups * grid.per_outer(), [&](int64_t job) {
+            const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
+            const int64_t mi = rest / grid.jn, cj = rest % grid.jn;
+            const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
+            const int64_t m0 = grid.row0(mi, opg), m1 = grid.row0(mi + 1, opg);
+            const int64_t n0 = grid.col0(cj), n1 = grid.col0(cj + 1);
+            if (m1 <= m0 || n1 <= n0) return;
+            const float* qg = Q + ((int64_t)n * g.cin * p.nph) * p.PS + gr * cpl;
+            const float* ag = apk + (int64_t)gr * npan * K * MR;
+            const int64_t co = (int64_t)n * g.cout + (int64_t)gr * opg;
+            gk::Epi e;
+            e.bias_m = bias ? bias + gr * opg : nullptr;
+            e.res = residual ? residual + co * Ny : nullptr;
+            e.ldr = Ny;
+            e.act = act;
+            auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + ((m / MR) * K + k0) * MR; };
+            // prefetch: as below, over the Q columns the next block's panels span
+            const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
+            gk::PfWalk pw;
+            auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
+                int64_t pk0 = k0 + kc, pa = nn, pz = nn + nbb;
+                if (pk0 >= K) pk0 = 0, pa = nn0, pz = nn1;
+                const int64_t pk1 = std::min<int64_t>(K, pk0 + kcb);
+                const int64_t plen = pz > pa ? cm.b(pz - 1) + 1 - cm.b(pa) : 0;
+                pw.set(qg + cm.b(pa), uoff + ucnt[pk0], 0, (int)(ucnt[pk1] - ucnt[pk0]), plen > 0 ? (int)(plen + tapw) : 0);
+                return gk::BOffs{qg + cm.b(nn), koff + k0};
+            };
+            gk::macro_tile_ordered<V>(b_outer, m0, m1, n0, n1, K, kcb, get_a, get_b, y + co * Ny, Ny, e, nullptr,
+                                      nullptr, &pw, cm);
+        });
+        return;
+    }
     const gk::ConvGrid grid((int64_t)s.n * g.groups, p.N, npan, MR, NR, nt);
     const int64_t ldc = grid.pmax() * NR, cfl = grid.rows_max() * ldc;
     Tensor ct = scratch.alloc({nt * cfl});
     float* C0 = ct.data();
-    const float* apk = w.packed.data();
-    const int64_t cpl = (int64_t)cpg * p.nph * p.PS;  // floats of one group's planes
-    const int kcb = conv2d_kblock(s), tapw = (g.kw - 1) * g.dw / g.sw + 1;
     const bool b_outer = gk::b_outer_pays(kcb, grid.rows_max());
     parallel_for((int64_t)s.n * g.groups * grid.per_outer(), [&](int64_t job) {
         const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
@@ -225,6 +278,17 @@ bool conv2d_phased_applies(const Conv2dShape& s) {
     if (g.sh == 1 && g.sw == 1) return qb <= (32ll << 20);
     if (g.kh * g.kw >= 4 * g.sh * g.sw) return qb <= (32ll << 20);
     return g.kh == 1 && g.kw == 1 && g.cin / g.groups >= 256 && qb <= (6ll << 20);
+}
+
+bool conv2d_phased_in_place_ok(const Conv2dShape& s, KernelIsa isa) {
+    PhaseGeom p;
+    if (!phase_geom(s, p)) return false;
+    int nr = 1;
+    gk::dispatch(resolve_isa(isa), [&]<class V>() { nr = gk::Cfg<V>::NV * V::W; });
+    const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
+    // y written only by the compaction, each element after its residual; written directly,
+    // y holds partial sums between K-blocks
+    return !direct_out(p, nr) || conv2d_kblock(s) >= K;
 }
 
 void conv2d_phased_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,

@@ -255,10 +255,19 @@ inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc *
 //   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> packed
 //   panels (const float*), a BView or a BOffs of B in place;
 //   pw: a prefetch stream the kernel calls advance (get_b may set it for the block after this one).
+//   cm: where virtual column n (a panel's first) lives: column cm.c(n) of C (and of the
+//   residual), cm.b(n) - cm.b(n0) floats past an in-place B's panel 0; cm.valid(n, n1, NR) of its
+//   NR columns exist. IdCols: virtual = real columns, panels NR apart.
 // C points at element (0, 0); rows stride ldc.
-template <class V, bool BOuter = false, class GetA, class GetB>
+struct IdCols {
+    int64_t c(int64_t n) const { return n; }
+    int64_t b(int64_t n) const { return n; }
+    int valid(int64_t n, int64_t n1, int nr) const { return (int)std::min<int64_t>(nr, n1 - n); }
+};
+template <class V, bool BOuter = false, class GetA, class GetB, class ColMap = IdCols>
 void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int kcb, GetA&& get_a, GetB&& get_b, float* C,
-                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch, PfWalk* pw = nullptr) {
+                int64_t ldc, const Epi& e, float* a_scratch, float* b_scratch, PfWalk* pw = nullptr,
+                const ColMap& cm = ColMap()) {
     constexpr int MR = Cfg<V>::MR, NR = Cfg<V>::NV * V::W;
     const int nb = (int)(n1 - n0);
     for (int64_t k0 = 0; k0 < std::max<int64_t>(K, 1); k0 += kcb) {
@@ -306,7 +315,7 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
                 int64_t mn;
                 int pn;
                 tile_mp(t + 1, mn, pn);
-                const int64_t nn = n0 + pn * NR;
+                const int64_t nn = cm.c(n0 + pn * NR);
                 const int rows = (int)std::min<int64_t>(MR, m1 - mn);
                 for (int i = 0; i < rows; ++i) {
                     float* cr = C + (mn + i) * ldc + nn;
@@ -319,8 +328,9 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
                     }
                 }
             }
-            uk[mr - 1](kc, ap, bp + p * pstride, ldb, boff, C + m * ldc + n, ldc, (int)std::min<int64_t>(NR, n1 - n),
-                       first, last, e, m, n, pw);
+            const float* bpp = mode == BMode::packed ? bp + p * pstride : bp + (cm.b(n) - cm.b(n0));
+            const int64_t cn = cm.c(n);
+            uk[mr - 1](kc, ap, bpp, ldb, boff, C + m * ldc + cn, ldc, cm.valid(n, n1, NR), first, last, e, m, cn, pw);
         }
     }
 }
