@@ -293,13 +293,19 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         }
         // 2. 36 GEMMs: M[xi][c0:c1][0:T] (ldc T), all of cin per tile, fixed k order.
         gk::Epi e0;
+        gk::PfWalk pw;
         for (int xi = 0; xi < 36; ++xi) {
             const float* Ux = U + (int64_t)xi * npan * cin * MR;
             const float* Vx = Vb + (int64_t)xi * vxs;
             float* Mx = Mb + (int64_t)xi * mxs - c0 * T;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return Ux + ((m / MR) * cin + k0) * MR; };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
-            gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr);
+            // the next GEMM's weights (this job's rows of U for xi + 1: one contiguous run)
+            if (xi + 1 < 36)
+                pw.set(Ux + npan * cin * MR + (c0 / MR) * cin * MR, nullptr, 0, 1, (int)((c1 - c0 + MR - 1) / MR * cin * MR));
+            else
+                pw.set(nullptr, nullptr, 0, 0, 0);
+            gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
         }
         // 3. output transform, W tiles at a time. Each output row i of a group is transposed into
         // pixel order (tr[i][4l + j] = tile l's column j), so 4 tiles side by side in one tile row
