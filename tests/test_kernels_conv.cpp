@@ -202,15 +202,18 @@ TEST_CASE("conv2d over its own residual, wherever residual_in_place_ok allows it
     CHECK(allowed >= 10);
 }
 
-TEST_CASE("phased conv cost rule: stride 1 and the stem yes, most strided convs packed", "[kernel][conv][phased]") {
+TEST_CASE("phased conv cost rule: stride 1, the stem, strided convs with whole-panel rows", "[kernel][conv][phased]") {
     auto applies = [](Conv2dGeom g, int h, int w) { return conv2d_phased_applies(Conv2dShape{g, 1, h, w}); };
     CHECK(applies(geom(256, 256, 3, 1, 1), 54, 96));        // ResNet layer3 3x3
     CHECK(applies(geom(3, 64, 7, 2, 3), 864, 1536));        // the stem: im2col duplicates 12x
     CHECK(applies(geom(1024, 2048, 1, 2, 0), 54, 96));      // 5 MB copy: stays in cache
-    CHECK_FALSE(applies(geom(256, 512, 1, 2, 0), 216, 384));  // 21 MB strided copy: packed
-    CHECK_FALSE(applies(geom(128, 128, 3, 2, 1), 216, 384));  // 43 MB strided copy: packed
-    CHECK_FALSE(applies(geom(256, 512, 3, 2, 1), 54, 96));    // 3x3/2: packed even when small
-    CHECK_FALSE(applies(geom(64, 128, 1, 2, 0), 216, 384));   // thin strided 1x1: the copy dominates
+    // output rows of 192 = whole panels on every ISA: y written directly, no compaction
+    CHECK(applies(geom(256, 512, 1, 2, 0), 216, 384));      // 21 MB strided copy
+    CHECK(applies(geom(128, 128, 3, 2, 1), 216, 384));      // 43 MB strided copy
+    CHECK(applies(geom(64, 128, 1, 2, 0), 216, 384));       // thin strided 1x1
+    CHECK_FALSE(applies(geom(128, 128, 3, 2, 1), 432, 768));  // 172 MB copy: over the memory cap
+    CHECK_FALSE(applies(geom(256, 512, 3, 2, 1), 20, 20));    // 3x3/2, rows of 10: widened, packed
+    CHECK_FALSE(applies(geom(64, 128, 1, 2, 0), 20, 20));     // thin strided 1x1, rows of 10: packed
     CHECK_FALSE(applies(geom(64, 64, 1, 1, 0), 20, 20));    // plain 1x1: read in place already
     CHECK_FALSE(applies(geom(8, 8, 3, 1, 1), 4, 4));        // widened grid wastes 2 of 6 columns
     CHECK_FALSE(applies(geom(64, 64, 3, 1, 1), 512, 512));  // 64 MB copy: over the memory cap

@@ -269,14 +269,19 @@ bool conv2d_phased_applies(const Conv2dShape& s) {
     if (!phase_geom(s, p) || p.OH <= 0 || p.OW <= 0) return false;
     if ((int64_t)(p.Wq - p.OW) * 8 > p.OW) return false;  // the widened grid would waste > 1/8
     const int64_t qb = conv2d_phased_bytes(s);
-    // Cost rule (docs/perf.md, measured on ResNet-18/101's convs): the phase copy is one more
-    // pass over the input (write, then read back), paid back by not packing im2col tiles. Stride
-    // 1: always pays (9x fewer floats than im2col tiles) up to a size kept for peak memory.
-    // Strided: pays when im2col would duplicate a lot (kh*kw >= 4*sh*sw: the stem), or for a 1x1
-    // whose copy stays in cache (<= 6 MB) and is reused by many output channels (cin >= 256
-    // here, cout >= cin); 3x3/2 convs and thin or large strided 1x1s are faster packed.
+    // Cost rule (docs/perf.md, measured in-process A/B on ResNet-18/50/101's convs): the copy is
+    // one more pass over the input, paid back by not packing im2col tiles. Stride 1: always pays
+    // (9x fewer floats than im2col tiles) up to a size kept for peak memory. Strided: pays when
+    // im2col would duplicate a lot (kh*kw >= 4*sh*sw: the stem), when the output rows are whole
+    // micro-panels so the kernel writes y directly (0.87-0.97x the packed time for ResNet's
+    // 3x3/2 and 1x1/2 convs at OW 96-192, up to a 48 MB copy), or for a 1x1 whose copy stays in
+    // cache (<= 6 MB) and is reused by many output channels (cin >= 256). The rest (3x3/2 convs
+    // with a widened output, thin or large strided 1x1s) is faster packed.
     if (g.sh == 1 && g.sw == 1) return qb <= (32ll << 20);
     if (g.kh * g.kw >= 4 * g.sh * g.sw) return qb <= (32ll << 20);
+    int nr = 1;
+    gk::dispatch(resolve_isa(KernelIsa::best), [&]<class V>() { nr = gk::Cfg<V>::NV * V::W; });
+    if (direct_out(p, nr)) return qb <= (48ll << 20);
     return g.kh == 1 && g.kw == 1 && g.cin / g.groups >= 256 && qb <= (6ll << 20);
 }
 
