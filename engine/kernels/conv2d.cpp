@@ -218,11 +218,14 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
         // column block (jobs are statically split into contiguous ranges, so that is usually this
         // thread's next job); the kernel calls of this block prefetch its input, a line per k.
         gk::PfWalk pw;
+        const bool pf_weights = gk::conv_prefetch_weights(m1 - m0, K);
         auto next_block = [&](int64_t nn, int nbb, int64_t k0, int kc) {
             int64_t pk0 = k0 + kc, pn0 = nn;
             int pnb = nbb;
             if (pk0 >= K) pk0 = 0, pn0 = nn0, pnb = (int)(nn1 - nn0);
-            prefetch_block(s, xg, pn0, pnb, pk0, (int)std::min<int64_t>(kcb, K - pk0), pw);
+            const int pkc = (int)std::min<int64_t>(kcb, K - pk0);
+            prefetch_block(s, xg, pn0, pnb, pk0, pkc, pw);
+            if (pf_weights) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), pkc * MR);
         };
         if (m1 <= m0 || n1 <= n0) return;
         float* bscr = scr0 + thread_index() * bfl;

@@ -29,4 +29,9 @@ struct ConvGrid {
     int64_t row0(int64_t r, int64_t m_total) const { return std::min(m_total, r * npan / jm * MR); }
 };
 
+// Whether a job's prefetch stream also covers the weights of its next K-block: when the job's
+// weight block (rows x K) is >= 2 MB, twice the L2, it is streamed from memory every block
+// (measured: layer4 1-3.5 % faster, layer3 neutral, smaller ones slower from the extra misses).
+inline bool conv_prefetch_weights(int64_t rows, int64_t K) { return rows * K * 4 >= (2 << 20); }
+
 }  // namespace p3d::gk

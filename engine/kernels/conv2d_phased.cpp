@@ -205,12 +205,14 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
             // prefetch: as below, over the Q columns the next block's panels span
             const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
             gk::PfWalk pw;
+            const bool pf_weights = gk::conv_prefetch_weights(m1 - m0, K);
             auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
                 int64_t pk0 = k0 + kc, pa = nn, pz = nn + nbb;
                 if (pk0 >= K) pk0 = 0, pa = nn0, pz = nn1;
                 const int64_t pk1 = std::min<int64_t>(K, pk0 + kcb);
                 const int64_t plen = pz > pa ? cm.b(pz - 1) + 1 - cm.b(pa) : 0;
                 pw.set(qg + cm.b(pa), uoff + ucnt[pk0], 0, (int)(ucnt[pk1] - ucnt[pk0]), plen > 0 ? (int)(plen + tapw) : 0);
+                if (pf_weights) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), (int)(pk1 - pk0) * MR);
                 return gk::BOffs{qg + cm.b(nn), koff + k0};
             };
             gk::macro_tile_ordered<V>(b_outer, m0, m1, n0, n1, K, kcb, get_a, get_b, y + co * Ny, Ny, e, nullptr,
@@ -239,11 +241,13 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
         // next job's first one).
         const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
         gk::PfWalk pw;
+        const bool pf_weights = gk::conv_prefetch_weights(m1 - m0, K);
         auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
             int64_t pk0 = k0 + kc, pb = n0 + nn, plen = nbb;
             if (pk0 >= K) pk0 = 0, pb = nn0, plen = nn1 - nn0;
             const int64_t pk1 = std::min<int64_t>(K, pk0 + kcb);
             pw.set(qg + pb, uoff + ucnt[pk0], 0, (int)(ucnt[pk1] - ucnt[pk0]), plen > 0 ? (int)(plen + tapw) : 0);
+            if (pf_weights) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), (int)(pk1 - pk0) * MR);
             return gk::BOffs{qg + n0 + nn, koff + k0};
         };
         gk::macro_tile_ordered<V>(b_outer, 0, m1 - m0, 0, n1 - n0, K, kcb, get_a, get_b, cs, ldc, gk::Epi{}, nullptr,

@@ -66,16 +66,30 @@ enum class BMode { packed, strided, offsets };
 // are not evicted by the block in flight (macro_tile sets it). Issued in bursts between kernel
 // calls instead, the prefetches fill the miss queue and stall the FMA loop (measured 2x slower on
 // a 256-row 1x1 conv whose B streams from DRAM).
+// A second run, `then`, is walked after the first (rows of cols floats, ld apart): the next
+// block's weights, which do not stay in L2 between blocks on the large layers.
 struct PfWalk {
     const float* base = nullptr;
     const int64_t* off = nullptr;
     int64_t ld = 0, ld2 = 0, delay = 0;
     int rows = 0, nsub = 1, cols = 0, r = 0, j = 0, c = 0;
+    const float* tbase = nullptr;
+    int64_t tld = 0;
+    int trows = 0, tcols = 0;
     void set(const float* b, const int64_t* o, int64_t l, int nrows, int ncols, int nsub_ = 1, int64_t l2 = 0) {
         base = b, off = o, ld = l, ld2 = l2, rows = ncols > 0 && nsub_ > 0 ? nrows : 0, nsub = std::max(nsub_, 1);
-        cols = ncols, r = j = c = 0, delay = 0;
+        cols = ncols, r = j = c = 0, delay = 0, trows = 0;
     }
-    int64_t lines() const { return (int64_t)rows * nsub * ((cols + 15) / 16); }
+    void then(const float* b, int64_t l, int nrows, int ncols) { tbase = b, tld = l, trows = ncols > 0 ? nrows : 0, tcols = ncols; }
+    int64_t lines() const { return (int64_t)rows * nsub * ((cols + 15) / 16) + (int64_t)trows * ((tcols + 15) / 16); }
+    void advance() {  // the first run is done: walk the second
+        const int64_t d = delay;
+        const float* b = tbase;
+        const int64_t l = tld;
+        const int nr = trows, nc = tcols;
+        set(b, nullptr, l, nr, nc);
+        delay = d;
+    }
 };
 
 // acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), B rows
@@ -132,7 +146,10 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
             for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
         }
     }
-    if (pw) pw->r = prow, pw->j = psub, pw->c = pcol;
+    if (pw) {
+        pw->r = prow, pw->j = psub, pw->c = pcol;
+        if (prow >= prows && pw->trows > 0) pw->advance();
+    }
     if (last) {
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
