@@ -1,5 +1,5 @@
-"""Runs the four peers alternately, one process per (case, peer), and reports medians, ratios, peak
-RSS and output agreement (max |y - y_torch| / max |y_torch| on C5). Called by run.sh."""
+"""Runs the four peers alternately, one process per (case, peer, round), and reports medians (of the
+rounds' medians), ratios, peak RSS (the largest of the rounds) and output agreement (max |y - y_torch| / max |y_torch| on C5). Called by run.sh."""
 import argparse
 import json
 import os
@@ -37,6 +37,8 @@ def main():
     ap.add_argument("--sizes", default="224x224,432x768,864x1536")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds of all four peers per case; each peer's time is the median of its round medians")
     a = ap.parse_args()
     w = a.work
     node_env = {"NODE_PATH": os.path.join(w, "node_modules")}
@@ -50,17 +52,28 @@ def main():
             for t in [int(x) for x in a.threads.split(",")]:
                 o = lambda n: os.path.join(w, f"out_{n}.f32")  # noqa: E731
                 omp = {"OMP_NUM_THREADS": str(t)}
-                # alternate: engine, torch, torch+jemalloc, ort (each a fresh process)
-                eng = run([a.engine, "--weights", os.path.join(w, f"resnet{d}.safetensors"), "--depth", str(d),
-                           "--h", str(h), "--w", str(wd), "--threads", str(t), "--reps", str(a.reps),
-                           "--input", os.path.join(w, f"input_{h}x{wd}.f32"), "--output", o("engine")], omp)
+                # alternate: engine, torch, torch+jemalloc, ort (each a fresh process), `rounds` times,
+                # so a drift of the host's speed hits every peer alike
                 targs = [sys.executable, os.path.join(HERE, "run_torch.py"), w, str(d), str(h), str(wd), str(t),
                          str(a.reps)]
-                tor = run(targs + [o("torch")], omp)
-                tje = run(targs + [o("tje")], dict(omp, LD_PRELOAD=JEMALLOC,
-                                                   MALLOC_CONF="dirty_decay_ms:-1,muzzy_decay_ms:-1"))
-                ort = run(["node", os.path.join(HERE, "run_ort.js"), w, str(d), str(h), str(wd), str(t),
-                           str(a.reps), o("ort")], dict(node_env, **omp))
+                rs = {"eng": [], "tor": [], "tje": [], "ort": []}
+                for _ in range(max(1, a.rounds)):
+                    rs["eng"].append(run([a.engine, "--weights", os.path.join(w, f"resnet{d}.safetensors"), "--depth",
+                                          str(d), "--h", str(h), "--w", str(wd), "--threads", str(t), "--reps",
+                                          str(a.reps), "--input", os.path.join(w, f"input_{h}x{wd}.f32"), "--output",
+                                          o("engine")], omp))
+                    rs["tor"].append(run(targs + [o("torch")], omp))
+                    rs["tje"].append(run(targs + [o("tje")], dict(omp, LD_PRELOAD=JEMALLOC,
+                                                                  MALLOC_CONF="dirty_decay_ms:-1,muzzy_decay_ms:-1")))
+                    rs["ort"].append(run(["node", os.path.join(HERE, "run_ort.js"), w, str(d), str(h), str(wd), str(t),
+                                          str(a.reps), o("ort")], dict(node_env, **omp)))
+
+                def agg(runs, ms_key, rss_key):  # median time over rounds, the largest peak RSS
+                    return {"ms": float(np.median([r[ms_key] for r in runs])), "rss_mb": max(r[rss_key] for r in runs)}
+
+                eng = agg(rs["eng"], "engine_ms", "engine_rss_mb")
+                eng = {"engine_ms": eng["ms"], "engine_rss_mb": eng["rss_mb"]}
+                tor, tje, ort = (agg(rs[k], "ms", "rss_mb") for k in ("tor", "tje", "ort"))
                 ref = np.fromfile(o("torch"), dtype=np.float32)
                 errs = [rel_err(o(n), ref) for n in ("engine", "ort", "tje")]
                 c = {"name": f"resnet{d}@{h}x{wd}", "threads": t, "engine_ms": round(eng["engine_ms"], 3),
