@@ -172,6 +172,25 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
     const float* apk = w.packed.data();
     const int64_t cpl = (int64_t)cpg * p.nph * p.PS;  // floats of one group's planes
     const int kcb = conv2d_kblock(s), tapw = (g.kw - 1) * g.dw / g.sw + 1;
+    // One job: (image, group, row block, column block) of the grid; nn0..nn1: the next column
+    // block (the block this thread's prefetch stream covers after its last K-block).
+    struct Job {
+        int n, gr;
+        int64_t m0, m1, n0, n1, nn0, nn1;
+        const float *qg, *ag;
+    };
+    auto decode = [&](const gk::ConvGrid& grid, int64_t job) {
+        const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
+        const int64_t mi = rest / grid.jn, cj = rest % grid.jn;
+        Job j;
+        j.n = (int)(ng / g.groups), j.gr = (int)(ng % g.groups);
+        j.m0 = grid.row0(mi, opg), j.m1 = grid.row0(mi + 1, opg);
+        j.n0 = grid.col0(cj), j.n1 = grid.col0(cj + 1);
+        j.nn0 = j.n1, j.nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : j.nn0;
+        j.qg = Q + ((int64_t)j.n * g.cin * p.nph) * p.PS + j.gr * cpl;
+        j.ag = apk + (int64_t)j.gr * npan * K * MR;
+        return j;
+    };
     if (direct_out(p, NR)) {
         // Panels per output row, written straight into y by the kernel's epilogue: virtual column
         // n = oh*RW + ow (RW = NR * panels per row) is y column oh*OW + ow and Q column oh*Wq + ow.
@@ -187,15 +206,12 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
         const gk::ConvGrid grid((int64_t)s.n * g.groups, p.OH * RW, npan, MR, NR, nt);
         const bool b_outer = gk::b_outer_pays(kcb, grid.rows_max());
         parallel_for((int64_t)s.n * g.groups * grid.per_outer(), [&](int64_t job) {
-            const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
-            const int64_t mi = rest / grid.jn, cj = rest % grid.jn;
-            const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
-            const int64_t m0 = grid.row0(mi, opg), m1 = grid.row0(mi + 1, opg);
-            const int64_t n0 = grid.col0(cj), n1 = grid.col0(cj + 1);
-            if (m1 <= m0 || n1 <= n0) return;
-            const float* qg = Q + ((int64_t)n * g.cin * p.nph) * p.PS + gr * cpl;
-            const float* ag = apk + (int64_t)gr * npan * K * MR;
-            const int64_t co = (int64_t)n * g.cout + (int64_t)gr * opg;
+            const Job j = decode(grid, job);
+            if (j.m1 <= j.m0 || j.n1 <= j.n0) return;
+            const int64_t m0 = j.m0, m1 = j.m1, n0 = j.n0, n1 = j.n1, nn0 = j.nn0, nn1 = j.nn1;
+            const int gr = j.gr;
+            const float *qg = j.qg, *ag = j.ag;
+            const int64_t co = (int64_t)j.n * g.cout + (int64_t)gr * opg;
             gk::Epi e;
             e.bias_m = bias ? bias + gr * opg : nullptr;
             e.res = residual ? residual + co * Ny : nullptr;
@@ -203,7 +219,6 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
             e.act = act;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + ((m / MR) * K + k0) * MR; };
             // prefetch: as below, over the Q columns the next block's panels span
-            const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
             gk::PfWalk pw;
             const bool pf_weights = gk::conv_prefetch_weights(m1 - m0, K);
             auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
@@ -226,20 +241,16 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
     float* C0 = ct.data();
     const bool b_outer = gk::b_outer_pays(kcb, grid.rows_max());
     parallel_for((int64_t)s.n * g.groups * grid.per_outer(), [&](int64_t job) {
-        const int64_t ng = job / grid.per_outer(), rest = job % grid.per_outer();
-        const int64_t mi = rest / grid.jn, cj = rest % grid.jn;
-        const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
-        const int64_t m0 = grid.row0(mi, opg), m1 = grid.row0(mi + 1, opg);
-        const int64_t n0 = grid.col0(cj), n1 = grid.col0(cj + 1);
-        if (m1 <= m0 || n1 <= n0) return;
-        const float* qg = Q + ((int64_t)n * g.cin * p.nph) * p.PS + gr * cpl;
-        const float* ag = apk + (int64_t)gr * npan * K * MR;
+        const Job j = decode(grid, job);
+        if (j.m1 <= j.m0 || j.n1 <= j.n0) return;
+        const int64_t m0 = j.m0, m1 = j.m1, n0 = j.n0, n1 = j.n1, nn0 = j.nn0, nn1 = j.nn1;
+        const int n = j.n, gr = j.gr;
+        const float *qg = j.qg, *ag = j.ag;
         float* cs = C0 + thread_index() * cfl;
         auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return ag + (((m0 + m) / MR) * K + k0) * MR; };
         // B rows are read in place, one demand miss per new line: the kernel calls of each block
         // prefetch, a line per k, the block this thread reads next (the next K-block, else the
         // next job's first one).
-        const int64_t nn0 = grid.col0(cj + 1), nn1 = cj + 1 < grid.jn ? grid.col0(cj + 2) : nn0;
         gk::PfWalk pw;
         const bool pf_weights = gk::conv_prefetch_weights(m1 - m0, K);
         auto get_b = [&](int64_t nn, int nbb, int64_t k0, int kc, float*) {
