@@ -225,7 +225,7 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
             if (pk0 >= K) pk0 = 0, pn0 = nn0, pnb = (int)(nn1 - nn0);
             const int pkc = (int)std::min<int64_t>(kcb, K - pk0);
             prefetch_block(s, xg, pn0, pnb, pk0, pkc, pw);
-            if (pf_weights) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), pkc * MR);
+            if (pf_weights && pnb > 0) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), pkc * MR);
         };
         if (m1 <= m0 || n1 <= n0) return;
         float* bscr = scr0 + thread_index() * bfl;

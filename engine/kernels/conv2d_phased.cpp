@@ -83,6 +83,13 @@ void build_plane(const Conv2dShape& s, const float* xc, int a, int c, const Phas
     }
 }
 
+// Micro-panel width of the kernels for `isa`.
+int isa_nr(KernelIsa isa) {
+    int nr = 1;
+    gk::dispatch(resolve_isa(isa), [&]<class V>() { nr = gk::Cfg<V>::NV * V::W; });
+    return nr;
+}
+
 // Whether the kernel writes y directly (panels per output row), rather than computing the widened
 // grid into scratch and compacting it: when rounding each row up to whole panels wastes <= 1/16.
 bool direct_out(const PhaseGeom& p, int NR) {
@@ -227,7 +234,7 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
                 const int64_t pk1 = std::min<int64_t>(K, pk0 + kcb);
                 const int64_t plen = pz > pa ? cm.b(pz - 1) + 1 - cm.b(pa) : 0;
                 pw.set(qg + cm.b(pa), uoff + ucnt[pk0], 0, (int)(ucnt[pk1] - ucnt[pk0]), plen > 0 ? (int)(plen + tapw) : 0);
-                if (pf_weights) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), (int)(pk1 - pk0) * MR);
+                if (pf_weights && plen > 0) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), (int)(pk1 - pk0) * MR);
                 return gk::BOffs{qg + cm.b(nn), koff + k0};
             };
             gk::macro_tile_ordered<V>(b_outer, m0, m1, n0, n1, K, kcb, get_a, get_b, y + co * Ny, Ny, e, nullptr,
@@ -258,7 +265,7 @@ void phased(const Conv2dShape& s, const PhaseGeom& p, const float* x, const Pack
             if (pk0 >= K) pk0 = 0, pb = nn0, plen = nn1 - nn0;
             const int64_t pk1 = std::min<int64_t>(K, pk0 + kcb);
             pw.set(qg + pb, uoff + ucnt[pk0], 0, (int)(ucnt[pk1] - ucnt[pk0]), plen > 0 ? (int)(plen + tapw) : 0);
-            if (pf_weights) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), (int)(pk1 - pk0) * MR);
+            if (pf_weights && plen > 0) pw.then(ag + ((m0 / MR) * K + pk0) * MR, K * MR, (int)((m1 - m0 + MR - 1) / MR), (int)(pk1 - pk0) * MR);
             return gk::BOffs{qg + n0 + nn, koff + k0};
         };
         gk::macro_tile_ordered<V>(b_outer, 0, m1 - m0, 0, n1 - n0, K, kcb, get_a, get_b, cs, ldc, gk::Epi{}, nullptr,
@@ -294,21 +301,17 @@ bool conv2d_phased_applies(const Conv2dShape& s) {
     // with a widened output, thin or large strided 1x1s) is faster packed.
     if (g.sh == 1 && g.sw == 1) return qb <= (32ll << 20);
     if (g.kh * g.kw >= 4 * g.sh * g.sw) return qb <= (32ll << 20);
-    int nr = 1;
-    gk::dispatch(resolve_isa(KernelIsa::best), [&]<class V>() { nr = gk::Cfg<V>::NV * V::W; });
-    if (direct_out(p, nr)) return qb <= (48ll << 20);
+    if (direct_out(p, isa_nr(KernelIsa::best))) return qb <= (48ll << 20);
     return g.kh == 1 && g.kw == 1 && g.cin / g.groups >= 256 && qb <= (6ll << 20);
 }
 
 bool conv2d_phased_in_place_ok(const Conv2dShape& s, KernelIsa isa) {
     PhaseGeom p;
     if (!phase_geom(s, p)) return false;
-    int nr = 1;
-    gk::dispatch(resolve_isa(isa), [&]<class V>() { nr = gk::Cfg<V>::NV * V::W; });
     const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
     // y written only by the compaction, each element after its residual; written directly,
     // y holds partial sums between K-blocks
-    return !direct_out(p, nr) || conv2d_kblock(s) >= K;
+    return !direct_out(p, isa_nr(isa)) || conv2d_kblock(s) >= K;
 }
 
 void conv2d_phased_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,

@@ -82,13 +82,9 @@ struct PfWalk {
     }
     void then(const float* b, int64_t l, int nrows, int ncols) { tbase = b, tld = l, trows = ncols > 0 ? nrows : 0, tcols = ncols; }
     int64_t lines() const { return (int64_t)rows * nsub * ((cols + 15) / 16) + (int64_t)trows * ((tcols + 15) / 16); }
-    void advance() {  // the first run is done: walk the second
-        const int64_t d = delay;
-        const float* b = tbase;
-        const int64_t l = tld;
-        const int nr = trows, nc = tcols;
-        set(b, nullptr, l, nr, nc);
-        delay = d;
+    void advance() {  // the first run is done: walk the second (the delay left carries over)
+        base = tbase, off = nullptr, ld = tld, ld2 = 0, rows = trows, nsub = 1, cols = tcols;
+        r = j = c = 0, trows = 0;
     }
 };
 
@@ -298,11 +294,11 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
         const auto& uk = ukernels<V, mode>();
         const float* bp;
         const int64_t* boff = nullptr;
-        int64_t ldb, pstride;
+        int64_t ldb, pstride = 0;  // pstride: packed panels only (in place: the column map)
         if constexpr (mode == BMode::strided)
-            bp = bret.p, ldb = bret.ldb, pstride = NR;
+            bp = bret.p, ldb = bret.ldb;
         else if constexpr (mode == BMode::offsets)
-            bp = bret.p, boff = bret.off, ldb = 0, pstride = NR;
+            bp = bret.p, boff = bret.off, ldb = 0;
         else
             bp = bret, ldb = NR, pstride = (int64_t)kc * NR;
         const int nmp = (int)((m1 - m0 + MR - 1) / MR), npp = (nb + NR - 1) / NR, nsteps = nmp * npp;
