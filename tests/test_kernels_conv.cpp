@@ -290,7 +290,12 @@ TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][c
     std::vector<Case> cases = {{geom(35, 70, 3, 1, 1), 2, 19, 23},  // direct + winograd
                                {geom(64, 96, 1, 1, 0), 1, 17, 31},
                                {geom(48, 40, 1, 1, 0), 2, 16, 32},  // in-place B
-                               {geom(16, 16, 3, 2, 1, 1, 4), 1, 15, 15}};
+                               {geom(16, 16, 3, 2, 1, 1, 4), 1, 15, 15},
+                               // Winograd job grids that change with the thread count: 300 tiles
+                               // (T <= 128 for 1 thread, <= 256 for 2 and 3) and a U over 16 MB
+                               // (output channels split into 2 or 4 ranges)
+                               {geom(40, 36, 3, 1, 1), 1, 40, 120},
+                               {geom(352, 352, 3, 1, 1), 1, 8, 12}};
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
         Run r = make_run(c, true, true, Act::relu, 900 + (uint32_t)ci);
