@@ -3,6 +3,12 @@
 // it) and Winograd F(4x4,3x3) where it applies, 1 and 2 threads. Per case: median ms, GFLOP/s
 // (direct-conv FLOPs / time, also for Winograd), fraction of the measured FMA peak; Winograd's
 // max error vs the direct output. Last line: JSON summary.
+// Memory roofline: the machine's read and write bandwidth are measured too; per direct case
+// mem_ms = (input + weights) / read_bw + output / write_bw, the time just to move the conv's
+// operands once. roof% = the %peak bound if that traffic hid fully under the FMAs
+// (min(1, flop_ms / mem_ms)); serial% = the bound if none of it overlapped (flop_ms /
+// (flop_ms + mem_ms)). A conv whose serial% is low needs most of its traffic hidden to reach a
+// high %peak; these are the 64- and 128-channel convs on the large maps.
 // Usage: bench_layers --peak-only | [--depth 101] [--h 864] [--w 1536] [--reps 5] [--threads 1,2]
 //                     [--only SUBSTR] (run only the cases whose name contains SUBSTR)
 #include <cmath>
@@ -47,13 +53,20 @@ int main(int argc, char** argv) {
     }
     std::printf("%s\n", machine_line().c_str());
     double peak[8] = {0};
+    MemBw bw[8];
     for (int t : threads) {
+        if (t < 1 || t > 7) {
+            std::fprintf(stderr, "--threads: each count must be 1..7\n");
+            return 2;
+        }
         peak[t] = measure_fma_peak_gflops(t);
-        std::printf("fma peak %d thread(s): %.1f GFLOP/s\n", t, peak[t]);
+        bw[t] = measure_mem_bandwidth(t);
+        std::printf("fma peak %d thread(s): %.1f GFLOP/s; memory read %.1f GB/s, write %.1f GB/s\n", t, peak[t],
+                    bw[t].read, bw[t].write);
     }
     const auto cases = resnet_conv_cases(depth, H, W);
-    std::printf("%-22s %-26s %4s %7s %3s %-6s %9s %8s %6s %9s\n", "case", "shape(cin>cout,k,s,HxW)", "cnt", "GFLOP",
-                "thr", "algo", "median_ms", "GFLOP/s", "%peak", "wino_err");
+    std::printf("%-22s %-26s %4s %7s %3s %-6s %9s %8s %6s %9s %7s %6s %7s\n", "case", "shape(cin>cout,k,s,HxW)", "cnt",
+                "GFLOP", "thr", "algo", "median_ms", "GFLOP/s", "%peak", "wino_err", "mem_ms", "roof%", "serial%");
     std::string json = "{\"bench\":\"bench_layers\",\"depth\":" + std::to_string(depth) + ",\"h\":" + std::to_string(H) +
                        ",\"w\":" + std::to_string(W) + ",\"cases\":[";
     double net_ms[8][2] = {{0}};  // [threads][0 direct only, 1 auto choice]
@@ -105,15 +118,22 @@ int main(int argc, char** argv) {
                 if ((algo == 1) == auto_wino) net_ms[t][1] += ms * c.count;
                 char err[32] = "-";
                 if (algo == 1) std::snprintf(err, sizeof err, "%.2e", werr);
-                std::printf("%-22s %-26s %4d %7.3f %3d %-6s %9.3f %8.1f %5.1f%% %9s\n", c.name.c_str(), shape, c.count,
-                            c.gflop(), t, algo ? "wino" : "direct", ms, gf, 100 * gf / peak[t], err);
+                const double in_b = 4.0 * c.g.cin * c.h * c.w + 4.0 * c.g.cout * (c.g.cin / c.g.groups) * c.g.kh * c.g.kw;
+                const double mem_ms = in_b / bw[t].read / 1e6 + 4.0 * (double)ny / bw[t].write / 1e6;
+                const double flop_ms = c.gflop() / peak[t] * 1e3;
+                char roof[64] = "      -      -       -";
+                if (algo == 0)
+                    std::snprintf(roof, sizeof roof, "%7.3f %5.1f%% %6.1f%%", mem_ms, 100 * std::min(1.0, flop_ms / mem_ms),
+                                  100 * flop_ms / (flop_ms + mem_ms));
+                std::printf("%-22s %-26s %4d %7.3f %3d %-6s %9.3f %8.1f %5.1f%% %9s %s\n", c.name.c_str(), shape, c.count,
+                            c.gflop(), t, algo ? "wino" : "direct", ms, gf, 100 * gf / peak[t], err, roof);
                 std::fflush(stdout);
                 char js[512];
                 std::snprintf(js, sizeof js,
                               "%s{\"name\":\"%s\",\"shape\":\"%s\",\"count\":%d,\"gflop\":%.4f,\"threads\":%d,"
-                              "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_peak\":%.4f%s}",
+                              "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_peak\":%.4f,\"mem_floor_ms\":%.4f%s}",
                               first_json ? "" : ",", c.name.c_str(), shape, c.count, c.gflop(), t,
-                              algo ? "wino" : "direct", ms, gf, gf / peak[t],
+                              algo ? "wino" : "direct", ms, gf, gf / peak[t], mem_ms,
                               algo ? (",\"wino_rel_err\":" + std::to_string(werr)).c_str() : "");
                 json += js;
                 first_json = false;
@@ -129,6 +149,13 @@ int main(int argc, char** argv) {
         std::printf("sum of conv medians x count, %d thread(s): direct only %.1f ms, auto (winograd where chosen) %.1f ms\n",
                     t, net_ms[t][0], net_ms[t][1]);
         json += (i ? ",\"" : "\"") + std::to_string(t) + "\":" + std::to_string(peak[t]);
+    }
+    json += "},\"mem_bw_gbs\":{";
+    for (size_t i = 0; i < threads.size(); ++i) {
+        int t = threads[i];
+        char js[96];
+        std::snprintf(js, sizeof js, "%s\"%d\":{\"read\":%.2f,\"write\":%.2f}", i ? "," : "", t, bw[t].read, bw[t].write);
+        json += js;
     }
     json += "},\"net_conv_ms\":{";
     for (size_t i = 0; i < threads.size(); ++i) {

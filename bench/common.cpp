@@ -10,6 +10,7 @@
 #include <fstream>
 #include <map>
 
+#include "engine/arena.h"
 #include "engine/simd.h"
 
 // GCC 12 false positive on _mm512_undefined_ps inside the intrinsics.
@@ -55,6 +56,47 @@ double measure_fma_peak_gflops(int threads) {
         best = std::max(best, flops / s / 1e9);
     }
     return best;
+}
+
+static volatile double g_mem_sink = 0;  // keeps the read pass's sums alive
+
+MemBw measure_mem_bandwidth(int threads) {
+    using V = simd::Vec;
+    const int64_t n = int64_t(64) << 20;  // floats: 256 MB, far beyond the caches
+    Arena arena;
+    Tensor buf = arena.alloc({n});
+    float* p = buf.data();
+    auto pass = [&](bool write) {
+        auto t0 = std::chrono::steady_clock::now();
+        double sum = 0;
+#pragma omp parallel num_threads(threads) reduction(+ : sum)
+        {
+            const int nt = omp_get_num_threads(), t = omp_get_thread_num();
+            const int64_t lo = n / V::W * t / nt * V::W, hi = n / V::W * (t + 1) / nt * V::W;
+            if (write) {
+                const V one = V::set1(1.f);
+                for (int64_t i = lo; i < hi; i += V::W) one.store(p + i);
+            } else {
+                V a0 = V::zero(), a1 = V::zero(), a2 = V::zero(), a3 = V::zero();
+                int64_t i = lo;
+                for (; i + 4 * V::W <= hi; i += 4 * V::W) {
+                    a0 = a0 + V::load(p + i), a1 = a1 + V::load(p + i + V::W);
+                    a2 = a2 + V::load(p + i + 2 * V::W), a3 = a3 + V::load(p + i + 3 * V::W);
+                }
+                for (; i < hi; i += V::W) a0 = a0 + V::load(p + i);
+                sum += ((a0 + a1) + (a2 + a3)).hsum();
+            }
+        }
+        g_mem_sink = g_mem_sink + sum;
+        return (double)n * 4 / std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / 1e9;
+    };
+    pass(true);  // first touch: the page faults are not part of either figure
+    MemBw bw;
+    for (int rep = 0; rep < 3; ++rep) {
+        bw.write = std::max(bw.write, pass(true));
+        bw.read = std::max(bw.read, pass(false));
+    }
+    return bw;
 }
 
 double median_ms(const std::function<void()>& fn, int warmup, int reps) {

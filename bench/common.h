@@ -10,6 +10,13 @@ namespace p3d::bench {
 
 // Measured fp32 FMA peak in GFLOP/s for `threads` threads (independent FMA chains, registers only).
 double measure_fma_peak_gflops(int threads);
+// Measured DRAM bandwidth in GB/s for `threads` threads over a 256 MB buffer in an Arena (huge
+// pages, as activations): `read` sums it with vector loads, `write` fills it with plain stores (the
+// kind the conv epilogues issue: each line is read for ownership first). Best of 3 passes.
+struct MemBw {
+    double read = 0, write = 0;
+};
+MemBw measure_mem_bandwidth(int threads);
 // Runs fn `warmup` times, then `reps` times; returns the median wall time in ms.
 double median_ms(const std::function<void()>& fn, int warmup, int reps);
 double peak_rss_mb();
