@@ -244,6 +244,12 @@ TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[k
         {geom(400, 16, 3, 1, 1), 1, 5, 7},   // K-blocked input transform
         {geom(32, 24, 3, 1, 1), 2, 9, 70},   // wide rows: vector output runs, quads across rows/images
         {geom(36, 33, 3, 1, 1), 1, 14, 67},  // partial last tile column, odd channels
+        // dilated: tiles per output phase, input samples D apart
+        {geom(32, 40, 3, 1, 2, 2), 1, 16, 16},     // dilation 2, every phase whole
+        {geom(32, 24, 3, 1, 2, 2), 1, 12, 70},     // dilation 2, wide rows (no vector output runs)
+        {geom(33, 35, 3, 1, 6, 6), 2, 23, 29},     // dilation 6, phases of unequal size, batch 2
+        {geom(40, 36, 3, 1, 1, 3), 1, 14, 31},     // padding below the dilation: smaller output
+        {geom(36, 40, 3, 1, 18, 18), 1, 54, 40},   // ASPP's dilation 18: most taps in the padding
     };
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
@@ -265,6 +271,22 @@ TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[k
             }
         }
     }
+}
+
+TEST_CASE("winograd cost rule: channels, map size and dilated tiles' fill", "[kernel][conv][winograd]") {
+    auto pays = [](int c, int d, int h, int w) { return winograd_pays(Conv2dShape{geom(c, c, 3, 1, d, d), 1, h, w}); };
+    CHECK(pays(256, 1, 54, 96));
+    CHECK_FALSE(pays(16, 1, 54, 96));  // thin: the transforms outweigh the saved FMAs
+    CHECK_FALSE(pays(256, 1, 7, 7));   // tiny map
+    CHECK(pays(512, 6, 54, 96));       // ASPP's dilations: 16, 8 and 8 outputs per 16-output tile
+    CHECK(pays(512, 12, 54, 96));
+    CHECK(pays(512, 18, 54, 96));
+    CHECK_FALSE(pays(256, 40, 54, 96));  // ~3 outputs per tile
+    CHECK(winograd_qualifies(geom(8, 8, 3, 1, 2, 2)));
+    CHECK_FALSE(winograd_qualifies(geom(8, 8, 3, 2, 1, 1)));  // stride 2
+    Conv2dGeom g = geom(8, 8, 3, 1, 2, 2);
+    g.dw = 1;  // unequal dilations
+    CHECK_FALSE(winograd_qualifies(g));
 }
 
 TEST_CASE("exact forbids winograd: bit-identical to the direct path", "[kernel][conv][winograd]") {
@@ -295,7 +317,8 @@ TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][c
                                // (T <= 128 for 1 thread, <= 256 for 2 and 3) and a U over 16 MB
                                // (output channels split into 2 or 4 ranges)
                                {geom(40, 36, 3, 1, 1), 1, 40, 120},
-                               {geom(352, 352, 3, 1, 1), 1, 8, 12}};
+                               {geom(352, 352, 3, 1, 1), 1, 8, 12},
+                               {geom(40, 36, 3, 1, 4, 4), 2, 21, 26}};  // dilated Winograd
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
         Run r = make_run(c, true, true, Act::relu, 900 + (uint32_t)ci);

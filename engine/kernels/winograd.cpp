@@ -18,13 +18,18 @@
 namespace p3d {
 
 bool winograd_qualifies(const Conv2dGeom& g) {
-    return g.kh == 3 && g.kw == 3 && g.sh == 1 && g.sw == 1 && g.dh == 1 && g.dw == 1 && g.groups == 1;
+    return g.kh == 3 && g.kw == 3 && g.sh == 1 && g.sw == 1 && g.dh == g.dw && g.dh >= 1 && g.groups == 1;
 }
 
 bool winograd_pays(const Conv2dShape& s) {
     // Measured (bench_layers, docs/perf.md): the transforms cost ~O(cin + cout) per tile against
     // the GEMM's 36*cin*cout/16 saved FMAs, so thin convs and tiny maps stay on the direct path.
-    return winograd_pays_channels(s.g) && (int64_t)s.oh() * s.ow() >= 64;
+    // Dilated: a tile holds 4x4 outputs of one phase, so sparse phases leave tiles part empty; it
+    // pays down to ~6 outputs per tile (ASPP's dilations 6-18 on 54x96: 0.57-0.75x the direct
+    // time; dilation 40 there, 3 per tile: 1.55x).
+    const int64_t d = s.g.dh, th = ((s.oh() + d - 1) / d + 3) / 4, tw = ((s.ow() + d - 1) / d + 3) / 4;
+    const int64_t ohw = (int64_t)s.oh() * s.ow();
+    return winograd_pays_channels(s.g) && ohw >= 64 && ohw >= 6 * d * d * th * tw;
 }
 
 bool winograd_pays_channels(const Conv2dGeom& g) { return g.cin >= 32 && g.cout >= 32; }
@@ -111,9 +116,23 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                      const float* residual, Act act, float* y, Arena& scratch) {
     constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W, W = V::W;
     const Conv2dGeom& g = s.g;
-    const int H = s.h, Wd = s.w, OH = s.oh(), OW = s.ow(), TH = (OH + 3) / 4, TW = (OW + 3) / 4;
+    // Dilation D: output pixel (oh, ow) reads input (oh - ph + D*ki, ow - pw + D*kj), so the outputs
+    // of one phase (oh % D, ow % D) form an undilated 3x3 conv over the input samples D apart.
+    // Tiles are 4x4 outputs of one phase (D apart), fed by 6x6 input samples D apart; every phase
+    // gets TH x TW tiles of the largest phase plane (outputs past the map are never stored).
+    const int D = g.dh, H = s.h, Wd = s.w, OH = s.oh(), OW = s.ow();
+    const int TH = ((OH + D - 1) / D + 3) / 4, TW = ((OW + D - 1) / D + 3) / 4;
     const int64_t cin = g.cin, cout = g.cout, HW = (int64_t)H * Wd, OHW = (int64_t)OH * OW;
-    const int64_t tiles = (int64_t)s.n * TH * TW, npan = (cout + MR - 1) / MR;
+    const int64_t ptiles = (int64_t)D * D * TH * TW;  // tiles per image
+    const int64_t tiles = (int64_t)s.n * ptiles, npan = (cout + MR - 1) / MR;
+    // tile t -> image n and its first output pixel (oh0, ow0); tile pixel (a, b) is at
+    // (oh0 + D*a, ow0 + D*b)
+    auto tile_at = [&](int64_t t, int& n, int& oh0, int& ow0) {
+        n = (int)(t / ptiles);
+        const int64_t r = t % ptiles, ph = r / (TH * TW), q = r % (TH * TW);
+        oh0 = (int)(ph / D) + 4 * D * (int)(q / TW);
+        ow0 = (int)(ph % D) + 4 * D * (int)(q % TW);
+    };
     // Job grid: jt balanced tile ranges (at most T tiles, T a multiple of NR) x jm balanced ranges
     // of output-channel panels. A job transforms its tiles' input once and streams U for its
     // channels once (measured trade-offs, docs/perf.md):
@@ -177,27 +196,31 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             for (int l = 0; l < W; ++l) {
                 offs[tw0 + l] = 0;
                 if (tw0 + l >= nt_) continue;  // padding lane: all masks off -> zeros
-                const int64_t t = t0 + tw0 + l;
-                const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
-                const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
+                int n, oh0, ow0;
+                tile_at(t0 + tw0 + l, n, oh0, ow0);
+                const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                 offs[tw0 + l] = idx32 ? (int32_t)((int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0) : 0;
                 for (int i = 0; i < 6; ++i) {
-                    if (ih0 + i >= 0 && ih0 + i < H) m[i] |= 1u << l;
-                    if (iw0 + i >= 0 && iw0 + i < Wd) m[6 + i] |= 1u << l;
+                    if (ih0 + D * i >= 0 && ih0 + D * i < H) m[i] |= 1u << l;
+                    if (iw0 + D * i >= 0 && iw0 + D * i < Wd) m[6 + i] |= 1u << l;
                 }
             }
         }
-        // Runs of side-by-side tiles per group (vector row loads instead of gathers).
+        // Runs of side-by-side tiles per group (vector row loads instead of gathers; undilated only).
         for (int gi = 0; gi < ng; ++gi) {
+            if (D > 1) {
+                nruns[gi] = 0;
+                continue;
+            }
             int cnt = 0;
             const int lend = std::min(W, nt_ - gi * W);
             for (int l = 0; l < lend && cnt <= 2;) {
-                const int64_t t = t0 + gi * W + l;
-                const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
-                const int len = std::min(lend - l, TW - r % TW);
+                int n, oh0, ow0;
+                tile_at(t0 + gi * W + l, n, oh0, ow0);
+                const int len = std::min(lend - l, TW - ow0 / 4);
                 if (cnt < 2) {
                     WinoRun& u = runs[gi * 2 + cnt];
-                    const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
+                    const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                     u.a0 = l, u.a1 = l + len, u.ih0 = ih0;
                     u.off = (int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0 - 4 * l;
                     u.lo = std::max(4 * l, 4 * l - iw0);
@@ -251,9 +274,9 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                         const int32_t lo = offs[tw0], hi = offs[tw0 + std::min(W, nt_ - tw0 > 0 ? nt_ - tw0 : 1) - 1];
                         const float* xn = xc + HW;
                         for (int i = 0; i < 6; ++i) {
-                            const int64_t r = (int64_t)i * Wd;
+                            const int64_t r = (int64_t)D * i * Wd;
                             if (hi - lo < 256) {
-                                for (int32_t o = lo; o <= hi + 5; o += 16)
+                                for (int32_t o = lo; o <= hi + 5 * D; o += 16)
                                     if (o + r >= 0) __builtin_prefetch(xn + o + r, 0, 3);
                             } else {
                                 if (lo + r >= 0) __builtin_prefetch(xn + lo + r, 0, 3);
@@ -263,17 +286,19 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                     }
                     for (int i = 0; i < 6; ++i)
                         for (int j = 0; j < 6; ++j)
-                            d[i][j] = wino_gather<V>(xc + (int64_t)i * Wd + j, offs + tw0, m[i] & m[6 + j]);
+                            d[i][j] = wino_gather<V>(xc + (int64_t)D * (i * Wd + j), offs + tw0, m[i] & m[6 + j]);
                 } else {
                     alignas(64) float gb[36][W];
                     for (int l = 0; l < W; ++l) {
-                        const int64_t t = t0 + tw0 + l;
-                        const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
-                        const int ih0 = (r / TW) * 4 - g.ph, iw0 = (r % TW) * 4 - g.pw;
+                        int n = 0, oh0 = 0, ow0 = 0;
+                        if (tw0 + l < nt_) tile_at(t0 + tw0 + l, n, oh0, ow0);
+                        const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                         const float* xl = xc + (int64_t)n * cin * HW;
                         for (int i = 0; i < 6; ++i)
                             for (int j = 0; j < 6; ++j)
-                                gb[i * 6 + j][l] = (m[i] & m[6 + j] & (1u << l)) ? xl[(int64_t)(ih0 + i) * Wd + iw0 + j] : 0.f;
+                                gb[i * 6 + j][l] = (m[i] & m[6 + j] & (1u << l))
+                                                       ? xl[(int64_t)(ih0 + D * i) * Wd + iw0 + D * j]
+                                                       : 0.f;
                     }
                     for (int e = 0; e < 36; ++e) d[e / 6][e % 6] = V::load(gb[e]);
                 }
@@ -317,10 +342,10 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         for (int64_t co = c0; co < c1; ++co) {
             const float bv = bias ? bias[co] : 0.f;
             for (int tw0 = 0; tw0 < nt_; tw0 += W) {
-                if (tw0 + W < nt_) {  // the next group's output (and residual) rows, requested now
-                    const int64_t t = t0 + tw0 + W;
-                    const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
-                    const int64_t o0 = ((int64_t)n * cout + co) * OHW + (int64_t)(r / TW) * 4 * OW + (r % TW) * 4;
+                if (D == 1 && tw0 + W < nt_) {  // the next group's output (and residual) rows, requested now
+                    int n, oh0, ow0;
+                    tile_at(t0 + tw0 + W, n, oh0, ow0);
+                    const int64_t o0 = ((int64_t)n * cout + co) * OHW + (int64_t)oh0 * OW + ow0;
                     for (int i = 0; i < 4; ++i)
                         for (int c = 0; c < 4 * W; c += 16) {
                             const int64_t o = o0 + (int64_t)i * OW + c;
@@ -345,11 +370,10 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 alignas(64) float tr[4][4 * W];
                 for (int i = 0; i < 4; ++i) wino_rows_to_pixels(o[i], tr[i]);
                 for (int q = 0; q * 4 < W && tw0 + q * 4 < nt_; ++q) {
-                    const int64_t t = t0 + tw0 + q * 4;
-                    const int n = (int)(t / (TH * TW)), r = (int)(t % (TH * TW));
-                    const int oh0 = (r / TW) * 4, ow0 = (r % TW) * 4;
+                    int n, oh0, ow0;
+                    tile_at(t0 + tw0 + q * 4, n, oh0, ow0);
                     const int64_t base = ((int64_t)n * cout + co) * OHW;
-                    if (W >= 4 && tw0 + q * 4 + 4 <= nt_ && r % TW + 4 <= TW) {  // 4 tiles in one row
+                    if (D == 1 && W >= 4 && tw0 + q * 4 + 4 <= nt_ && ow0 / 4 + 4 <= TW) {  // 4 tiles in one row
                         const int ncol = std::min(16, OW - ow0);
                         for (int i = 0; i < 4 && oh0 + i < OH; ++i) {
                             const int64_t idx = base + (int64_t)(oh0 + i) * OW + ow0;
@@ -358,13 +382,12 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                         continue;
                     }
                     for (int l = q * 4; l < std::min(W, q * 4 + 4) && tw0 + l < nt_; ++l) {
-                        const int64_t tl = t0 + tw0 + l;
-                        const int nl = (int)(tl / (TH * TW)), rl = (int)(tl % (TH * TW));
-                        const int lh0 = (rl / TW) * 4, lw0 = (rl % TW) * 4;
+                        int nl, lh0, lw0;
+                        tile_at(t0 + tw0 + l, nl, lh0, lw0);
                         const int64_t lbase = ((int64_t)nl * cout + co) * OHW;
-                        for (int i = 0; i < 4 && lh0 + i < OH; ++i)
-                            for (int j = 0; j < 4 && lw0 + j < OW; ++j) {
-                                const int64_t idx = lbase + (int64_t)(lh0 + i) * OW + lw0 + j;
+                        for (int i = 0; i < 4 && lh0 + D * i < OH; ++i)
+                            for (int j = 0; j < 4 && lw0 + D * j < OW; ++j) {
+                                const int64_t idx = lbase + (int64_t)(lh0 + D * i) * OW + lw0 + D * j;
                                 float v = tr[i][4 * l + j] + bv;
                                 if (residual) v += residual[idx];
                                 y[idx] = apply_act(v, act);

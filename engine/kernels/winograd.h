@@ -1,5 +1,6 @@
 #pragma once
-// Winograd F(4x4, 3x3) convolution for stride-1, dilation-1, ungrouped 3x3 convs (any padding).
+// Winograd F(4x4, 3x3) convolution for stride-1, ungrouped 3x3 convs (any padding, any dilation
+// equal in both axes: each output phase is an undilated conv over input samples D apart).
 //   Y = A^T [ sum_ci (G g G^T) .* (B^T d B) ] A  per 6x6 input tile d -> 4x4 output tile,
 // as 36 GEMMs M[xi][co, tile] = U[xi][co, ci] x V[xi][ci, tile] on the shared micro-kernel.
 // Not bit-exact with the direct sum (different arithmetic): see docs/perf.md for its error.
