@@ -136,26 +136,25 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     // Job grid: jt balanced tile ranges (at most T tiles, T a multiple of NR) x jm balanced ranges
     // of output-channel panels. A job transforms its tiles' input once and streams U for its
     // channels once (measured trade-offs, docs/perf.md):
-    //  - U small (<= 16 MB, up to the 256-channel convs): all channels per job; T minimises the
-    //    per-thread makespan, rounds x (GEMM columns + ~8 tiles of per-job overhead), with
-    //    T <= 128 on large maps and T <= 256 when there are at most 256 tiles per thread (the
-    //    54x96 layer3 maps: one job per thread, 0.80-0.85x the time of four channel-split jobs);
-    //  - U large (the 512-channel convs: 38 MB, from DRAM): few tile ranges of up to 256 tiles,
-    //    channels split until there are 2 jobs per thread, so U is streamed about once in all
-    //    (each split repeats the cheaper input transform).
+    //  - all channels per job where the tiles balance: T minimises the per-thread makespan,
+    //    rounds x (GEMM columns + ~8 tiles of per-job overhead), with T <= 128 on large maps and
+    //    T <= 256 when there are at most 256 tiles per thread (54x96 maps: one job per thread,
+    //    0.80-0.85x the time of four channel-split jobs at 256 channels, 0.90-0.92x at 512);
+    //  - a U over 16 MB (from DRAM) whose tiles do not balance (makespan > 1.25x the ideal, e.g.
+    //    the 84 tiles of a 27x48 map): few tile ranges of up to 256 tiles, channels split until
+    //    there are 2 jobs per thread (each split repeats the cheaper input transform).
     // Dynamic scheduling; every output's sums are fixed: bit-identical for any thread count.
     const int64_t nthr = num_threads();
-    int64_t jt = 1, jm = 1, T = NR;
-    if (36 * cout * cin * 4 <= (16 << 20)) {
-        int64_t best = INT64_MAX;
-        const int64_t tmax = tiles <= 256 * nthr ? 256 : 128;
-        for (int64_t tc = NR; tc <= tmax; tc += NR) {
-            const int64_t j = (tiles + tc - 1) / tc, per_job = ((tiles + j - 1) / j + NR - 1) / NR * NR;
-            const int64_t cost = (j + nthr - 1) / nthr * (per_job + 8);
-            if (cost < best) best = cost, jt = j, T = per_job;
-            if (j == 1) break;
-        }
-    } else {
+    int64_t jt = 1, jm = 1, T = NR, best = INT64_MAX;
+    const int64_t tmax = tiles <= 256 * nthr ? 256 : 128;
+    for (int64_t tc = NR; tc <= tmax; tc += NR) {
+        const int64_t j = (tiles + tc - 1) / tc, per_job = ((tiles + j - 1) / j + NR - 1) / NR * NR;
+        const int64_t cost = (j + nthr - 1) / nthr * (per_job + 8);
+        if (cost < best) best = cost, jt = j, T = per_job;
+        if (j == 1) break;
+    }
+    const int64_t ideal = (tiles + nthr - 1) / nthr + 8;
+    if (36 * cout * cin * 4 > (16 << 20) && 4 * best > 5 * ideal) {
         jt = (tiles + 255) / 256;
         T = ((tiles + jt - 1) / jt + NR - 1) / NR * NR;
         while (jt * jm < 2 * nthr && npan / (jm * 2) >= 4) jm *= 2;
