@@ -34,6 +34,11 @@ bool winograd_pays(const Conv2dShape& s) {
 
 bool winograd_pays_channels(const Conv2dGeom& g) { return g.cin >= 32 && g.cout >= 32; }
 
+// Floats between U's 36 per-xi slices: the panels plus one cache line, so the 36 stores that
+// build_u issues per (panel, channel) do not share one cache set (slices of npan*cin*MR floats
+// are a multiple of 4 KiB whenever npan*cin is a multiple of 512, as at 512 channels: 2x slower).
+static int64_t u_slice(int64_t npan, int64_t cin, int MR) { return npan * cin * MR + 16; }
+
 template <class V>
 static void build_u(const PackedConv& w, float* u) {
     constexpr int MR = gk::Cfg<V>::MR, W = V::W;
@@ -41,8 +46,9 @@ static void build_u(const PackedConv& w, float* u) {
     static const float G[6][3] = {{1.f / 4, 0, 0},           {-1.f / 6, -1.f / 6, -1.f / 6},
                                   {-1.f / 6, 1.f / 6, -1.f / 6}, {1.f / 24, 1.f / 12, 1.f / 6},
                                   {1.f / 24, -1.f / 12, 1.f / 6}, {0, 0, 1}};
-    const int64_t cin = w.g.cin, npan = (w.g.cout + MR - 1) / MR, xs = npan * cin * MR;
+    const int64_t cin = w.g.cin, npan = (w.g.cout + MR - 1) / MR, xs = u_slice(npan, cin, MR);
     const float* src = w.packed.data();  // [npan][cin*9][MR]
+    for (int xi = 0; xi < 36; ++xi) std::fill(u + xi * xs + npan * cin * MR, u + (xi + 1) * xs, 0.f);  // the gaps
     parallel_for(npan, [&](int64_t p) {
         for (int64_t ci = 0; ci < cin; ++ci) {
             const float* g = src + (p * cin * 9 + ci * 9) * MR;  // [tap = a*3 + b][MR]
@@ -72,7 +78,7 @@ int64_t winograd_u_floats(const PackedConv& w) {
     int64_t n = 0;
     gk::dispatch(w.isa, [&]<class V>() {
         constexpr int MR = gk::Cfg<V>::MR;
-        n = 36 * ((w.g.cout + MR - 1) / MR) * (int64_t)w.g.cin * MR;
+        n = 36 * u_slice((w.g.cout + MR - 1) / MR, w.g.cin, MR);
     });
     return n;
 }
@@ -322,14 +328,14 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         gk::Epi e0;
         gk::PfWalk pw;
         for (int xi = 0; xi < 36; ++xi) {
-            const float* Ux = U + (int64_t)xi * npan * cin * MR;
+            const float* Ux = U + (int64_t)xi * u_slice(npan, cin, MR);
             const float* Vx = Vb + (int64_t)xi * vxs;
             float* Mx = Mb + (int64_t)xi * mxs - c0 * T;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return Ux + ((m / MR) * cin + k0) * MR; };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
             // the next GEMM's weights (this job's rows of U for xi + 1: one contiguous run)
             if (xi + 1 < 36)
-                pw.set(Ux + npan * cin * MR + (c0 / MR) * cin * MR, nullptr, 0, 1, (int)((c1 - c0 + MR - 1) / MR * cin * MR));
+                pw.set(Ux + u_slice(npan, cin, MR) + (c0 / MR) * cin * MR, nullptr, 0, 1, (int)((c1 - c0 + MR - 1) / MR * cin * MR));
             else
                 pw.set(nullptr, nullptr, 0, 0, 0);
             gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
