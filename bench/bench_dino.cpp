@@ -121,6 +121,11 @@ int main(int argc, char** argv) {
                     r > 0 ? gf / r * 1e3 : 0.0, e > 0 ? r / e : 0.0);
         out[s] = {{"gflop", gf}, {"engine_ms", e}, {"ref_ms", r}};
     }
+    // the profiler's finer scopes (encoder parts, conv paths, ResNet stages), nested in the above
+    for (const auto& [name, v] : per) {
+        const bool stage = name.rfind("dino.", 0) == 0 && std::count(name.begin(), name.end(), '.') == 1;
+        if (!stage) std::printf("  %-26s %9.1f ms\n", name.c_str(), median(v));
+    }
     const double te = median(totals), tr = ref ? rj["total_ms"].get<double>() : 0.0;
     std::printf("%-14s %9.2f %9.1f %10.1f %10.1f %10.1f %7.2f\n", "total", tot_gf, te, tot_gf / te * 1e3, tr,
                 tr > 0 ? tot_gf / tr * 1e3 : 0.0, tr / te);

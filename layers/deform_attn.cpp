@@ -63,7 +63,10 @@ Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tenso
     s.q_st = qbf ? 1 : B;
     s.v_sb = vbf ? N : 1;
     s.v_st = vbf ? 1 : B;
-    ms_deform_attn_f32(s, lv, v.data(), ref.data(), off.data(), logits.data(), core.data());
+    {
+        auto t = ctx.prof.scope("attn.msda_sample");
+        ms_deform_attn_f32(s, lv, v.data(), ref.data(), off.data(), logits.data(), core.data());
+    }
     if (sampled) *sampled = core;
     return output_proj.forward(core, ctx);
 }

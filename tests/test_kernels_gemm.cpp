@@ -93,6 +93,31 @@ TEST_CASE("gemm_f32_packed: packed weights, bias, relu, every ISA", "[kernel][ge
             }
 }
 
+// A is read in place, except when its rows are a multiple of 4 KiB apart (they would share an
+// L1 set): then each tile's rows are copied to a scratch panel first. Both give the same sums.
+TEST_CASE("gemm_f32_packed: A rows 4 KiB apart (copied panels) equal A read in place, bit for bit", "[kernel][gemm]") {
+    set_num_threads(2);
+    const Dims dims[] = {{1, 5, 3}, {15, 33, 17}, {29, 70, 1000}, {45, 50, 700}, {130, 20, 31}};
+    for (const Dims& d : dims)
+        for (int64_t ld_far : {int64_t(1024), int64_t(2048)}) {
+            auto A = rnd((size_t)d.m * d.k, 11), B = rnd((size_t)d.k * d.n, 12), bias = rnd((size_t)d.n, 13);
+            std::vector<float> Af((size_t)ld_far * d.m, 0.f), R((size_t)d.m * d.n, 0.f);
+            for (int64_t i = 0; i < d.m; ++i) std::copy(A.begin() + i * d.k, A.begin() + (i + 1) * d.k, Af.begin() + i * ld_far);
+            gemm_f32_ref(d.m, d.n, d.k, A.data(), d.k, false, B.data(), d.n, false, 0.f, R.data(), d.n);
+            for (int64_t i = 0; i < d.m; ++i)
+                for (int64_t j = 0; j < d.n; ++j) R[i * d.n + j] = std::max(R[i * d.n + j] + bias[j], 0.f);
+            for (KernelIsa isa : isas()) {
+                PackedB pb = gemm_pack_b(d.k, d.n, B.data(), d.n, false, isa);
+                std::vector<float> c_near((size_t)d.m * d.n), c_far((size_t)d.m * d.n);
+                gemm_f32_packed(d.m, A.data(), d.k, pb, bias.data(), Act::relu, c_near.data(), d.n);
+                gemm_f32_packed(d.m, Af.data(), ld_far, pb, bias.data(), Act::relu, c_far.data(), d.n);
+                INFO("m " << d.m << " n " << d.n << " k " << d.k << " lda " << ld_far << " isa " << isa_name(isa));
+                CHECK(err(c_far.data(), R.data(), d.m, d.n, d.n) < 2e-6);
+                CHECK(std::memcmp(c_far.data(), c_near.data(), c_far.size() * 4) == 0);
+            }
+        }
+}
+
 TEST_CASE("gemm outputs are bit-identical for 1, 2 and 3 threads", "[kernel][gemm][threads]") {
     const int64_t M = 173, N = 301, K = 450;
     auto A = rnd(M * K, 7), B = rnd(K * N, 8), bias = rnd(N, 9);

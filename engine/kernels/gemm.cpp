@@ -134,16 +134,28 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
         warm_thread_scratch();
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
             const int64_t m0 = (j / jn) * mb, n0 = (j % jn) * nb;
-            float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
-            auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
-                gk::pack_a_panel<V>(A, lda, false, m, mr, k0, kc, s);
-                return (const float*)s;
-            };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) {
                 return panels + k0 * npad + (n / NR) * kc * NR;
             };
-            gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e, as,
-                              nullptr);
+            if (lda % 1024 != 0) {
+                // A (activations, row-major) read in place: no packing pass (it cost ~20-30 % of
+                // DINO's linear layers, every A panel transposed again for each column block)
+                auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return gk::AView{A + m * lda + k0, lda}; };
+                gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e,
+                                  nullptr, nullptr);
+            } else {
+                // Rows a multiple of 4 KiB apart (K = 1024, 2048, ...) would all map to one L1
+                // set (measured 0.6x the speed): the tile's rows are copied, row by row, to a
+                // scratch panel whose row stride is not (a plain copy, ~2 % of the tile's FMAs).
+                float* as = gemm_thread_scratch(0, (int64_t)MR * (kcb + 32));
+                auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
+                    const int64_t st = (kc + 15) / 16 * 16 + 16;
+                    for (int i = 0; i < mr; ++i) std::memcpy(s + i * st, A + (m + i) * lda + k0, sizeof(float) * kc);
+                    return gk::AView{s, st};
+                };
+                gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e,
+                                  as, nullptr);
+            }
         });
     });
 }

@@ -88,12 +88,14 @@ struct PfWalk {
     }
 };
 
-// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a has row stride MR (the full panel width), B rows
-// as `Mode` says (in place: NR readable floats per row).
+// acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a is a packed panel (element (k, i) at a[k*MR + i])
+// or, AStrided, A read in place (row i at a + i*lda: the kernel broadcasts straight from the rows,
+// each cache line serving 16 k steps, so no packing pass); B rows as `Mode` says (in place: NR
+// readable floats per row).
 // nvalid: columns of the tile that exist in C (the rest is padding, never stored).
 // pw: the prefetch stream to advance, or null.
-template <class V, int MRT, BMode Mode = BMode::packed>
-void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64_t ldb,
+template <class V, int MRT, BMode Mode = BMode::packed, bool AStrided = false>
+void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __restrict b, int64_t ldb,
              const int64_t* __restrict boff, float* __restrict c, int64_t ldc, int nvalid, bool first, bool last,
              const Epi& e, int64_t m0, int64_t n0, PfWalk* __restrict pw) {
     constexpr int MR = Cfg<V>::MR, NV = Cfg<V>::NV, W = V::W, NR = NV * W;
@@ -137,7 +139,7 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
         for (int v = 0; v < NV; ++v) bv[v] = V::load(bk + v * W);
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
-            const V ai = V::set1(a[k * MR + i]);
+            const V ai = V::set1(AStrided ? a[i * lda + k] : a[k * MR + i]);
 #pragma GCC unroll 4
             for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
         }
@@ -179,19 +181,26 @@ void ukernel(int kc, const float* __restrict a, const float* __restrict b, int64
 }
 
 template <class V>
-using UkFn = void (*)(int, const float*, const float*, int64_t, const int64_t*, float*, int64_t, int, bool, bool,
+using UkFn = void (*)(int, const float*, int64_t, const float*, int64_t, const int64_t*, float*, int64_t, int, bool, bool,
                       const Epi&, int64_t, int64_t, PfWalk*);
 
-template <class V, BMode Mode, int... I>
+template <class V, BMode Mode, bool AStrided, int... I>
 constexpr auto make_table(std::integer_sequence<int, I...>) {
-    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode>...};
+    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode, AStrided>...};
 }
 // table[mr - 1] runs an mr-row tile.
-template <class V, BMode Mode = BMode::packed>
+template <class V, BMode Mode = BMode::packed, bool AStrided = false>
 inline const auto& ukernels() {
-    static constexpr auto t = make_table<V, Mode>(std::make_integer_sequence<int, Cfg<V>::MR>{});
+    static constexpr auto t = make_table<V, Mode, AStrided>(std::make_integer_sequence<int, Cfg<V>::MR>{});
     return t;
 }
+
+// What get_a may return instead of a packed panel: A read in place, row i of the tile at
+// p + i * lda (p already points at the tile's first row and the K-block's first column).
+struct AView {
+    const float* p;
+    int64_t lda;
+};
 
 // What get_b may return instead of packed panels: B read in place, panel p at p + p * NR,
 // row k at + k * ldb (every panel must have NR readable floats per row).
@@ -265,7 +274,7 @@ inline int kblock_in_place(int64_t K) { return kblock(K, 640, 512); }
 inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc * 4 <= (768 << 10); }
 
 // One job's macro tile: C[m0:m1, n0:n1] over all K, in K-blocks of kcb (the last may be short).
-//   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel;  get_b(n0, nb, k0, kc, scratch) -> packed
+//   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel, or an AView of A in place;  get_b(n0, nb, k0, kc, scratch) -> packed
 //   panels (const float*), a BView or a BOffs of B in place;
 //   pw: a prefetch stream the kernel calls advance (get_b may set it for the block after this one).
 //   cm: where virtual column n (a panel's first) lives: column cm.c(n) of C (and of the
@@ -291,7 +300,9 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
         constexpr BMode mode = std::is_same_v<BR, BView>   ? BMode::strided
                                : std::is_same_v<BR, BOffs> ? BMode::offsets
                                                            : BMode::packed;
-        const auto& uk = ukernels<V, mode>();
+        using AR = std::decay_t<decltype(get_a(m0, 1, k0, kc, a_scratch))>;
+        constexpr bool astr = std::is_same_v<AR, AView>;
+        const auto& uk = ukernels<V, mode, astr>();
         const float* bp;
         const int64_t* boff = nullptr;
         int64_t ldb, pstride = 0;  // pstride: packed panels only (in place: the column map)
@@ -314,13 +325,20 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
                 m = m0 + (int64_t)(t / npp) * MR, p = t % npp;
         };
         const float* ap = nullptr;
-        int64_t am = -1;
+        int64_t am = -1, alda = 0;
         for (int t = 0; t < nsteps; ++t) {
             int64_t m;
             int p;
             tile_mp(t, m, p);
             const int mr = (int)std::min<int64_t>(MR, m1 - m);
-            if (m != am) ap = get_a(m, mr, k0, kc, a_scratch), am = m;
+            if (m != am) {
+                const auto ar = get_a(m, mr, k0, kc, a_scratch);
+                if constexpr (astr)
+                    ap = ar.p, alda = ar.lda;
+                else
+                    ap = ar;
+                am = m;
+            }
             const int64_t n = n0 + p * NR;
             if (t + 1 < nsteps) {  // the next tile's C rows (and residual rows on the last K-block)
                                    // are requested now, so its epilogue and stores do not wait on
@@ -343,7 +361,7 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
             }
             const float* bpp = mode == BMode::packed ? bp + p * pstride : bp + (cm.b(n) - cm.b(n0));
             const int64_t cn = cm.c(n);
-            uk[mr - 1](kc, ap, bpp, ldb, boff, C + m * ldc + cn, ldc, cm.valid(n, n1, NR), first, last, e, m, cn, pw);
+            uk[mr - 1](kc, ap, alda, bpp, ldb, boff, C + m * ldc + cn, ldc, cm.valid(n, n1, NR), first, last, e, m, cn, pw);
         }
     }
 }

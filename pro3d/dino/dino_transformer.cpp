@@ -46,14 +46,24 @@ Tensor DinoModel::encoder(const Tensor& src_in, const Tensor& pos, const MsdaLev
     }
     Tensor src = src_in;
     for (const EncoderLayer& e : enc) {
-        Tensor q = add(src, pos, ctx);
-        Tensor a = e.self_attn.forward(q, ref, src, lv, nullptr, ctx);
-        q = Tensor();
-        src = e.norm1.forward_add(src, a, ctx);
+        Tensor a;
+        {
+            auto ts = ctx.prof.scope("dino.encoder.self_attn");
+            Tensor q = add(src, pos, ctx);
+            a = e.self_attn.forward(q, ref, src, lv, nullptr, ctx);
+        }
+        {
+            auto tn = ctx.prof.scope("dino.encoder.norm");
+            src = e.norm1.forward_add(src, a, ctx);
+        }
         a = Tensor();
-        Tensor h = e.linear1.forward(src, ctx);
-        Tensor f = e.linear2.forward(h, ctx);
-        h = Tensor();
+        Tensor f;
+        {
+            auto tf = ctx.prof.scope("dino.encoder.ffn");
+            Tensor h = e.linear1.forward(src, ctx);
+            f = e.linear2.forward(h, ctx);
+        }
+        auto tn = ctx.prof.scope("dino.encoder.norm");
         src = e.norm2.forward_add(src, f, ctx);
     }
     return src;
