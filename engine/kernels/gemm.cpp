@@ -177,12 +177,18 @@ void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool
             const int64_t m0 = (j % jm) * mb, n0 = (j / jm) * nb;
             float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
             float* bs = gemm_thread_scratch(1, (int64_t)kcb * ((nb + NR - 1) / NR * NR));
-            auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
-                gk::pack_a_panel<V>(A, lda, trans_a, m, mr, k0, kc, s);
-                return (const float*)s;
-            };
             auto get_b = [&](int64_t n, int nbb, int64_t k0, int kc, float* s) {
                 gk::pack_b_block<V>(B, ldb, trans_b, n, nbb, k0, kc, s);
+                return (const float*)s;
+            };
+            if (!trans_a && lda % 1024 != 0) {  // row-major A in place, as in gemm_f32_packed
+                auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return gk::AView{A + m * lda + k0, lda}; };
+                gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e,
+                                  nullptr, bs);
+                return;
+            }
+            auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
+                gk::pack_a_panel<V>(A, lda, trans_a, m, mr, k0, kc, s);
                 return (const float*)s;
             };
             gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e, as,
