@@ -1,5 +1,9 @@
 #include "layers/linear.h"
 
+#include <algorithm>
+
+#include "engine/parallel.h"
+
 namespace p3d {
 
 void Linear::load_raw(const float* wt, const float* b, int64_t in_, int64_t out_, Act a) {
@@ -31,6 +35,26 @@ Tensor Linear::forward(const Tensor& x, Ctx& ctx) const {
     s.d[s.nd - 1] = out;
     Tensor y = ctx.arena.alloc(s);
     forward_rows(x.numel() / in, x.data(), in, y.data(), out);
+    return y;
+}
+
+Tensor feed_forward(const Linear& up, const Linear& down, const Tensor& x, Ctx& ctx) {
+    P3D_CHECK(x.ndim() >= 1 && x.dim(-1) == up.in, "feed_forward expects [..., ", up.in, "], got ", x.shape().to_string());
+    P3D_CHECK(down.in == up.out, "feed_forward: hidden size ", up.out, " vs ", down.in);
+    constexpr int64_t R = 112;  // 8 micro-panels of 14 rows
+    const int64_t rows = x.numel() / up.in, nt = num_threads();
+    if (rows < 8 * R * nt) return down.forward(up.forward(x, ctx), ctx);  // too few blocks to balance
+    const int64_t hs = up.out % 1024 == 0 ? up.out + 16 : up.out;
+    Shape s = x.shape();
+    s.d[s.nd - 1] = down.out;
+    Tensor y = ctx.arena.alloc(s);
+    Tensor h = ctx.arena.alloc({nt * R * hs});  // before the region: the arena is not thread-safe
+    parallel_for_dynamic((rows + R - 1) / R, [&](int64_t b) {
+        const int64_t r0 = b * R, m = std::min(R, rows - r0);
+        float* hb = h.data() + thread_index() * R * hs;
+        up.forward_rows(m, x.data() + r0 * up.in, up.in, hb, hs);  // serial inside the region
+        down.forward_rows(m, hb, hs, y.data() + r0 * down.out, down.out);
+    });
     return y;
 }
 

@@ -26,4 +26,12 @@ struct Linear {
     void forward_rows(int64_t m, const float* x, int64_t lda, float* y, int64_t ldy) const;
 };
 
+// down(up(x)) (a transformer FFN: up = [in -> hidden] with its act, down = [hidden -> out]) over
+// blocks of 112 rows, one block per job: each block's hidden rows live in the thread's scratch
+// (row stride kept off multiples of 4 KiB) and stay in cache for `down`, instead of a
+// [rows, hidden] tensor written to memory and read back (DINO's encoder: 225 MB per layer,
+// 0.92-0.96x the time). Bit-identical to down.forward(up.forward(x)); under 8 blocks per thread
+// (DINO's 900 decoder queries) it runs them unfused.
+Tensor feed_forward(const Linear& up, const Linear& down, const Tensor& x, Ctx& ctx);
+
 }  // namespace p3d

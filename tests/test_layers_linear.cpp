@@ -3,6 +3,8 @@
 #include <cstring>
 #include <vector>
 
+#include "alloc_counter.h"
+#include "engine/parallel.h"
 #include "layers/linear.h"
 #include "test_layers_util.h"
 
@@ -67,4 +69,36 @@ TEST_CASE("Linear rejects wrong weight shapes and inputs", "[layer]") {
     Ctx ctx;
     CHECK_THROWS_AS(lin.forward(Tensor::zeros({2, 4}), ctx), ShapeError);
     std::remove(path.c_str());
+}
+
+// The fused FFN (row blocks, hidden rows in thread scratch) must give exactly the two-GEMM result,
+// for any thread count, with and without the padded hidden stride, and allocate nothing per call.
+TEST_CASE("feed_forward equals down(up(x)) bit for bit, any thread count, no per-call heap", "[layer]") {
+    struct Case { int64_t rows, in, hidden, out; };
+    const Case cases[] = {{2000, 40, 2048, 24}, {2711, 33, 300, 17}, {100, 8, 64, 8}};  // last: unfused
+    uint32_t seed = 100;
+    for (const Case& c : cases) {
+        Tensor w1 = test::rand_tensor({c.hidden, c.in}, seed++), b1 = test::rand_tensor({c.hidden}, seed++);
+        Tensor w2 = test::rand_tensor({c.out, c.hidden}, seed++), b2 = test::rand_tensor({c.out}, seed++);
+        Tensor x = test::rand_tensor({1, c.rows, c.in}, seed++);
+        Linear up, down;
+        up.load_raw(w1.data(), b1.data(), c.in, c.hidden, Act::relu);
+        down.load_raw(w2.data(), b2.data(), c.hidden, c.out);
+        std::vector<float> first;
+        for (int t : {1, 2, 3}) {
+            set_num_threads(t);
+            Ctx ctx;
+            Tensor ref = down.forward(up.forward(x, ctx), ctx);
+            Tensor y = feed_forward(up, down, x, ctx);
+            REQUIRE(y.shape() == ref.shape());
+            INFO("rows " << c.rows << " hidden " << c.hidden << " threads " << t);
+            CHECK(std::memcmp(y.data(), ref.data(), (size_t)y.numel() * 4) == 0);
+            if (t == 1) first.assign(y.data(), y.data() + y.numel());
+            else CHECK(std::memcmp(y.data(), first.data(), first.size() * 4) == 0);
+            feed_forward(up, down, x, ctx);
+            long n = count_allocations([&] { feed_forward(up, down, x, ctx); });
+            CHECK(n == 0);
+        }
+    }
+    set_num_threads(2);
 }

@@ -60,8 +60,7 @@ Tensor DinoModel::encoder(const Tensor& src_in, const Tensor& pos, const MsdaLev
         Tensor f;
         {
             auto tf = ctx.prof.scope("dino.encoder.ffn");
-            Tensor h = e.linear1.forward(src, ctx);
-            f = e.linear2.forward(h, ctx);
+            f = feed_forward(e.linear1, e.linear2, src, ctx);
         }
         auto tn = ctx.prof.scope("dino.encoder.norm");
         src = e.norm2.forward_add(src, f, ctx);
@@ -142,9 +141,7 @@ DinoOutput DinoModel::decoder(const Tensor& memory, const Tensor& ref_unsig, con
         q = Tensor();
         tgt = e.norm1.forward_add(tgt, ca, ctx);
         ca = Tensor();
-        Tensor h = e.linear1.forward(tgt, ctx);
-        Tensor f = e.linear2.forward(h, ctx);
-        h = Tensor();
+        Tensor f = feed_forward(e.linear1, e.linear2, tgt, ctx);
         tgt = e.norm3.forward_add(tgt, f, ctx);
         // refinement uses the un-normed output; the heads use the normed one (and the old ref)
         Tensor delta = bbox_embed.forward(tgt, ctx);
