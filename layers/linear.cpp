@@ -44,7 +44,7 @@ Tensor feed_forward(const Linear& up, const Linear& down, const Tensor& x, Ctx& 
     constexpr int64_t R = 112;  // 8 micro-panels of 14 rows
     const int64_t rows = x.numel() / up.in, nt = num_threads();
     if (rows < 8 * R * nt) return down.forward(up.forward(x, ctx), ctx);  // too few blocks to balance
-    const int64_t hs = up.out % 1024 == 0 ? up.out + 16 : up.out;
+    const int64_t hs = gemm_unaliased_ld(up.out);  // `down` then reads the hidden rows in place
     Shape s = x.shape();
     s.d[s.nd - 1] = down.out;
     Tensor y = ctx.arena.alloc(s);

@@ -114,6 +114,11 @@ TEST_CASE("gemm_f32_packed: A rows 4 KiB apart (copied panels) equal A read in p
                 INFO("m " << d.m << " n " << d.n << " k " << d.k << " lda " << ld_far << " isa " << isa_name(isa));
                 CHECK(err(c_far.data(), R.data(), d.m, d.n, d.n) < 2e-6);
                 CHECK(std::memcmp(c_far.data(), c_near.data(), c_far.size() * 4) == 0);
+                // gemm_f32 shares the row-major A path
+                std::vector<float> g_near((size_t)d.m * d.n), g_far((size_t)d.m * d.n);
+                gemm_f32(d.m, d.n, d.k, A.data(), d.k, false, B.data(), d.n, false, 0.f, g_near.data(), d.n, isa);
+                gemm_f32(d.m, d.n, d.k, Af.data(), ld_far, false, B.data(), d.n, false, 0.f, g_far.data(), d.n, isa);
+                CHECK(std::memcmp(g_far.data(), g_near.data(), g_far.size() * 4) == 0);
             }
         }
 }

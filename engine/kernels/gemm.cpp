@@ -116,12 +116,36 @@ PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool tran
     return p;
 }
 
+// One job over a row-major A (A points at element (0, 0)): the micro-kernel broadcasts straight
+// from A's rows (no transposing pack: it cost ~20-30 % of DINO's linear layers, every A panel
+// packed again for each column block), or, where the rows alias (gemm_rows_alias), from a copy of
+// the tile's rows in thread scratch slot 0 with an unaliased stride (a plain copy, ~2 % of the
+// tile's FMAs). Same k order either way.
+template <class V, class GetB>
+static void macro_tile_row_major_a(const float* A, int64_t lda, int64_t m0, int64_t m1, int64_t n0, int64_t n1,
+                                   int64_t K, int kcb, GetB&& get_b, float* C, int64_t ldc, const gk::Epi& e,
+                                   float* b_scratch) {
+    constexpr int MR = gk::Cfg<V>::MR;
+    if (!gemm_rows_alias(lda)) {
+        auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return gk::AView{A + m * lda + k0, lda}; };
+        gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, C, ldc, e, nullptr, b_scratch);
+        return;
+    }
+    float* as = gemm_thread_scratch(0, (int64_t)MR * (kcb + 32));
+    auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
+        const int64_t st = (kc + 15) / 16 * 16 + 16;  // <= 400 floats: never aliases
+        for (int i = 0; i < mr; ++i) std::memcpy(s + i * st, A + (m + i) * lda + k0, sizeof(float) * kc);
+        return gk::AView{s, st};
+    };
+    gk::macro_tile<V>(m0, m1, n0, n1, K, kcb, get_a, get_b, C, ldc, e, as, b_scratch);
+}
+
 void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias,
                      Act act, float* C, int64_t ldc) {
     const int64_t N = B.N, K = B.K;
     if (M <= 0 || N <= 0) return;
     gk::dispatch(B.isa, [&]<class V>() {
-        constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W;
+        constexpr int NR = gk::Cfg<V>::NV * V::W;
         const int64_t npad = (N + NR - 1) / NR * NR;
         int64_t mb, nb;
         job_grid<V>(M, N, mb, nb);
@@ -137,25 +161,8 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) {
                 return panels + k0 * npad + (n / NR) * kc * NR;
             };
-            if (lda % 1024 != 0) {
-                // A (activations, row-major) read in place: no packing pass (it cost ~20-30 % of
-                // DINO's linear layers, every A panel transposed again for each column block)
-                auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return gk::AView{A + m * lda + k0, lda}; };
-                gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e,
-                                  nullptr, nullptr);
-            } else {
-                // Rows a multiple of 4 KiB apart (K = 1024, 2048, ...) would all map to one L1
-                // set (measured 0.6x the speed): the tile's rows are copied, row by row, to a
-                // scratch panel whose row stride is not (a plain copy, ~2 % of the tile's FMAs).
-                float* as = gemm_thread_scratch(0, (int64_t)MR * (kcb + 32));
-                auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
-                    const int64_t st = (kc + 15) / 16 * 16 + 16;
-                    for (int i = 0; i < mr; ++i) std::memcpy(s + i * st, A + (m + i) * lda + k0, sizeof(float) * kc);
-                    return gk::AView{s, st};
-                };
-                gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e,
-                                  as, nullptr);
-            }
+            macro_tile_row_major_a<V>(A, lda, m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_b, C,
+                                      ldc, e, nullptr);
         });
     });
 }
@@ -175,18 +182,17 @@ void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool
         // Column-block-major job order: consecutive jobs share the packed-B block's source.
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
             const int64_t m0 = (j % jm) * mb, n0 = (j / jm) * nb;
-            float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
             float* bs = gemm_thread_scratch(1, (int64_t)kcb * ((nb + NR - 1) / NR * NR));
             auto get_b = [&](int64_t n, int nbb, int64_t k0, int kc, float* s) {
                 gk::pack_b_block<V>(B, ldb, trans_b, n, nbb, k0, kc, s);
                 return (const float*)s;
             };
-            if (!trans_a && lda % 1024 != 0) {  // row-major A in place, as in gemm_f32_packed
-                auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return gk::AView{A + m * lda + k0, lda}; };
-                gk::macro_tile<V>(m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_a, get_b, C, ldc, e,
-                                  nullptr, bs);
+            if (!trans_a) {
+                macro_tile_row_major_a<V>(A, lda, m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_b, C,
+                                          ldc, e, bs);
                 return;
             }
+            float* as = gemm_thread_scratch(0, (int64_t)kcb * MR);
             auto get_a = [&](int64_t m, int mr, int64_t k0, int kc, float* s) {
                 gk::pack_a_panel<V>(A, lda, trans_a, m, mr, k0, kc, s);
                 return (const float*)s;

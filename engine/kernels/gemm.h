@@ -30,6 +30,13 @@ PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool tran
 void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias,
                      Act act, float* C, int64_t ldc);
 
+// A row-major A is read in place by the micro-kernel, unless its rows are a multiple of 4 KiB
+// apart: then a tile's rows would all map to one L1 set (measured 0.6x the speed) and each tile
+// is copied to a scratch panel first. A leading dimension >= n that avoids that copy, for callers
+// that choose their own buffer (e.g. feed_forward's hidden rows).
+inline bool gemm_rows_alias(int64_t ld) { return ld % 1024 == 0; }
+inline int64_t gemm_unaliased_ld(int64_t n) { return gemm_rows_alias(n) ? n + 16 : n; }
+
 void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool trans_a,
               const float* B, int64_t ldb, bool trans_b, float beta, float* C, int64_t ldc,
               KernelIsa isa = KernelIsa::best);
