@@ -94,11 +94,14 @@ struct PfWalk {
 // readable floats per row).
 // nvalid: columns of the tile that exist in C (the rest is padding, never stored).
 // pw: the prefetch stream to advance, or null.
-template <class V, int MRT, BMode Mode = BMode::packed, bool AStrided = false>
+// NVT: vectors of the tile's NR columns computed (< NV: a narrow tail tile, nvalid <= NVT * W; the
+// B rows are still NR apart in a packed panel, only their first NVT * W floats are read).
+template <class V, int MRT, BMode Mode = BMode::packed, bool AStrided = false, int NVT = Cfg<V>::NV>
 void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __restrict b, int64_t ldb,
              const int64_t* __restrict boff, float* __restrict c, int64_t ldc, int nvalid, bool first, bool last,
              const Epi& e, int64_t m0, int64_t n0, PfWalk* __restrict pw) {
-    constexpr int MR = Cfg<V>::MR, NV = Cfg<V>::NV, W = V::W, NR = NV * W;
+    constexpr int MR = Cfg<V>::MR, NV = NVT, W = V::W, NR = Cfg<V>::NV * W;
+    static_assert(NVT >= 1 && NVT <= Cfg<V>::NV);
     const int64_t bs = Mode == BMode::strided ? ldb : NR;
     V acc[MRT][NV];
     auto lanes = [&](int v) { return std::clamp(nvalid - v * W, 0, W); };
@@ -184,15 +187,23 @@ template <class V>
 using UkFn = void (*)(int, const float*, int64_t, const float*, int64_t, const int64_t*, float*, int64_t, int, bool, bool,
                       const Epi&, int64_t, int64_t, PfWalk*);
 
-template <class V, BMode Mode, bool AStrided, int... I>
+template <class V, BMode Mode, bool AStrided, int NVT, int... I>
 constexpr auto make_table(std::integer_sequence<int, I...>) {
-    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode, AStrided>...};
+    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode, AStrided, NVT>...};
 }
-// table[mr - 1] runs an mr-row tile.
-template <class V, BMode Mode = BMode::packed, bool AStrided = false>
+// table[mr - 1] runs an mr-row tile (NVT vectors wide).
+template <class V, BMode Mode = BMode::packed, bool AStrided = false, int NVT = Cfg<V>::NV>
 inline const auto& ukernels() {
-    static constexpr auto t = make_table<V, Mode, AStrided>(std::make_integer_sequence<int, Cfg<V>::MR>{});
+    static constexpr auto t = make_table<V, Mode, AStrided, NVT>(std::make_integer_sequence<int, Cfg<V>::MR>{});
     return t;
+}
+// The kernel for an mr-row tile with nvalid existing columns: full width, or one vector wide
+// when the columns fit in one (a tail tile costs about half: measured on Winograd's GEMMs).
+template <class V, BMode Mode, bool AStrided>
+inline UkFn<V> ukernel_for(int mr, int nvalid) {
+    if constexpr (Cfg<V>::NV > 1)
+        if (nvalid <= V::W) return ukernels<V, Mode, AStrided, 1>()[mr - 1];
+    return ukernels<V, Mode, AStrided>()[mr - 1];
 }
 
 // What get_a may return instead of a packed panel: A read in place, row i of the tile at
@@ -302,7 +313,6 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
                                                            : BMode::packed;
         using AR = std::decay_t<decltype(get_a(m0, 1, k0, kc, a_scratch))>;
         constexpr bool astr = std::is_same_v<AR, AView>;
-        const auto& uk = ukernels<V, mode, astr>();
         const float* bp;
         const int64_t* boff = nullptr;
         int64_t ldb, pstride = 0;  // pstride: packed panels only (in place: the column map)
@@ -361,7 +371,8 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
             }
             const float* bpp = mode == BMode::packed ? bp + p * pstride : bp + (cm.b(n) - cm.b(n0));
             const int64_t cn = cm.c(n);
-            uk[mr - 1](kc, ap, alda, bpp, ldb, boff, C + m * ldc + cn, ldc, cm.valid(n, n1, NR), first, last, e, m, cn, pw);
+            const int nv = cm.valid(n, n1, NR);
+            ukernel_for<V, mode, astr>(mr, nv)(kc, ap, alda, bpp, ldb, boff, C + m * ldc + cn, ldc, nv, first, last, e, m, cn, pw);
         }
     }
 }

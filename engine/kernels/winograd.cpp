@@ -154,9 +154,11 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     int64_t jt = 1, jm = 1, T = NR, best = INT64_MAX;
     const int64_t tmax = tiles <= 256 * nthr ? 256 : 128;
     for (int64_t tc = NR; tc <= tmax; tc += NR) {
-        const int64_t j = (tiles + tc - 1) / tc, per_job = ((tiles + j - 1) / j + NR - 1) / NR * NR;
-        const int64_t cost = (j + nthr - 1) / nthr * (per_job + 8);
-        if (cost < best) best = cost, jt = j, T = per_job;
+        // a job's GEMMs run its tiles rounded up to W (a last panel of <= W columns runs the
+        // one-vector kernel at about half the cost); V holds whole panels (T a multiple of NR)
+        const int64_t j = (tiles + tc - 1) / tc, per_job = (tiles + j - 1) / j;
+        const int64_t cost = (j + nthr - 1) / nthr * ((per_job + W - 1) / W * W + 8);
+        if (cost < best) best = cost, jt = j, T = (per_job + NR - 1) / NR * NR;
         if (j == 1) break;
     }
     const int64_t ideal = (tiles + nthr - 1) / nthr + 8;
@@ -185,7 +187,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         const int64_t ti = job / jm, mi = job % jm;
         const int64_t t0 = ti * tiles / jt, c0 = mi * npan / jm * MR;
         const int nt_ = (int)((ti + 1) * tiles / jt - t0);
-        const int ntp = (nt_ + NR - 1) / NR * NR;  // columns the GEMMs run (the last job is short)
+        const int ntp = (nt_ + W - 1) / W * W;  // columns the GEMMs run (the last job is short)
         const int64_t c1 = std::min<int64_t>(cout, (mi + 1) * npan / jm * MR);
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
