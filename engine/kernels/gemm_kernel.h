@@ -3,7 +3,8 @@
 // conv2d.cpp and winograd.cpp. Written against engine/simd.h's Vec types, so the same template is
 // instantiated for AVX-512 (14x32 tile), AVX2 (6x16) and the scalar fallback (4x4).
 //
-// Packed operand layouts (all zero-padded, so the kernel always runs a full NR-wide tile):
+// Packed operand layouts (all zero-padded, so the kernel runs a full NR-wide tile, or one vector
+// wide for a tail tile whose columns fit in one vector):
 //   A micro-panel: [kc][MR]   (MR rows of A interleaved per k)  -- broadcast operand
 //   B micro-panel: [kc][NR]   (NR columns of B per k)           -- vector operand
 // C[m, n] for one tile is produced by one call sequence over k-blocks in increasing k order, so

@@ -188,6 +188,9 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         const int64_t t0 = ti * tiles / jt, c0 = mi * npan / jm * MR;
         const int nt_ = (int)((ti + 1) * tiles / jt - t0);
         const int ntp = (nt_ + W - 1) / W * W;  // columns the GEMMs run (the last job is short)
+        // V columns the kernels read: ntp, unless the last panel is wider than one vector (then the
+        // full-width kernel reads the whole panel; only the scalar build, W = 1 < NR = 4)
+        const int ntv = ntp % NR <= W ? ntp : (ntp + NR - 1) / NR * NR;
         const int64_t c1 = std::min<int64_t>(cout, (mi + 1) * npan / jm * MR);
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
@@ -242,7 +245,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         for (int64_t ci = 0; ci < cin; ++ci) {
             const int64_t k0 = ci / kcb * kcb, kc = std::min<int64_t>(kcb, cin - k0);
             const float* xc = x + ci * HW;
-            for (int tw0 = 0; tw0 < ntp; tw0 += W) {
+            for (int tw0 = 0; tw0 < ntv; tw0 += W) {
                 const uint32_t* m = masks + (tw0 / W) * 12;
                 V d[6][6], t1[6][6];
                 const int nr = nruns[tw0 / W];
