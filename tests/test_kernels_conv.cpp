@@ -229,10 +229,11 @@ TEST_CASE("conv2d: weights with a zero-padded last panel and cout < MR", "[kerne
     }
 }
 
-// Winograd F(4x4,3x3) is a different arithmetic: its error vs the exact sum grows with the tile
-// transform's constants (up to 8 and 1/24) and with cin. Documented bound (docs/perf.md): max
-// abs error <= 2e-5 of the output's max |value| for cin up to 128 with inputs in [-1, 1].
-TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[kernel][conv][winograd]") {
+// Winograd is a different arithmetic: its error vs the exact sum grows with the tile transform's
+// constants (F(4x4): up to 8 and 1/24; F(6x6): up to 32 and 1/90) and with cin. Documented bounds
+// (docs/perf.md), max abs error over the output's max |value|, inputs in [-1, 1]: F(4x4) 2e-5 for
+// cin <= 128 and 6e-5 up to 400; F(6x6) 3e-5 and 9e-5.
+TEST_CASE("winograd F(4x4,3x3) and F(6x6,3x3) match the naive twin within their tolerance", "[kernel][conv][winograd]") {
     set_num_threads(2);
     Arena arena;
     std::vector<Case> cases = {
@@ -244,6 +245,8 @@ TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[k
         {geom(400, 16, 3, 1, 1), 1, 5, 7},   // K-blocked input transform
         {geom(32, 24, 3, 1, 1), 2, 9, 70},   // wide rows: vector output runs, quads across rows/images
         {geom(36, 33, 3, 1, 1), 1, 14, 67},  // partial last tile column, odd channels
+        {geom(34, 37, 3, 1, 1), 1, 18, 97},  // F(6x6): 16 tiles in a row plus one, two-run groups
+        {geom(40, 20, 3, 1, 1), 3, 7, 6},    // F(6x6): one tile per row and image, batch 3
         // dilated: tiles per output phase, input samples D apart
         {geom(32, 40, 3, 1, 2, 2), 1, 16, 16},     // dilation 2, every phase whole
         {geom(32, 24, 3, 1, 2, 2), 1, 12, 70},     // dilation 2, wide rows (no vector output runs)
@@ -257,24 +260,26 @@ TEST_CASE("winograd F(4x4,3x3) matches the naive twin within its tolerance", "[k
         for (int ei = 0; ei < 4; ++ei) {
             const Epilogue& ep = kEpis[ei];
             Run r = make_run(c, ep.bias, ep.res, ep.act, 500 + (uint32_t)ci * 10 + ei);
-            for (KernelIsa isa : isas()) {
-                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, WinoMode::always);
-                Conv2dShape s{c.g, c.n, c.h, c.w};
-                REQUIRE(conv2d_uses_winograd(s, pc, false));
-                auto y = run_fast(c, r, pc, ep.act, false, arena);
-                INFO("case " << ci << " epilogue " << ei << " isa " << isa_name(isa));
-                double e = rel_err(y, r.ref);
-                CHECK(e < (c.g.cin > 128 ? 6e-5 : 2e-5));
-                // and it is a real approximation of the same conv, not the direct path in disguise
-                // (the direct path is within 2e-6; Winograd's error is measurably above rounding)
-                if (c.g.cin >= 32) CHECK(e > 1e-8);
-            }
+            for (KernelIsa isa : isas())
+                for (int tile : {4, 6}) {
+                    PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, WinoMode::always, WinoWeights::both, tile);
+                    REQUIRE(pc.wino_tile == tile);
+                    Conv2dShape s{c.g, c.n, c.h, c.w};
+                    REQUIRE(conv2d_uses_winograd(s, pc, false));
+                    auto y = run_fast(c, r, pc, ep.act, false, arena);
+                    INFO("case " << ci << " epilogue " << ei << " isa " << isa_name(isa) << " tile " << tile);
+                    double e = rel_err(y, r.ref);
+                    CHECK(e < (c.g.cin > 128 ? 6e-5 : 2e-5) * (tile == 6 ? 1.5 : 1));
+                    // and it is a real approximation of the same conv, not the direct path in
+                    // disguise (the direct path is within 2e-6; Winograd's error is above rounding)
+                    if (c.g.cin >= 32) CHECK(e > 1e-8);
+                }
         }
     }
 }
 
 TEST_CASE("winograd cost rule: channels, map size and dilated tiles' fill", "[kernel][conv][winograd]") {
-    auto pays = [](int c, int d, int h, int w) { return winograd_pays(Conv2dShape{geom(c, c, 3, 1, d, d), 1, h, w}); };
+    auto pays = [](int c, int d, int h, int w) { return winograd_pays(Conv2dShape{geom(c, c, 3, 1, d, d), 1, h, w}, 4); };
     CHECK(pays(256, 1, 54, 96));
     CHECK_FALSE(pays(16, 1, 54, 96));  // thin: the transforms outweigh the saved FMAs
     CHECK_FALSE(pays(256, 1, 7, 7));   // tiny map
@@ -282,6 +287,20 @@ TEST_CASE("winograd cost rule: channels, map size and dilated tiles' fill", "[ke
     CHECK(pays(512, 12, 54, 96));
     CHECK(pays(512, 18, 54, 96));
     CHECK_FALSE(pays(256, 40, 54, 96));  // ~3 outputs per tile
+    // F(6x6): 36-output tiles; 6/16 filled is the same bound
+    auto pays6 = [](int c, int h, int w) { return winograd_pays(Conv2dShape{geom(c, c, 3, 1, 1, 1), 1, h, w}, 6); };
+    CHECK(pays6(256, 54, 96));
+    CHECK(pays6(64, 8, 8));         // 64 outputs in 4 tiles of 36: 44 % filled
+    CHECK_FALSE(pays6(256, 1, 96));  // one row: a sixth of every tile filled
+    CHECK_FALSE(pays6(256, 7, 7));  // 49 outputs: below the 64-pixel floor
+    CHECK_FALSE(pays6(16, 54, 96));
+    // the tile: F(6x6) for undilated convs whose U stays <= 32 MB, F(4x4) otherwise
+    CHECK(winograd_choose_tile(geom(256, 256, 3, 1, 1), KernelIsa::best) == 6);
+    CHECK(winograd_choose_tile(geom(64, 64, 3, 1, 1), KernelIsa::best) == 6);
+    CHECK(winograd_choose_tile(geom(256, 512, 3, 1, 1), KernelIsa::best) == 6);
+    CHECK(winograd_choose_tile(geom(512, 512, 3, 1, 1), KernelIsa::best) == 4);
+    CHECK(winograd_choose_tile(geom(64, 64, 3, 1, 2, 2), KernelIsa::best) == 4);
+    CHECK(conv2d_pack(geom(64, 64, 3, 1, 1), std::vector<float>(64 * 64 * 9, 0.f).data()).wino_tile == 6);
     CHECK(winograd_qualifies(geom(8, 8, 3, 1, 2, 2)));
     CHECK_FALSE(winograd_qualifies(geom(8, 8, 3, 2, 1, 1)));  // stride 2
     Conv2dGeom g = geom(8, 8, 3, 1, 2, 2);
@@ -323,8 +342,8 @@ TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][c
         const Case& c = cases[ci];
         Run r = make_run(c, true, true, Act::relu, 900 + (uint32_t)ci);
         for (KernelIsa isa : isas())
-            for (WinoMode wm : {WinoMode::never, WinoMode::always}) {
-                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, wm);
+            for (auto [wm, tile] : {std::pair{WinoMode::never, 0}, std::pair{WinoMode::always, 4}, std::pair{WinoMode::always, 6}}) {
+                PackedConv pc = conv2d_pack(c.g, r.w.data(), isa, wm, WinoWeights::both, tile);
                 std::vector<float> y1;
                 for (int t : {1, 2, 3}) {
                     set_num_threads(t);
@@ -364,13 +383,15 @@ TEST_CASE("conv2d makes no heap allocation after the first call", "[kernel][conv
 TEST_CASE("winograd weight policies: per-call, stored and both give identical outputs", "[kernel][conv][winograd]") {
     set_num_threads(2);
     Arena arena;
-    for (KernelIsa isa : isas()) {
+    for (KernelIsa isa : isas())
+      for (int tile : {4, 6}) {
+        INFO("isa " << isa_name(isa) << " tile " << tile);
         Case c{geom(40, 33, 3, 1, 1), 2, 14, 19};
         Run r = make_run(c, true, true, Act::relu, 4242);
-        PackedConv both = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::both);
-        PackedConv per = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::per_call);
-        PackedConv sto = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::stored);
-        PackedConv none = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::none);
+        PackedConv both = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::both, tile);
+        PackedConv per = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::per_call, tile);
+        PackedConv sto = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::stored, tile);
+        PackedConv none = conv2d_pack(c.g, r.w.data(), isa, WinoMode::auto_, WinoWeights::none, tile);
         // what each keeps
         CHECK((both.packed.defined() && both.wino.defined()));
         CHECK((per.packed.defined() && !per.wino.defined()));
@@ -389,7 +410,7 @@ TEST_CASE("winograd weight policies: per-call, stored and both give identical ou
         auto ys = run_fast(c, r, sto, Act::relu, false, arena);
         CHECK(std::memcmp(yb.data(), yp.data(), yb.size() * 4) == 0);
         CHECK(std::memcmp(yb.data(), ys.data(), yb.size() * 4) == 0);
-        CHECK(rel_err(yp, r.ref) < 2e-5);
+        CHECK(rel_err(yp, r.ref) < (tile == 6 ? 3e-5 : 2e-5));
         // exact: per-call and none run the direct path; stored cannot and says so
         auto ype = run_fast(c, r, per, Act::relu, true, arena);
         auto yne = run_fast(c, r, none, Act::relu, false, arena);

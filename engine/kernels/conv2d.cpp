@@ -35,15 +35,17 @@ static Tensor pack_conv_a(const Conv2dGeom& g, const float* w) {
     return t;
 }
 
-PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino, WinoWeights store) {
+PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino, WinoWeights store, int wino_tile) {
     P3D_CHECK(g.cin > 0 && g.cout > 0 && g.groups > 0 && g.cin % g.groups == 0 && g.cout % g.groups == 0 &&
                   g.kh > 0 && g.kw > 0 && g.sh > 0 && g.sw > 0 && g.dh > 0 && g.dw > 0 && g.ph >= 0 && g.pw >= 0,
               "bad conv geometry");
+    P3D_CHECK(wino_tile == 0 || wino_tile == 4 || wino_tile == 6, "winograd tile must be 4 or 6");
     PackedConv p;
     p.g = g;
     p.isa = resolve_isa(isa);
     p.wino_mode = wino;
     p.store = store;
+    p.wino_tile = wino_tile ? wino_tile : winograd_choose_tile(g, p.isa);
     // No copy of the original weights is kept (memory: peak RSS is a target). U is derived from
     // the direct panels, so per-call and stored U are the same numbers.
     gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });
@@ -251,7 +253,7 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact) {
     if (exact || !w.wino_ok) return false;
     if (w.wino_mode == WinoMode::always || !w.packed.defined()) return true;  // Winograd-only weights
-    return winograd_pays(s);
+    return winograd_pays(s, w.wino_tile);
 }
 
 bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact) {
@@ -267,11 +269,11 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
     if (s.n <= 0 || s.oh() <= 0 || s.ow() <= 0) return;
     if (conv2d_uses_winograd(s, w, exact)) {
         if (w.wino.defined()) {
-            conv2d_winograd_f43(s, x, w, w.wino.data(), bias, residual, act, y, scratch);
+            conv2d_winograd(s, x, w, w.wino.data(), bias, residual, act, y, scratch);
         } else {  // per_call: this conv's U lives in scratch for the call only
             Tensor u = scratch.alloc({winograd_u_floats(w)});
             winograd_build_u(w, u.data());
-            conv2d_winograd_f43(s, x, w, u.data(), bias, residual, act, y, scratch);
+            conv2d_winograd(s, x, w, u.data(), bias, residual, act, y, scratch);
         }
         return;
     }

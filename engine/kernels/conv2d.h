@@ -7,7 +7,7 @@
 // Fast path (conv2d.cpp): implicit GEMM per (image, group): C[cout_g, oh*ow] = W[cout_g, K] x X,
 // K = cin_g*kh*kw; W packed once into MR-row panels, X tiles packed on the fly (im2col of one
 // K-block x column block, contiguous copies for 1x1) into per-thread arena scratch. Winograd
-// F(4x4, 3x3) (winograd.cpp) for stride-1 3x3 convs where it pays, unless `exact`.
+// F(6x6, 3x3) or F(4x4, 3x3) (winograd.cpp) for stride-1 3x3 convs where it pays, unless `exact`.
 #include <cstdint>
 
 #include "engine/arena.h"
@@ -40,11 +40,13 @@ struct PackedConv {
     bool wino_ok = false;  // Winograd may run: the geometry qualifies (and its channels pay, in auto_)
     Tensor packed;  // [groups][ceil(cout_g/MR)][cin_g*kh*kw][MR], zero-padded rows (undefined when
                     // store == stored and Winograd is possible: then it always runs Winograd)
-    Tensor wino;    // U = G g G^T [36][ceil(cout/MR)][cin][MR] (store == stored / both), else undefined
+    int wino_tile = 4;  // Winograd output tile: F(4x4, 3x3) or F(6x6, 3x3) (winograd_choose_tile)
+    Tensor wino;    // U = G g G^T [(tile+2)^2][ceil(cout/MR)][cin][MR] (store == stored / both), else undefined
 };
 // The original weights are not kept. `store` says which packed forms are built (pack_options.h).
+// wino_tile: 4 or 6 forces the Winograd tile, 0 picks it by geometry and ISA.
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
-                       WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both);
+                       WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both, int wino_tile = 0);
 
 // Fast path. `exact` forbids Winograd (direct summation order only).
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,

@@ -1,10 +1,11 @@
-// Winograd F(4x4, 3x3). Per job (a block of T output tiles x a block of output channels):
+// Winograd F(TM x TM, 3x3), TM = 4 or 6 (N = TM + 2, NN = N^2). Per job (a block of T output
+// tiles x a block of output channels):
 //   1. input transform: V[xi][ci][t] = (B^T d_{ci,t} B)[xi], written straight into micro-kernel B
-//      panels (tiles are the vector lanes: W side-by-side tiles load their 6x6 patches from 6
+//      panels (tiles are the vector lanes: W side-by-side tiles load their NxN patches from N
 //      contiguous input rows and deinterleave them, other groups gather; then Vec arithmetic);
-//   2. 36 GEMMs on the shared micro-kernel: M[xi][co][t] = sum_ci U[xi][co][ci] V[xi][ci][t];
+//   2. NN GEMMs on the shared micro-kernel: M[xi][co][t] = sum_ci U[xi][co][ci] V[xi][ci][t];
 //   3. output transform Y = A^T M A, transposed back to pixel order, +bias, +residual, act, stored
-//      as vector runs of 16 output pixels (scalar at ragged edges).
+//      as vector runs of output pixels (scalar at ragged edges and for dilated tiles).
 
 #include "engine/kernels/winograd.h"
 
@@ -21,15 +22,24 @@ bool winograd_qualifies(const Conv2dGeom& g) {
     return g.kh == 3 && g.kw == 3 && g.sh == 1 && g.sw == 1 && g.dh == g.dw && g.dh >= 1 && g.groups == 1;
 }
 
-bool winograd_pays(const Conv2dShape& s) {
+bool winograd_pays(const Conv2dShape& s, int tile) {
     // Measured (bench_layers, docs/perf.md): the transforms cost ~O(cin + cout) per tile against
-    // the GEMM's 36*cin*cout/16 saved FMAs, so thin convs and tiny maps stay on the direct path.
-    // Dilated: a tile holds 4x4 outputs of one phase, so sparse phases leave tiles part empty; it
-    // pays down to ~6 outputs per tile (ASPP's dilations 6-18 on 54x96: 0.57-0.75x the direct
-    // time; dilation 40 there, 3 per tile: 1.55x).
-    const int64_t d = s.g.dh, th = ((s.oh() + d - 1) / d + 3) / 4, tw = ((s.ow() + d - 1) / d + 3) / 4;
+    // the GEMM's saved FMAs, so thin convs and tiny maps stay on the direct path.
+    // Dilated: a tile holds TMxTM outputs of one phase, so sparse phases leave tiles part empty; it
+    // pays down to ~6/16 of a tile filled (F(4x4) on ASPP's dilations 6-18 on 54x96: 0.57-0.75x
+    // the direct time; dilation 40 there, 3 per tile: 1.55x).
+    const int64_t d = s.g.dh, th = ((s.oh() + d - 1) / d + tile - 1) / tile, tw = ((s.ow() + d - 1) / d + tile - 1) / tile;
     const int64_t ohw = (int64_t)s.oh() * s.ow();
-    return winograd_pays_channels(s.g) && ohw >= 64 && ohw >= 6 * d * d * th * tw;
+    return winograd_pays_channels(s.g) && ohw >= 64 && 16 * ohw >= 6 * d * d * th * tw * tile * tile;
+}
+
+int winograd_choose_tile(const Conv2dGeom& g, KernelIsa) {
+    // F(6x6, 3x3): 64 GEMM columns per 36 outputs instead of 36 per 16 (0.79x the multiplies and
+    // transform traffic), but U is (8/6)^2 = 1.78x larger. Measured (2 threads, ResNet-101 shapes,
+    // docs/perf.md): 0.70-0.90x the F(4x4) time from 64 to 256 channels, per-call U or stored;
+    // at 512x512 channels U is 67 MB and its per-call build loses (27x48: 1.24x), so F(4x4) there.
+    // Dilated convs keep F(4x4): a phase's 6x6 tiles would be emptier still.
+    return g.dh == 1 && (int64_t)g.cin * g.cout <= 256 * 512 ? 6 : 4;
 }
 
 bool winograd_pays_channels(const Conv2dGeom& g) { return g.cin >= 32 && g.cout >= 32; }
@@ -39,31 +49,52 @@ bool winograd_pays_channels(const Conv2dGeom& g) { return g.cin >= 32 && g.cout 
 // are a multiple of 4 KiB whenever npan*cin is a multiple of 512, as at 512 channels: 2x slower).
 static int64_t u_slice(int64_t npan, int64_t cin, int MR) { return npan * cin * MR + 16; }
 
-template <class V>
+// Transform constants of F(TM x TM, 3x3), TM = 4 (points 0, +-1, +-2) or 6 (0, +-1, +-2, +-1/2).
+template <int TM>
+struct WinoTile;
+template <>
+struct WinoTile<4> {
+    static constexpr int N = 6;
+    static constexpr float G[6][3] = {{1.f / 4, 0, 0},           {-1.f / 6, -1.f / 6, -1.f / 6},
+                                      {-1.f / 6, 1.f / 6, -1.f / 6}, {1.f / 24, 1.f / 12, 1.f / 6},
+                                      {1.f / 24, -1.f / 12, 1.f / 6}, {0, 0, 1}};
+};
+template <>
+struct WinoTile<6> {
+    static constexpr int N = 8;
+    static constexpr float G[8][3] = {{1, 0, 0},
+                                      {-2.f / 9, -2.f / 9, -2.f / 9},
+                                      {-2.f / 9, 2.f / 9, -2.f / 9},
+                                      {1.f / 90, 1.f / 45, 2.f / 45},
+                                      {1.f / 90, -1.f / 45, 2.f / 45},
+                                      {32.f / 45, 16.f / 45, 8.f / 45},
+                                      {32.f / 45, -16.f / 45, 8.f / 45},
+                                      {0, 0, 1}};
+};
+
+template <class V, int TM>
 static void build_u(const PackedConv& w, float* u) {
-    constexpr int MR = gk::Cfg<V>::MR, W = V::W;
-    // G of F(4x4, 3x3); U[i*6+j] = sum_{a,b} G[i][a] g[a][b] G[j][b], lanes = output channels.
-    static const float G[6][3] = {{1.f / 4, 0, 0},           {-1.f / 6, -1.f / 6, -1.f / 6},
-                                  {-1.f / 6, 1.f / 6, -1.f / 6}, {1.f / 24, 1.f / 12, 1.f / 6},
-                                  {1.f / 24, -1.f / 12, 1.f / 6}, {0, 0, 1}};
+    constexpr int MR = gk::Cfg<V>::MR, W = V::W, N = WinoTile<TM>::N;
+    // U[i*N+j] = sum_{a,b} G[i][a] g[a][b] G[j][b], lanes = output channels.
+    constexpr auto& G = WinoTile<TM>::G;
     const int64_t cin = w.g.cin, npan = (w.g.cout + MR - 1) / MR, xs = u_slice(npan, cin, MR);
     const float* src = w.packed.data();  // [npan][cin*9][MR]
-    for (int xi = 0; xi < 36; ++xi) std::fill(u + xi * xs + npan * cin * MR, u + (xi + 1) * xs, 0.f);  // the gaps
+    for (int xi = 0; xi < N * N; ++xi) std::fill(u + xi * xs + npan * cin * MR, u + (xi + 1) * xs, 0.f);  // the gaps
     parallel_for(npan, [&](int64_t p) {
         for (int64_t ci = 0; ci < cin; ++ci) {
             const float* g = src + (p * cin * 9 + ci * 9) * MR;  // [tap = a*3 + b][MR]
             float* d = u + (p * cin + ci) * MR;
             for (int l0 = 0; l0 < MR; l0 += W) {
                 const int n = std::min(W, MR - l0);
-                V gv[9], t[6][3];
+                V gv[9], t[N][3];
                 for (int k = 0; k < 9; ++k) gv[k] = n == W ? V::load(g + k * MR + l0) : V::load_n(g + k * MR + l0, n);
-                for (int i = 0; i < 6; ++i)
+                for (int i = 0; i < N; ++i)
                     for (int b = 0; b < 3; ++b)
                         t[i][b] = V::set1(G[i][0]) * gv[b] + V::set1(G[i][1]) * gv[3 + b] + V::set1(G[i][2]) * gv[6 + b];
-                for (int i = 0; i < 6; ++i)
-                    for (int j = 0; j < 6; ++j) {
+                for (int i = 0; i < N; ++i)
+                    for (int j = 0; j < N; ++j) {
                         const V r = t[i][0] * V::set1(G[j][0]) + t[i][1] * V::set1(G[j][1]) + t[i][2] * V::set1(G[j][2]);
-                        float* o = d + (i * 6 + j) * xs + l0;
+                        float* o = d + (i * N + j) * xs + l0;
                         if (n == W)
                             r.store(o);
                         else
@@ -74,18 +105,26 @@ static void build_u(const PackedConv& w, float* u) {
     });
 }
 
+int winograd_tile_size(const PackedConv& w) { return w.wino_tile; }
+
 int64_t winograd_u_floats(const PackedConv& w) {
     int64_t n = 0;
+    const int N = w.wino_tile + 2;
     gk::dispatch(w.isa, [&]<class V>() {
         constexpr int MR = gk::Cfg<V>::MR;
-        n = 36 * u_slice((w.g.cout + MR - 1) / MR, w.g.cin, MR);
+        n = N * N * u_slice((w.g.cout + MR - 1) / MR, w.g.cin, MR);
     });
     return n;
 }
 
 void winograd_build_u(const PackedConv& w, float* u) {
     P3D_CHECK(winograd_qualifies(w.g) && w.packed.defined(), "winograd: no direct panels to derive U from");
-    gk::dispatch(w.isa, [&]<class V>() { build_u<V>(w, u); });
+    gk::dispatch(w.isa, [&]<class V>() {
+        if (w.wino_tile == 6)
+            build_u<V, 6>(w, u);
+        else
+            build_u<V, 4>(w, u);
+    });
 }
 
 Tensor winograd_pack(const PackedConv& w) {
@@ -94,7 +133,7 @@ Tensor winograd_pack(const PackedConv& w) {
     return out;
 }
 
-// B^T applied along one axis of 6 values (in place on vectors).
+// B^T of F(4x4, 3x3) applied along one axis of 6 values.
 template <class V>
 static inline void bt6(const V* d, V* o) {
     const V c4 = V::set1(4.f), c5 = V::set1(5.f), c2 = V::set1(2.f);
@@ -106,7 +145,7 @@ static inline void bt6(const V* d, V* o) {
     o[5] = fma(c4, d[1], d[5]) - c5 * d[3];
 }
 
-// A^T applied along one axis of 6 values -> 4.
+// A^T of F(4x4, 3x3) applied along one axis of 6 values -> 4.
 template <class V>
 static inline void at6(const V* m, V* o) {
     const V c2 = V::set1(2.f), c4 = V::set1(4.f), c8 = V::set1(8.f);
@@ -117,17 +156,66 @@ static inline void at6(const V* m, V* o) {
     o[3] = fma(c8, d34, d12) + m[5];
 }
 
+// B^T of F(6x6, 3x3) along one axis of 8 values: rows (1, 0, -21/4, 0, 21/4, 0, -1, 0),
+// (0, +-1, 1, -+17/4, -17/4, +-1, 1, 0), (0, +-1/2, 1/4, -+5/2, -5/4, +-2, 1, 0),
+// (0, +-2, 4, -+5/2, -5, +-1/2, 1, 0), (0, -1, 0, 21/4, 0, -21/4, 0, 1).
 template <class V>
+static inline void bt8(const V* d, V* o) {
+    const V c525 = V::set1(5.25f), m425 = V::set1(-4.25f), c025 = V::set1(0.25f), m125 = V::set1(-1.25f),
+            c05 = V::set1(0.5f), m25 = V::set1(-2.5f), c2 = V::set1(2.f), c4 = V::set1(4.f);
+    o[0] = fma(c525, d[4] - d[2], d[0] - d[6]);
+    o[7] = fma(c525, d[3] - d[5], d[7] - d[1]);
+    const V t1 = fma(m425, d[4], d[2] + d[6]), t2 = fma(m425, d[3], d[1] + d[5]);
+    o[1] = t1 + t2;
+    o[2] = t1 - t2;
+    const V t3 = fma(m125, d[4], fma(c025, d[2], d[6])), t4 = fma(c2, d[5], fma(m25, d[3], c05 * d[1]));
+    o[3] = t3 + t4;
+    o[4] = t3 - t4;
+    const V t5 = fma(c4, fma(m125, d[4], d[2]), d[6]), t6 = fma(c05, d[5], fma(m25, d[3], c2 * d[1]));
+    o[5] = t5 + t6;
+    o[6] = t5 - t6;
+}
+
+// A^T of F(6x6, 3x3) along one axis of 8 values -> 6: row i = (i==0, 1, (-1)^i, 2^i, (-2)^i,
+// 2^-i, (-1/2)^i, i==5).
+template <class V>
+static inline void at8(const V* m, V* o) {
+    const V s12 = m[1] + m[2], d12 = m[1] - m[2], s34 = m[3] + m[4], d34 = m[3] - m[4], s56 = m[5] + m[6],
+            d56 = m[5] - m[6];
+    o[0] = m[0] + s12 + s34 + s56;
+    o[1] = fma(V::set1(0.5f), d56, fma(V::set1(2.f), d34, d12));
+    o[2] = fma(V::set1(0.25f), s56, fma(V::set1(4.f), s34, s12));
+    o[3] = fma(V::set1(0.125f), d56, fma(V::set1(8.f), d34, d12));
+    o[4] = fma(V::set1(0.0625f), s56, fma(V::set1(16.f), s34, s12));
+    o[5] = fma(V::set1(0.03125f), d56, fma(V::set1(32.f), d34, d12)) + m[7];
+}
+
+template <int TM, class V>
+static inline void bt(const V* d, V* o) {
+    if constexpr (TM == 4)
+        bt6(d, o);
+    else
+        bt8(d, o);
+}
+template <int TM, class V>
+static inline void at(const V* m, V* o) {
+    if constexpr (TM == 4)
+        at6(m, o);
+    else
+        at8(m, o);
+}
+
+template <class V, int TM>
 static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, const float* U, const float* bias,
                      const float* residual, Act act, float* y, Arena& scratch) {
-    constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W, W = V::W;
+    constexpr int MR = gk::Cfg<V>::MR, NR = gk::Cfg<V>::NV * V::W, W = V::W, N = TM + 2, NN = N * N;
     const Conv2dGeom& g = s.g;
     // Dilation D: output pixel (oh, ow) reads input (oh - ph + D*ki, ow - pw + D*kj), so the outputs
     // of one phase (oh % D, ow % D) form an undilated 3x3 conv over the input samples D apart.
-    // Tiles are 4x4 outputs of one phase (D apart), fed by 6x6 input samples D apart; every phase
+    // Tiles are TMxTM outputs of one phase (D apart), fed by NxN input samples D apart; every phase
     // gets TH x TW tiles of the largest phase plane (outputs past the map are never stored).
     const int D = g.dh, H = s.h, Wd = s.w, OH = s.oh(), OW = s.ow();
-    const int TH = ((OH + D - 1) / D + 3) / 4, TW = ((OW + D - 1) / D + 3) / 4;
+    const int TH = ((OH + D - 1) / D + TM - 1) / TM, TW = ((OW + D - 1) / D + TM - 1) / TM;
     const int64_t cin = g.cin, cout = g.cout, HW = (int64_t)H * Wd, OHW = (int64_t)OH * OW;
     const int64_t ptiles = (int64_t)D * D * TH * TW;  // tiles per image
     const int64_t tiles = (int64_t)s.n * ptiles, npan = (cout + MR - 1) / MR;
@@ -136,8 +224,8 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     auto tile_at = [&](int64_t t, int& n, int& oh0, int& ow0) {
         n = (int)(t / ptiles);
         const int64_t r = t % ptiles, ph = r / (TH * TW), q = r % (TH * TW);
-        oh0 = (int)(ph / D) + 4 * D * (int)(q / TW);
-        ow0 = (int)(ph % D) + 4 * D * (int)(q % TW);
+        oh0 = (int)(ph / D) + TM * D * (int)(q / TW);
+        ow0 = (int)(ph % D) + TM * D * (int)(q % TW);
     };
     // Job grid: jt balanced tile ranges (at most T tiles, T a multiple of NR) x jm balanced ranges
     // of output-channel panels. A job transforms its tiles' input once and streams U for its
@@ -162,7 +250,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         if (j == 1) break;
     }
     const int64_t ideal = (tiles + nthr - 1) / nthr + 8;
-    if (36 * cout * cin * 4 > (16 << 20) && 4 * best > 5 * ideal) {
+    if (NN * cout * cin * 4 > (16 << 20) && 4 * best > 5 * ideal) {
         jt = (tiles + 255) / 256;
         T = ((tiles + jt - 1) / jt + NR - 1) / NR * NR;
         while (jt * jm < 2 * nthr && npan / (jm * 2) >= 4) jm *= 2;
@@ -172,14 +260,14 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         }
     }
     const int kcb = gk::kblock(cin);
-    // Per thread: V [36][T*cin] (k-blocked panel layout), M [36][mb][T], per-group gather
-    // offsets [T], lane masks [T/W][12] and row runs [T/W][2].
-    // The 36 per-xi slices are padded by 48 floats (192 B) so the transforms' 36 loads/stores
+    // Per thread: V [NN][T*cin] (k-blocked panel layout), M [NN][mb][T], per-group gather
+    // offsets [T], lane masks [T/W][2N] and row runs [T/W][2].
+    // The NN per-xi slices are padded by 48 floats (192 B) so the transforms' 36 loads/stores
     // per tile group do not all fall into one cache set (slice sizes are multiples of 4 KiB).
     const int64_t mb = (npan + jm - 1) / jm * MR;  // the widest channel range
     const int64_t vxs = T * cin + 48, mxs = mb * T + 48;
     const int64_t ng = T / W, runfl = (ng * 2 * (int64_t)sizeof(WinoRun) + ng * 4 + 3) / 4;
-    const int64_t vfl = 36 * vxs, mfl = 36 * mxs, per = (vfl + mfl + T + 12 * ng + runfl + 16 + 15) / 16 * 16;
+    const int64_t vfl = NN * vxs, mfl = NN * mxs, per = (vfl + mfl + T + 2 * N * ng + runfl + 16 + 15) / 16 * 16;
     Tensor scr = scratch.alloc({nthr * per});
     float* scr0 = scr.data();
     const bool idx32 = (int64_t)s.n * cin * HW < (int64_t(1) << 31);
@@ -195,14 +283,14 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
         int32_t* offs = reinterpret_cast<int32_t*>(Mb + mfl);
-        uint32_t* masks = reinterpret_cast<uint32_t*>(offs + T);  // [group][rows 0..5, cols 0..5]
-        int32_t* nruns = reinterpret_cast<int32_t*>(masks + 12 * ng);  // per group: 1 or 2 runs, 0 = gather
+        uint32_t* masks = reinterpret_cast<uint32_t*>(offs + T);  // [group][rows 0..N-1, cols 0..N-1]
+        int32_t* nruns = reinterpret_cast<int32_t*>(masks + 2 * N * ng);  // per group: 1 or 2 runs, 0 = gather
         WinoRun* runs = reinterpret_cast<WinoRun*>(nruns + ng + (ng & 1));  // [group][2]
         // Lane geometry, shared by every input channel: tile -> offset of its top-left input
-        // pixel (may be negative: padding) and which of its 6 rows / 6 columns exist.
+        // pixel (may be negative: padding) and which of its N rows / N columns exist.
         for (int tw0 = 0; tw0 < T; tw0 += W) {
-            uint32_t* m = masks + (tw0 / W) * 12;
-            for (int e = 0; e < 12; ++e) m[e] = 0;
+            uint32_t* m = masks + (tw0 / W) * 2 * N;
+            for (int e = 0; e < 2 * N; ++e) m[e] = 0;
             for (int l = 0; l < W; ++l) {
                 offs[tw0 + l] = 0;
                 if (tw0 + l >= nt_) continue;  // padding lane: all masks off -> zeros
@@ -210,15 +298,15 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 tile_at(t0 + tw0 + l, n, oh0, ow0);
                 const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                 offs[tw0 + l] = idx32 ? (int32_t)((int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0) : 0;
-                for (int i = 0; i < 6; ++i) {
+                for (int i = 0; i < N; ++i) {
                     if (ih0 + D * i >= 0 && ih0 + D * i < H) m[i] |= 1u << l;
-                    if (iw0 + D * i >= 0 && iw0 + D * i < Wd) m[6 + i] |= 1u << l;
+                    if (iw0 + D * i >= 0 && iw0 + D * i < Wd) m[N + i] |= 1u << l;
                 }
             }
         }
         // Runs of side-by-side tiles per group (vector row loads instead of gathers; undilated only).
         for (int gi = 0; gi < ng; ++gi) {
-            if (D > 1) {
+            if (D > 1 || !wino_row_loads<TM, V>()) {
                 nruns[gi] = 0;
                 continue;
             }
@@ -227,66 +315,66 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             for (int l = 0; l < lend && cnt <= 2;) {
                 int n, oh0, ow0;
                 tile_at(t0 + gi * W + l, n, oh0, ow0);
-                const int len = std::min(lend - l, TW - ow0 / 4);
+                const int len = std::min(lend - l, TW - ow0 / TM);
                 if (cnt < 2) {
                     WinoRun& u = runs[gi * 2 + cnt];
                     const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                     u.a0 = l, u.a1 = l + len, u.ih0 = ih0;
-                    u.off = (int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0 - 4 * l;
-                    u.lo = std::max(4 * l, 4 * l - iw0);
-                    u.hi = std::min(4 * (l + len) + 2, 4 * l + Wd - iw0);
+                    u.off = (int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0 - TM * l;
+                    u.lo = std::max(TM * l, TM * l - iw0);
+                    u.hi = std::min(TM * (l + len) + 2, TM * l + Wd - iw0);
                 }
                 ++cnt;
                 l += len;
             }
-            nruns[gi] = (V::W >= 8 && cnt <= 2) ? cnt : 0;
+            nruns[gi] = cnt <= 2 ? cnt : 0;
         }
         // 1. input transform, W tiles at a time (masked gathers; padding reads as zero).
         for (int64_t ci = 0; ci < cin; ++ci) {
             const int64_t k0 = ci / kcb * kcb, kc = std::min<int64_t>(kcb, cin - k0);
             const float* xc = x + ci * HW;
             for (int tw0 = 0; tw0 < ntv; tw0 += W) {
-                const uint32_t* m = masks + (tw0 / W) * 12;
-                V d[6][6], t1[6][6];
+                const uint32_t* m = masks + (tw0 / W) * 2 * N;
+                V d[N][N], t1[N][N];
                 const int nr = nruns[tw0 / W];
                 if (nr > 0) {
                     const WinoRun* ru = runs + (tw0 / W) * 2;
                     const float* xc0 = x + ci * HW;
                     if (ci + 1 < cin)  // next channel's rows (hardware prefetchers miss the plane jumps)
                         for (int q = 0; q < nr; ++q)
-                            for (int i = 0; i < 6; ++i)
+                            for (int i = 0; i < N; ++i)
                                 for (int e = ru[q].lo; e < ru[q].hi; e += 16)
                                     __builtin_prefetch(xc0 + HW + ru[q].off + (int64_t)i * Wd + e, 0, 3);
-                    for (int i = 0; i < 6; ++i) {
+                    for (int i = 0; i < N; ++i) {
                         const int ih = ru[0].ih0 + i;
                         if (ih >= 0 && ih < H)
-                            wino_load_row<V>(xc0 + ru[0].off + (int64_t)i * Wd, ru[0].lo, ru[0].hi, d[i]);
+                            wino_load_row<TM, V>(xc0 + ru[0].off + (int64_t)i * Wd, ru[0].lo, ru[0].hi, d[i]);
                         else
-                            for (int j = 0; j < 6; ++j) d[i][j] = V::zero();
+                            for (int j = 0; j < N; ++j) d[i][j] = V::zero();
                         const uint32_t keep0 = (1u << ru[0].a1) - 1;  // lanes of run 0
                         if (nr == 2) {
-                            V d2[6];
+                            V d2[N];
                             const int ih2 = ru[1].ih0 + i;
                             if (ih2 >= 0 && ih2 < H)
-                                wino_load_row<V>(xc0 + ru[1].off + (int64_t)i * Wd, ru[1].lo, ru[1].hi, d2);
+                                wino_load_row<TM, V>(xc0 + ru[1].off + (int64_t)i * Wd, ru[1].lo, ru[1].hi, d2);
                             else
-                                for (int j = 0; j < 6; ++j) d2[j] = V::zero();
+                                for (int j = 0; j < N; ++j) d2[j] = V::zero();
                             const uint32_t m2 = ((1u << ru[1].a1) - 1) & ~keep0;
-                            for (int j = 0; j < 6; ++j) d[i][j] = wino_blend<V>(m2, wino_blend<V>(keep0, V::zero(), d[i][j]), d2[j]);
+                            for (int j = 0; j < N; ++j) d[i][j] = wino_blend<V>(m2, wino_blend<V>(keep0, V::zero(), d[i][j]), d2[j]);
                         } else if (ru[0].a1 < W) {
-                            for (int j = 0; j < 6; ++j) d[i][j] = wino_blend<V>(keep0, V::zero(), d[i][j]);
+                            for (int j = 0; j < N; ++j) d[i][j] = wino_blend<V>(keep0, V::zero(), d[i][j]);
                         }
                     }
                 } else if (idx32) {
-                    // Prefetch this group's 6 input rows of the next channel (gathers are not
+                    // Prefetch this group's N input rows of the next channel (gathers are not
                     // followed by the hardware prefetchers; each channel plane is a new stream).
                     if (ci + 1 < cin) {
                         const int32_t lo = offs[tw0], hi = offs[tw0 + std::min(W, nt_ - tw0 > 0 ? nt_ - tw0 : 1) - 1];
                         const float* xn = xc + HW;
-                        for (int i = 0; i < 6; ++i) {
+                        for (int i = 0; i < N; ++i) {
                             const int64_t r = (int64_t)D * i * Wd;
                             if (hi - lo < 256) {
-                                for (int32_t o = lo; o <= hi + 5 * D; o += 16)
+                                for (int32_t o = lo; o <= hi + (N - 1) * D; o += 16)
                                     if (o + r >= 0) __builtin_prefetch(xn + o + r, 0, 3);
                             } else {
                                 if (lo + r >= 0) __builtin_prefetch(xn + lo + r, 0, 3);
@@ -294,61 +382,62 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                             }
                         }
                     }
-                    for (int i = 0; i < 6; ++i)
-                        for (int j = 0; j < 6; ++j)
-                            d[i][j] = wino_gather<V>(xc + (int64_t)D * (i * Wd + j), offs + tw0, m[i] & m[6 + j]);
+                    for (int i = 0; i < N; ++i)
+                        for (int j = 0; j < N; ++j)
+                            d[i][j] = wino_gather<V>(xc + (int64_t)D * (i * Wd + j), offs + tw0, m[i] & m[N + j]);
                 } else {
-                    alignas(64) float gb[36][W];
+                    alignas(64) float gb[NN][W];
                     for (int l = 0; l < W; ++l) {
                         int n = 0, oh0 = 0, ow0 = 0;
                         if (tw0 + l < nt_) tile_at(t0 + tw0 + l, n, oh0, ow0);
                         const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                         const float* xl = xc + (int64_t)n * cin * HW;
-                        for (int i = 0; i < 6; ++i)
-                            for (int j = 0; j < 6; ++j)
-                                gb[i * 6 + j][l] = (m[i] & m[6 + j] & (1u << l))
+                        for (int i = 0; i < N; ++i)
+                            for (int j = 0; j < N; ++j)
+                                gb[i * N + j][l] = (m[i] & m[N + j] & (1u << l))
                                                        ? xl[(int64_t)(ih0 + D * i) * Wd + iw0 + D * j]
                                                        : 0.f;
                     }
-                    for (int e = 0; e < 36; ++e) d[e / 6][e % 6] = V::load(gb[e]);
+                    for (int e = 0; e < NN; ++e) d[e / N][e % N] = V::load(gb[e]);
                 }
-                for (int j = 0; j < 6; ++j) {  // columns: B^T d
-                    V col[6], o[6];
-                    for (int i = 0; i < 6; ++i) col[i] = d[i][j];
-                    bt6(col, o);
-                    for (int i = 0; i < 6; ++i) t1[i][j] = o[i];
+                for (int j = 0; j < N; ++j) {  // columns: B^T d
+                    V col[N], o[N];
+                    for (int i = 0; i < N; ++i) col[i] = d[i][j];
+                    bt<TM>(col, o);
+                    for (int i = 0; i < N; ++i) t1[i][j] = o[i];
                 }
                 const int p = tw0 / NR, lane = tw0 % NR;
-                for (int i = 0; i < 6; ++i) {  // rows: (B^T d) B
-                    V o[6];
-                    bt6(t1[i], o);
-                    for (int j = 0; j < 6; ++j) {
-                        float* dst = Vb + (i * 6 + j) * vxs + k0 * T + ((int64_t)p * kc + (ci - k0)) * NR + lane;
+                for (int i = 0; i < N; ++i) {  // rows: (B^T d) B
+                    V o[N];
+                    bt<TM>(t1[i], o);
+                    for (int j = 0; j < N; ++j) {
+                        float* dst = Vb + (i * N + j) * vxs + k0 * T + ((int64_t)p * kc + (ci - k0)) * NR + lane;
                         o[j].store(dst);
                     }
                 }
             }
         }
-        // 2. 36 GEMMs: M[xi][c0:c1][0:T] (ldc T), all of cin per tile, fixed k order.
+        // 2. NN GEMMs: M[xi][c0:c1][0:T] (ldc T), all of cin per tile, fixed k order.
         gk::Epi e0;
         gk::PfWalk pw;
-        for (int xi = 0; xi < 36; ++xi) {
+        for (int xi = 0; xi < NN; ++xi) {
             const float* Ux = U + (int64_t)xi * u_slice(npan, cin, MR);
             const float* Vx = Vb + (int64_t)xi * vxs;
             float* Mx = Mb + (int64_t)xi * mxs - c0 * T;
             auto get_a = [&](int64_t m, int, int64_t k0, int, float*) { return Ux + ((m / MR) * cin + k0) * MR; };
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) { return Vx + k0 * T + (n / NR) * kc * NR; };
             // the next GEMM's weights (this job's rows of U for xi + 1: one contiguous run)
-            if (xi + 1 < 36)
+            if (xi + 1 < NN)
                 pw.set(Ux + u_slice(npan, cin, MR) + (c0 / MR) * cin * MR, nullptr, 0, 1, (int)((c1 - c0 + MR - 1) / MR * cin * MR));
             else
                 pw.set(nullptr, nullptr, 0, 0, 0);
             gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
         }
         // 3. output transform, W tiles at a time. Each output row i of a group is transposed into
-        // pixel order (tr[i][4l + j] = tile l's column j), so 4 tiles side by side in one tile row
-        // make 16 consecutive output pixels: bias, residual, act and the store run on vectors.
-        // Quads of tiles that straddle a tile row, an image or the end take the scalar path.
+        // pixel order (tr[i][TM*l + j] = tile l's column j), so tiles side by side in one tile row
+        // make consecutive output pixels: bias, residual, act and the store run on vectors (F(4x4):
+        // quads of 4 tiles = 16 pixels; F(6x6): each run of tiles in one row). Tiles that straddle
+        // a tile row, an image or the end, and dilated tiles, take the scalar path.
         for (int64_t co = c0; co < c1; ++co) {
             const float bv = bias ? bias[co] : 0.f;
             for (int tw0 = 0; tw0 < nt_; tw0 += W) {
@@ -356,52 +445,76 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                     int n, oh0, ow0;
                     tile_at(t0 + tw0 + W, n, oh0, ow0);
                     const int64_t o0 = ((int64_t)n * cout + co) * OHW + (int64_t)oh0 * OW + ow0;
-                    for (int i = 0; i < 4; ++i)
-                        for (int c = 0; c < 4 * W; c += 16) {
+                    for (int i = 0; i < TM; ++i)
+                        for (int c = 0; c < TM * W; c += 16) {
                             const int64_t o = o0 + (int64_t)i * OW + c;
                             if (o >= (int64_t)s.n * cout * OHW) break;
                             __builtin_prefetch(y + o, 1, 3);
                             if (residual) __builtin_prefetch(residual + o, 0, 3);
                         }
                 }
-                V m[6][6], t1[4][6], o[4][4];
-                for (int e = 0; e < 36; ++e) {
+                V m[N][N], t1[TM][N], o[TM][TM];
+                for (int e = 0; e < NN; ++e) {
                     const float* mp = Mb + (int64_t)e * mxs + (co - c0) * T + tw0;
                     __builtin_prefetch(mp + T, 0, 3);  // next channel's line of the same slice
-                    m[e / 6][e % 6] = V::load(mp);
+                    m[e / N][e % N] = V::load(mp);
                 }
-                for (int j = 0; j < 6; ++j) {
-                    V col[6], r4[4];
-                    for (int i = 0; i < 6; ++i) col[i] = m[i][j];
-                    at6(col, r4);
-                    for (int i = 0; i < 4; ++i) t1[i][j] = r4[i];
+                for (int j = 0; j < N; ++j) {
+                    V col[N], r[TM];
+                    for (int i = 0; i < N; ++i) col[i] = m[i][j];
+                    at<TM>(col, r);
+                    for (int i = 0; i < TM; ++i) t1[i][j] = r[i];
                 }
-                for (int i = 0; i < 4; ++i) at6(t1[i], o[i]);
-                alignas(64) float tr[4][4 * W];
-                for (int i = 0; i < 4; ++i) wino_rows_to_pixels(o[i], tr[i]);
-                for (int q = 0; q * 4 < W && tw0 + q * 4 < nt_; ++q) {
-                    int n, oh0, ow0;
-                    tile_at(t0 + tw0 + q * 4, n, oh0, ow0);
-                    const int64_t base = ((int64_t)n * cout + co) * OHW;
-                    if (D == 1 && W >= 4 && tw0 + q * 4 + 4 <= nt_ && ow0 / 4 + 4 <= TW) {  // 4 tiles in one row
-                        const int ncol = std::min(16, OW - ow0);
-                        for (int i = 0; i < 4 && oh0 + i < OH; ++i) {
-                            const int64_t idx = base + (int64_t)(oh0 + i) * OW + ow0;
-                            wino_store_run<V>(tr[i] + q * 16, ncol, bv, residual ? residual + idx : nullptr, act, y + idx);
-                        }
-                        continue;
-                    }
-                    for (int l = q * 4; l < std::min(W, q * 4 + 4) && tw0 + l < nt_; ++l) {
+                for (int i = 0; i < TM; ++i) at<TM>(t1[i], o[i]);
+                alignas(64) float tr[TM][TM * W];
+                for (int i = 0; i < TM; ++i) wino_rows_to_pixels<TM>(o[i], tr[i]);
+                // scalar stores of lanes [l0, l1) of this group
+                auto store_scalar = [&](int l0, int l1) {
+                    for (int l = l0; l < l1; ++l) {
                         int nl, lh0, lw0;
                         tile_at(t0 + tw0 + l, nl, lh0, lw0);
                         const int64_t lbase = ((int64_t)nl * cout + co) * OHW;
-                        for (int i = 0; i < 4 && lh0 + D * i < OH; ++i)
-                            for (int j = 0; j < 4 && lw0 + D * j < OW; ++j) {
+                        for (int i = 0; i < TM && lh0 + D * i < OH; ++i)
+                            for (int j = 0; j < TM && lw0 + D * j < OW; ++j) {
                                 const int64_t idx = lbase + (int64_t)(lh0 + D * i) * OW + lw0 + D * j;
-                                float v = tr[i][4 * l + j] + bv;
+                                float v = tr[i][TM * l + j] + bv;
                                 if (residual) v += residual[idx];
                                 y[idx] = apply_act(v, act);
                             }
+                    }
+                };
+                const int lend = std::min(W, nt_ - tw0);
+                if constexpr (TM == 4) {
+                    for (int q = 0; q * 4 < lend; ++q) {
+                        int n, oh0, ow0;
+                        tile_at(t0 + tw0 + q * 4, n, oh0, ow0);
+                        const int64_t base = ((int64_t)n * cout + co) * OHW;
+                        if (D == 1 && W >= 4 && q * 4 + 4 <= lend && ow0 / 4 + 4 <= TW) {  // 4 tiles in one row
+                            const int ncol = std::min(16, OW - ow0);
+                            for (int i = 0; i < 4 && oh0 + i < OH; ++i) {
+                                const int64_t idx = base + (int64_t)(oh0 + i) * OW + ow0;
+                                wino_store_run<V>(tr[i] + q * 16, ncol, bv, residual ? residual + idx : nullptr, act, y + idx);
+                            }
+                            continue;
+                        }
+                        store_scalar(q * 4, std::min(lend, q * 4 + 4));
+                    }
+                } else if (D > 1) {
+                    store_scalar(0, lend);
+                } else {
+                    for (int l = 0; l < lend;) {
+                        int n, oh0, ow0;
+                        tile_at(t0 + tw0 + l, n, oh0, ow0);
+                        const int len = std::min(lend - l, TW - ow0 / TM);  // tiles left in this tile row
+                        const int64_t base = ((int64_t)n * cout + co) * OHW;
+                        const int ncol = std::min(TM * len, OW - ow0);
+                        for (int i = 0; i < TM && oh0 + i < OH; ++i) {
+                            const int64_t idx = base + (int64_t)(oh0 + i) * OW + ow0;
+                            for (int c = 0; c < ncol; c += 16)
+                                wino_store_run<V>(tr[i] + TM * l + c, std::min(16, ncol - c), bv,
+                                                  residual ? residual + idx + c : nullptr, act, y + idx + c);
+                        }
+                        l += len;
                     }
                 }
             }
@@ -409,10 +522,15 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     });
 }
 
-void conv2d_winograd_f43(const Conv2dShape& s, const float* x, const PackedConv& w, const float* u,
-                         const float* bias, const float* residual, Act act, float* y, Arena& scratch) {
-    P3D_CHECK(u && winograd_qualifies(s.g), "winograd: weights not packed for it");
-    gk::dispatch(w.isa, [&]<class V>() { wino_run<V>(s, x, w, u, bias, residual, act, y, scratch); });
+void conv2d_winograd(const Conv2dShape& s, const float* x, const PackedConv& w, const float* u, const float* bias,
+                     const float* residual, Act act, float* y, Arena& scratch) {
+    P3D_CHECK(u && winograd_qualifies(s.g) && (w.wino_tile == 4 || w.wino_tile == 6), "winograd: weights not packed for it");
+    gk::dispatch(w.isa, [&]<class V>() {
+        if (w.wino_tile == 6)
+            wino_run<V, 6>(s, x, w, u, bias, residual, act, y, scratch);
+        else
+            wino_run<V, 4>(s, x, w, u, bias, residual, act, y, scratch);
+    });
 }
 
 }  // namespace p3d

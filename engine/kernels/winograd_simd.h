@@ -1,13 +1,15 @@
 #pragma once
-// Internal to winograd.cpp: the vector moves of the F(4x4, 3x3) transforms. Lanes are tiles.
+// Internal to winograd.cpp: the vector moves of the F(4x4, 3x3) and F(6x6, 3x3) transforms
+// (TM = 4 or 6). Lanes are tiles.
 //   wino_gather:          d[l] = p[idx[l]] under a lane mask (any tile layout)
-//   wino_load_row:        d[j][l] = p[4l + j], j < 6, from one contiguous input row (side-by-side tiles)
+//   wino_load_row:        d[j][l] = p[TM*l + j], j < TM + 2, from one contiguous input row (side-by-side tiles)
 //   wino_blend:           lane select
-//   wino_rows_to_pixels:  out[4l + j] = o[j][l] (one output row of W tiles in pixel order)
+//   wino_rows_to_pixels:  out[TM*l + j] = o[j][l] (one output row of W tiles in pixel order)
 //   wino_store_run:       y = act(v + bias + res) over a run of <= 16 output pixels
 // Each has a plain generic version; AVX2 / AVX-512 specialisations are shuffles of the same data.
 #include <algorithm>
 #include <cstdint>
+#include <type_traits>
 
 #include "engine/kernels/act.h"
 #include "engine/simd.h"
@@ -58,7 +60,7 @@ inline simd::Vec512 wino_gather<simd::Vec512>(const float* p, const int32_t* idx
 
 // out[4l + j] = o[j] lane l (l < W, j < 4): one output row of W tiles in pixel order.
 template <class V>
-static inline void wino_rows_to_pixels(const V* o, float* out) {
+static inline void wino_rows_to_pixels4(const V* o, float* out) {
     for (int j = 0; j < 4; ++j) {
         alignas(64) float b[V::W];
         o[j].store(b);
@@ -67,7 +69,7 @@ static inline void wino_rows_to_pixels(const V* o, float* out) {
 }
 #ifdef P3D_HAVE_VEC256
 template <>
-inline void wino_rows_to_pixels<simd::Vec256>(const simd::Vec256* o, float* out) {
+inline void wino_rows_to_pixels4<simd::Vec256>(const simd::Vec256* o, float* out) {
     // 4x4 transposes inside each 128-bit half (tiles 0|4, 1|5, 2|6, 3|7), then the halves regrouped
     __m256 q[4];
     wino_tr4_lanes(o[0].v, o[1].v, o[2].v, o[3].v, q);
@@ -80,7 +82,7 @@ inline void wino_rows_to_pixels<simd::Vec256>(const simd::Vec256* o, float* out)
 #endif
 #ifdef P3D_HAVE_VEC512
 template <>
-inline void wino_rows_to_pixels<simd::Vec512>(const simd::Vec512* o, float* out) {
+inline void wino_rows_to_pixels4<simd::Vec512>(const simd::Vec512* o, float* out) {
     // 128-bit chunk k of a/b/c/d holds tile 4k + 0/1/2/3 (its 4 columns)
     __m512 q[4];
     wino_tr4_lanes(o[0].v, o[1].v, o[2].v, o[3].v, q);
@@ -116,7 +118,7 @@ static inline void wino_store_run(const float* v, int n, float bias, const float
 // p[4l + j]; elements outside [lo, hi) read as zero (masked loads: padding, and nothing outside
 // the run is touched). Runs of tiles across tile rows use two loads blended by lane.
 template <class V>
-static inline void wino_load_row(const float* p, int lo, int hi, V* d) {  // generic (unused below W = 8)
+static inline void wino_load_row4(const float* p, int lo, int hi, V* d) {  // generic (unused below W = 8)
     for (int j = 0; j < 6; ++j) {
         alignas(64) float b[V::W];
         for (int l = 0; l < V::W; ++l) b[l] = (4 * l + j >= lo && 4 * l + j < hi) ? p[4 * l + j] : 0.f;
@@ -140,7 +142,7 @@ static inline __m256 wino_range8(const float* p, int a, int b) {  // lanes [a, b
     return _mm256_maskload_ps(p, on);
 }
 template <>
-inline void wino_load_row<simd::Vec256>(const float* p, int lo, int hi, simd::Vec256* d) {
+inline void wino_load_row4<simd::Vec256>(const float* p, int lo, int hi, simd::Vec256* d) {
     __m256 r[5];
     for (int k = 0; k < 5; ++k) r[k] = wino_range8(p + 8 * k, lo - 8 * k, hi - 8 * k);
     // r[k] halves are tiles 2k, 2k+1 (4 floats each); regroup to tiles 0|4, 1|5, 2|6, 3|7
@@ -164,7 +166,7 @@ inline simd::Vec256 wino_blend<simd::Vec256>(uint32_t m, simd::Vec256 a, simd::V
 #endif
 #ifdef P3D_HAVE_VEC512
 template <>
-inline void wino_load_row<simd::Vec512>(const float* p, int lo, int hi, simd::Vec512* d) {
+inline void wino_load_row4<simd::Vec512>(const float* p, int lo, int hi, simd::Vec512* d) {
     __m512 r[5];
     for (int k = 0; k < 5; ++k) {
         const int a = std::clamp(lo - 16 * k, 0, 16), b = std::clamp(hi - 16 * k, 0, 16);
@@ -195,5 +197,107 @@ struct WinoRun {
     int a0 = 0, a1 = 0, ih0 = 0, lo = 0, hi = 0;
     int64_t off = 0;  // x offset of the run's first patch origin (top-left, may be in the padding)
 };
+
+// F(6x6, 3x3): out[6l + j] = o[j] lane l (j < 6), plain.
+template <class V>
+static inline void wino_rows_to_pixels6(const V* o, float* out) {
+    for (int j = 0; j < 6; ++j) {
+        alignas(64) float b[V::W];
+        o[j].store(b);
+        for (int l = 0; l < V::W; ++l) out[6 * l + j] = b[l];
+    }
+}
+
+#ifdef P3D_HAVE_VEC512
+// Chunk k (16 pixels) of a 96-pixel row: pixel e = 16k + q is tile l = e / 6, column j = e % 6;
+// the lane index into the register pair (o[j & ~1], o[j | 1]) is l + 16 (j & 1).
+struct Wino6Perm {
+    alignas(64) int32_t idx[6][16];
+    uint16_t m23[6], m45[6];  // lanes whose column is 2..3 / 4..5
+    constexpr Wino6Perm() : idx{}, m23{}, m45{} {
+        for (int k = 0; k < 6; ++k)
+            for (int q = 0; q < 16; ++q) {
+                const int e = 16 * k + q, l = e / 6, j = e % 6;
+                idx[k][q] = l + 16 * (j & 1);
+                if (j / 2 == 1) m23[k] |= (uint16_t)(1u << q);
+                if (j / 2 == 2) m45[k] |= (uint16_t)(1u << q);
+            }
+    }
+};
+inline constexpr Wino6Perm kWino6Perm{};
+template <>
+inline void wino_rows_to_pixels6<simd::Vec512>(const simd::Vec512* o, float* out) {
+    for (int k = 0; k < 6; ++k) {
+        const __m512i ix = _mm512_load_si512(kWino6Perm.idx[k]);
+        __m512 r = _mm512_permutex2var_ps(o[0].v, ix, o[1].v);
+        r = _mm512_mask_blend_ps(kWino6Perm.m23[k], r, _mm512_permutex2var_ps(o[2].v, ix, o[3].v));
+        r = _mm512_mask_blend_ps(kWino6Perm.m45[k], r, _mm512_permutex2var_ps(o[4].v, ix, o[5].v));
+        _mm512_storeu_ps(out + 16 * k, r);
+    }
+}
+// d[j][l] = p[6l + j] (j < 8) from 98 consecutive floats: element e = 6l + j sits in register
+// e / 16 of r[0..6]; one index (e mod 32) serves the pairs (r0,r1), (r2,r3), (r4,r5) and r6.
+struct Wino6Load {
+    alignas(64) int32_t idx[8][16];
+    uint16_t m1[8], m2[8], m3[8];  // lanes whose element is in pair 1 / pair 2 / r6
+    constexpr Wino6Load() : idx{}, m1{}, m2{}, m3{} {
+        for (int j = 0; j < 8; ++j)
+            for (int l = 0; l < 16; ++l) {
+                const int e = 6 * l + j;
+                idx[j][l] = e % 32;
+                if (e / 32 == 1) m1[j] |= (uint16_t)(1u << l);
+                if (e / 32 == 2) m2[j] |= (uint16_t)(1u << l);
+                if (e / 32 == 3) m3[j] |= (uint16_t)(1u << l);
+            }
+    }
+};
+inline constexpr Wino6Load kWino6Load{};
+static inline void wino_load_row6_512(const float* p, int lo, int hi, simd::Vec512* d) {
+    __m512 r[7];
+    for (int k = 0; k < 7; ++k) {
+        const int a = std::clamp(lo - 16 * k, 0, 16), b = std::clamp(hi - 16 * k, 0, 16);
+        const __mmask16 m = (__mmask16)(((1u << b) - 1) & ~((1u << a) - 1));
+        r[k] = _mm512_maskz_loadu_ps(m, p + 16 * k);
+    }
+    for (int j = 0; j < 8; ++j) {
+        const __m512i ix = _mm512_load_si512(kWino6Load.idx[j]);
+        __m512 v = _mm512_permutex2var_ps(r[0], ix, r[1]);
+        v = _mm512_mask_blend_ps(kWino6Load.m1[j], v, _mm512_permutex2var_ps(r[2], ix, r[3]));
+        v = _mm512_mask_blend_ps(kWino6Load.m2[j], v, _mm512_permutex2var_ps(r[4], ix, r[5]));
+        if (kWino6Load.m3[j]) v = _mm512_mask_blend_ps(kWino6Load.m3[j], v, _mm512_permutexvar_ps(ix, r[6]));
+        d[j].v = v;
+    }
+}
+#endif
+
+// The tile-size dispatch used by winograd.cpp.
+template <int TM, class V>
+static inline void wino_rows_to_pixels(const V* o, float* out) {
+    if constexpr (TM == 4)
+        wino_rows_to_pixels4<V>(o, out);
+    else
+        wino_rows_to_pixels6<V>(o, out);
+}
+// Whether side-by-side tiles load their rows with wino_load_row (else gathers).
+template <int TM, class V>
+constexpr bool wino_row_loads() {
+    return TM == 4 ? V::W >= 8 : V::W == 16;
+}
+template <int TM, class V>
+static inline void wino_load_row(const float* p, int lo, int hi, V* d) {
+    if constexpr (TM == 4) {
+        wino_load_row4<V>(p, lo, hi, d);
+#ifdef P3D_HAVE_VEC512
+    } else if constexpr (std::is_same_v<V, simd::Vec512>) {
+        wino_load_row6_512(p, lo, hi, d);
+#endif
+    } else {  // plain: d[j][l] = p[TM*l + j], j < TM + 2
+        for (int j = 0; j < TM + 2; ++j) {
+            alignas(64) float b[V::W];
+            for (int l = 0; l < V::W; ++l) b[l] = (TM * l + j >= lo && TM * l + j < hi) ? p[TM * l + j] : 0.f;
+            d[j] = V::load(b);
+        }
+    }
+}
 
 }  // namespace p3d
