@@ -126,14 +126,14 @@ int main(int argc, char** argv) {
                     std::snprintf(roof, sizeof roof, "%7.3f %5.1f%% %6.1f%%", mem_ms, 100 * std::min(1.0, flop_ms / mem_ms),
                                   100 * flop_ms / (flop_ms + mem_ms));
                 std::printf("%-22s %-26s %4d %7.3f %3d %-6s %9.3f %8.1f %5.1f%% %9s %s\n", c.name.c_str(), shape, c.count,
-                            c.gflop(), t, algo ? "wino" : "direct", ms, gf, 100 * gf / peak[t], err, roof);
+                            c.gflop(), t, algo ? (p.wino_tile == 6 ? "wino63" : "wino43") : "direct", ms, gf, 100 * gf / peak[t], err, roof);
                 std::fflush(stdout);
                 char js[512];
                 std::snprintf(js, sizeof js,
                               "%s{\"name\":\"%s\",\"shape\":\"%s\",\"count\":%d,\"gflop\":%.4f,\"threads\":%d,"
                               "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_peak\":%.4f,\"mem_floor_ms\":%.4f%s}",
                               first_json ? "" : ",", c.name.c_str(), shape, c.count, c.gflop(), t,
-                              algo ? "wino" : "direct", ms, gf, gf / peak[t], mem_ms,
+                              algo ? (p.wino_tile == 6 ? "wino63" : "wino43") : "direct", ms, gf, gf / peak[t], mem_ms,
                               algo ? (",\"wino_rel_err\":" + std::to_string(werr)).c_str() : "");
                 json += js;
                 first_json = false;
