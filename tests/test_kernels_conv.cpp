@@ -295,11 +295,11 @@ TEST_CASE("winograd cost rule: channels, map size and dilated tiles' fill", "[ke
     CHECK_FALSE(pays6(256, 7, 7));  // 49 outputs: below the 64-pixel floor
     CHECK_FALSE(pays6(16, 54, 96));
     // the tile: F(6x6) for undilated convs whose U stays <= 32 MB, F(4x4) otherwise
-    CHECK(winograd_choose_tile(geom(256, 256, 3, 1, 1), KernelIsa::best) == 6);
-    CHECK(winograd_choose_tile(geom(64, 64, 3, 1, 1), KernelIsa::best) == 6);
-    CHECK(winograd_choose_tile(geom(256, 512, 3, 1, 1), KernelIsa::best) == 6);
-    CHECK(winograd_choose_tile(geom(512, 512, 3, 1, 1), KernelIsa::best) == 4);
-    CHECK(winograd_choose_tile(geom(64, 64, 3, 1, 2, 2), KernelIsa::best) == 4);
+    CHECK(winograd_choose_tile(geom(256, 256, 3, 1, 1)) == 6);
+    CHECK(winograd_choose_tile(geom(64, 64, 3, 1, 1)) == 6);
+    CHECK(winograd_choose_tile(geom(256, 512, 3, 1, 1)) == 6);
+    CHECK(winograd_choose_tile(geom(512, 512, 3, 1, 1)) == 4);
+    CHECK(winograd_choose_tile(geom(64, 64, 3, 1, 2, 2)) == 4);
     CHECK(conv2d_pack(geom(64, 64, 3, 1, 1), std::vector<float>(64 * 64 * 9, 0.f).data()).wino_tile == 6);
     CHECK(winograd_qualifies(geom(8, 8, 3, 1, 2, 2)));
     CHECK_FALSE(winograd_qualifies(geom(8, 8, 3, 2, 1, 1)));  // stride 2

@@ -45,7 +45,7 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoM
     p.isa = resolve_isa(isa);
     p.wino_mode = wino;
     p.store = store;
-    p.wino_tile = wino_tile ? wino_tile : winograd_choose_tile(g, p.isa);
+    p.wino_tile = wino_tile ? wino_tile : winograd_choose_tile(g);
     // No copy of the original weights is kept (memory: peak RSS is a target). U is derived from
     // the direct panels, so per-call and stored U are the same numbers.
     gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });

@@ -44,7 +44,7 @@ struct PackedConv {
     Tensor wino;    // U = G g G^T [(tile+2)^2][ceil(cout/MR)][cin][MR] (store == stored / both), else undefined
 };
 // The original weights are not kept. `store` says which packed forms are built (pack_options.h).
-// wino_tile: 4 or 6 forces the Winograd tile, 0 picks it by geometry and ISA.
+// wino_tile: 4 or 6 forces the Winograd tile, 0 picks it by geometry (winograd_choose_tile).
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
                        WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both, int wino_tile = 0);
 

@@ -33,7 +33,7 @@ bool winograd_pays(const Conv2dShape& s, int tile) {
     return winograd_pays_channels(s.g) && ohw >= 64 && 16 * ohw >= 6 * d * d * th * tw * tile * tile;
 }
 
-int winograd_choose_tile(const Conv2dGeom& g, KernelIsa) {
+int winograd_choose_tile(const Conv2dGeom& g) {
     // F(6x6, 3x3): 64 GEMM columns per 36 outputs instead of 36 per 16 (0.79x the multiplies and
     // transform traffic), but U is (8/6)^2 = 1.78x larger. Measured (2 threads, ResNet-101 shapes,
     // docs/perf.md): 0.70-0.90x the F(4x4) time from 64 to 256 channels, per-call U or stored;
@@ -104,8 +104,6 @@ static void build_u(const PackedConv& w, float* u) {
         }
     });
 }
-
-int winograd_tile_size(const PackedConv& w) { return w.wino_tile; }
 
 int64_t winograd_u_floats(const PackedConv& w) {
     int64_t n = 0;

@@ -14,7 +14,7 @@ bool winograd_qualifies(const Conv2dGeom& g);
 // Whether Winograd is expected to beat the implicit GEMM for this call (by measured shapes).
 bool winograd_pays(const Conv2dShape& s, int tile);
 // The output tile for a qualifying geometry: 6 (F(6x6, 3x3)) or 4 (F(4x4, 3x3)).
-int winograd_choose_tile(const Conv2dGeom& g, KernelIsa isa);
+int winograd_choose_tile(const Conv2dGeom& g);
 // The channel part of winograd_pays: conv2d_pack only builds Winograd weights (4x the size) then.
 bool winograd_pays_channels(const Conv2dGeom& g);
 // U = G g G^T for every (co, ci), as micro-kernel A panels [N^2][ceil(cout/MR)][cin][MR], computed
