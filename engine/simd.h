@@ -4,7 +4,8 @@
 //   instantiated and tested on the scalar path in any build; Vec256 needs AVX2+FMA; Vec512 needs
 //   AVX-512F. `Vec` is the widest one this build targets (P3D_ARCH in CMake).
 // Ops: zero, set1, load/store (unaligned), load_n/store_n (first n < W lanes), fma(a,b,c)=a*b+c,
-// add, sub, mul, max, min, hsum.
+// add, sub, mul, max, min, hsum; stream (non-temporal aligned store) and stream_fence (orders the
+// streamed stores before a later plain store, e.g. before the thread leaves its parallel job).
 #include <cmath>
 #include <cstdint>
 #if defined(__AVX2__) || defined(__AVX512F__)
@@ -30,6 +31,8 @@ struct VecScalar {
     void store_n(float* p, int n) const {
         if (n > 0) *p = v;
     }
+    // Non-temporal store (aligned to the vector width; no read for ownership). A plain store here.
+    void stream(float* p) const { *p = v; }
     float hsum() const { return v; }
     friend VecScalar fma(VecScalar a, VecScalar b, VecScalar c) { return {std::fma(a.v, b.v, c.v)}; }
     friend VecScalar operator+(VecScalar a, VecScalar b) { return {a.v + b.v}; }
@@ -54,6 +57,7 @@ struct Vec256 {
     static Vec256 load_n(const float* p, int n) { return {_mm256_maskload_ps(p, mask(n))}; }
     void store(float* p) const { _mm256_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm256_maskstore_ps(p, mask(n), v); }
+    void stream(float* p) const { _mm256_stream_ps(p, v); }  // p 32-byte aligned
     float hsum() const {
         __m128 s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
         s = _mm_add_ps(s, _mm_movehl_ps(s, s));
@@ -81,6 +85,7 @@ struct Vec512 {
     static Vec512 load_n(const float* p, int n) { return {_mm512_maskz_loadu_ps(mask(n), p)}; }
     void store(float* p) const { _mm512_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm512_mask_storeu_ps(p, mask(n), v); }
+    void stream(float* p) const { _mm512_stream_ps(p, v); }  // p 64-byte aligned
     float hsum() const { return _mm512_reduce_add_ps(v); }
     friend Vec512 fma(Vec512 a, Vec512 b, Vec512 c) { return {_mm512_fmadd_ps(a.v, b.v, c.v)}; }
     friend Vec512 operator+(Vec512 a, Vec512 b) { return {_mm512_add_ps(a.v, b.v)}; }
@@ -98,5 +103,11 @@ constexpr const char* kIsa = "avx2";
 using Vec = VecScalar;
 constexpr const char* kIsa = "scalar";
 #endif
+
+inline void stream_fence() {
+#if defined(__AVX2__) || defined(__AVX512F__)
+    _mm_sfence();
+#endif
+}
 
 }  // namespace p3d::simd

@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <numeric>
 
 #include "engine/check.h"
 #include "engine/kernels/winograd_simd.h"
@@ -74,34 +75,52 @@ struct WinoTile<6> {
 
 template <class V, int TM>
 static void build_u(const PackedConv& w, float* u) {
-    constexpr int MR = gk::Cfg<V>::MR, W = V::W, N = WinoTile<TM>::N;
+    constexpr int MR = gk::Cfg<V>::MR, W = V::W, N = WinoTile<TM>::N, NN = N * N;
+    // Channels transformed per staged group: CB * MR floats are whole vectors (AVX-512 8 x 14,
+    // AVX2 4 x 6), so each group goes out to its NN slices in aligned streamed stores. U is far
+    // larger than the caches (16.7 MB at 256x256 channels, built per call) and is next read by
+    // the GEMMs from memory anyway: streaming skips the read-for-ownership of every line (per
+    // call: layer3 0.93x, layer4 0.95x the conv's time, measured in-process).
+    constexpr int CB = W / std::gcd(MR, W);
     // U[i*N+j] = sum_{a,b} G[i][a] g[a][b] G[j][b], lanes = output channels.
     constexpr auto& G = WinoTile<TM>::G;
     const int64_t cin = w.g.cin, npan = (w.g.cout + MR - 1) / MR, xs = u_slice(npan, cin, MR);
     const float* src = w.packed.data();  // [npan][cin*9][MR]
-    for (int xi = 0; xi < N * N; ++xi) std::fill(u + xi * xs + npan * cin * MR, u + (xi + 1) * xs, 0.f);  // the gaps
+    for (int xi = 0; xi < NN; ++xi) std::fill(u + xi * xs + npan * cin * MR, u + (xi + 1) * xs, 0.f);  // the gaps
+    const bool aligned = cin % CB == 0 && xs % W == 0 && reinterpret_cast<uintptr_t>(u) % (W * sizeof(float)) == 0;
     parallel_for(npan, [&](int64_t p) {
-        for (int64_t ci = 0; ci < cin; ++ci) {
-            const float* g = src + (p * cin * 9 + ci * 9) * MR;  // [tap = a*3 + b][MR]
-            float* d = u + (p * cin + ci) * MR;
-            for (int l0 = 0; l0 < MR; l0 += W) {
-                const int n = std::min(W, MR - l0);
-                V gv[9], t[N][3];
-                for (int k = 0; k < 9; ++k) gv[k] = n == W ? V::load(g + k * MR + l0) : V::load_n(g + k * MR + l0, n);
-                for (int i = 0; i < N; ++i)
-                    for (int b = 0; b < 3; ++b)
-                        t[i][b] = V::set1(G[i][0]) * gv[b] + V::set1(G[i][1]) * gv[3 + b] + V::set1(G[i][2]) * gv[6 + b];
-                for (int i = 0; i < N; ++i)
-                    for (int j = 0; j < N; ++j) {
-                        const V r = t[i][0] * V::set1(G[j][0]) + t[i][1] * V::set1(G[j][1]) + t[i][2] * V::set1(G[j][2]);
-                        float* o = d + (i * N + j) * xs + l0;
-                        if (n == W)
-                            r.store(o);
-                        else
-                            r.store_n(o, n);
-                    }
+        alignas(64) float st[NN][CB * MR];  // one group: [xi][channel][lane]
+        for (int64_t c0 = 0; c0 < cin; c0 += CB) {
+            const int cb = (int)std::min<int64_t>(CB, cin - c0);
+            for (int cc = 0; cc < cb; ++cc) {
+                const float* g = src + (p * cin * 9 + (c0 + cc) * 9) * MR;  // [tap = a*3 + b][MR]
+                for (int l0 = 0; l0 < MR; l0 += W) {
+                    const int n = std::min(W, MR - l0);
+                    V gv[9], t[N][3];
+                    for (int k = 0; k < 9; ++k) gv[k] = n == W ? V::load(g + k * MR + l0) : V::load_n(g + k * MR + l0, n);
+                    for (int i = 0; i < N; ++i)
+                        for (int b = 0; b < 3; ++b)
+                            t[i][b] = V::set1(G[i][0]) * gv[b] + V::set1(G[i][1]) * gv[3 + b] + V::set1(G[i][2]) * gv[6 + b];
+                    for (int i = 0; i < N; ++i)
+                        for (int j = 0; j < N; ++j) {
+                            const V r = t[i][0] * V::set1(G[j][0]) + t[i][1] * V::set1(G[j][1]) + t[i][2] * V::set1(G[j][2]);
+                            float* o = st[i * N + j] + cc * MR + l0;
+                            if (n == W)
+                                r.store(o);
+                            else
+                                r.store_n(o, n);
+                        }
+                }
+            }
+            float* d = u + (p * cin + c0) * MR;
+            if (aligned) {  // cb == CB
+                for (int xi = 0; xi < NN; ++xi)
+                    for (int v = 0; v < CB * MR; v += W) V::load(st[xi] + v).stream(d + xi * xs + v);
+            } else {
+                for (int xi = 0; xi < NN; ++xi) std::memcpy(d + xi * xs, st[xi], sizeof(float) * cb * MR);
             }
         }
+        simd::stream_fence();  // before the region's barrier: the GEMMs of other threads read U next
     });
 }
 
