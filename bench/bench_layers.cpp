@@ -1,8 +1,10 @@
 // bench_layers: the machine's FMA peak, then every distinct conv shape of ResNet-101 at 864x1536
 // (stem, each stage's 1x1 and 3x3, the downsample 1x1s): direct (implicit GEMM, as --exact runs
-// it) and Winograd F(4x4,3x3) where it applies, 1 and 2 threads. Per case: median ms, GFLOP/s
-// (direct-conv FLOPs / time, also for Winograd), fraction of the measured FMA peak; Winograd's
-// max error vs the direct output. Last line: JSON summary.
+// it) and Winograd where it applies (the tile the pack chose: wino63 = F(6x6,3x3), wino43 =
+// F(4x4,3x3)), with U stored at load and with U built per call (`+pc`, the engine's default,
+// engine/pack_options.h), 1 and 2 threads. Per case: median ms, GFLOP/s (direct-conv FLOPs / time,
+// also for Winograd), fraction of the measured FMA peak; Winograd's max error vs the direct
+// output. Last line: JSON summary.
 // Memory roofline: the machine's read and write bandwidth are measured too; per direct case
 // mem_ms = (input + weights) / read_bw + output / write_bw, the time just to move the conv's
 // operands once. roof% = the %peak bound if that traffic hid fully under the FMAs
@@ -65,11 +67,11 @@ int main(int argc, char** argv) {
                     bw[t].read, bw[t].write);
     }
     const auto cases = resnet_conv_cases(depth, H, W);
-    std::printf("%-22s %-26s %4s %7s %3s %-6s %9s %8s %6s %9s %7s %6s %7s\n", "case", "shape(cin>cout,k,s,HxW)", "cnt",
+    std::printf("%-22s %-26s %4s %7s %3s %-9s %9s %8s %6s %9s %7s %6s %7s\n", "case", "shape(cin>cout,k,s,HxW)", "cnt",
                 "GFLOP", "thr", "algo", "median_ms", "GFLOP/s", "%peak", "wino_err", "mem_ms", "roof%", "serial%");
     std::string json = "{\"bench\":\"bench_layers\",\"depth\":" + std::to_string(depth) + ",\"h\":" + std::to_string(H) +
                        ",\"w\":" + std::to_string(W) + ",\"cases\":[";
-    double net_ms[8][2] = {{0}};  // [threads][0 direct only, 1 auto choice]
+    double net_ms[8][3] = {{0}};  // [threads][0 direct only, 1 auto choice (U stored), 2 auto (U per call)]
     bool first_json = true;
     Arena arena;
     std::mt19937 rng(1);
@@ -88,6 +90,7 @@ int main(int argc, char** argv) {
         for (auto& v : wt) v = ud(rng) * ws;
         for (auto& v : b) v = ud(rng) * 0.1f;
         PackedConv pc = conv2d_pack(c.g, wt.data(), KernelIsa::best, WinoMode::auto_);
+        PackedConv pcc = conv2d_pack(c.g, wt.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::per_call);
         const size_t ny = (size_t)c.g.cout * s.oh() * s.ow();
         Tensor yd = arena.alloc({(int64_t)ny}), yw = arena.alloc({(int64_t)ny});
         const bool can_wino = pc.wino.defined();
@@ -97,15 +100,15 @@ int main(int argc, char** argv) {
         std::snprintf(shape, sizeof shape, "%d>%d,k%d,s%d,%dx%d", c.g.cin, c.g.cout, c.g.kh, c.g.sh, c.h, c.w);
         for (int t : threads) {
             set_num_threads(t);
-            for (int algo = 0; algo < (can_wino ? 2 : 1); ++algo) {
+            for (int algo = 0; algo < (can_wino ? 3 : 1); ++algo) {  // direct, U stored, U per call
                 float* y = algo ? yw.data() : yd.data();
-                PackedConv& p = pc;
+                PackedConv& p = algo == 2 ? pcc : pc;
                 const WinoMode saved = p.wino_mode;
                 p.wino_mode = algo ? WinoMode::always : WinoMode::never;
                 double ms = median_ms([&] { conv2d_nchw_f32(s, x.data(), p, b.data(), nullptr, Act::relu, y, arena, algo == 0); },
                                       1, reps);
                 p.wino_mode = saved;
-                if (algo == 1 && werr < 0) {
+                if (algo) {  // each Winograd variant against the direct output
                     double e = 0, m = 1e-30;
                     for (size_t i = 0; i < ny; ++i) {
                         e = std::max(e, (double)std::fabs(yw.data()[i] - yd.data()[i]));
@@ -115,9 +118,11 @@ int main(int argc, char** argv) {
                 }
                 const double gf = c.gflop() / (ms / 1e3);
                 net_ms[t][0] += algo == 0 ? ms * c.count : 0;
-                if ((algo == 1) == auto_wino) net_ms[t][1] += ms * c.count;
+                if (algo != 2 && (algo == 1) == auto_wino) net_ms[t][1] += ms * c.count;
+                if (algo != 1 && (algo == 2) == auto_wino) net_ms[t][2] += ms * c.count;
                 char err[32] = "-";
-                if (algo == 1) std::snprintf(err, sizeof err, "%.2e", werr);
+                if (algo) std::snprintf(err, sizeof err, "%.2e", werr);
+                const std::string aname = algo == 0 ? "direct" : std::string(p.wino_tile == 6 ? "wino63" : "wino43") + (algo == 2 ? "+pc" : "");
                 const double in_b = 4.0 * c.g.cin * c.h * c.w + 4.0 * c.g.cout * (c.g.cin / c.g.groups) * c.g.kh * c.g.kw;
                 const double mem_ms = in_b / bw[t].read / 1e6 + 4.0 * (double)ny / bw[t].write / 1e6;
                 const double flop_ms = c.gflop() / peak[t] * 1e3;
@@ -125,15 +130,15 @@ int main(int argc, char** argv) {
                 if (algo == 0)
                     std::snprintf(roof, sizeof roof, "%7.3f %5.1f%% %6.1f%%", mem_ms, 100 * std::min(1.0, flop_ms / mem_ms),
                                   100 * flop_ms / (flop_ms + mem_ms));
-                std::printf("%-22s %-26s %4d %7.3f %3d %-6s %9.3f %8.1f %5.1f%% %9s %s\n", c.name.c_str(), shape, c.count,
-                            c.gflop(), t, algo ? (p.wino_tile == 6 ? "wino63" : "wino43") : "direct", ms, gf, 100 * gf / peak[t], err, roof);
+                std::printf("%-22s %-26s %4d %7.3f %3d %-9s %9.3f %8.1f %5.1f%% %9s %s\n", c.name.c_str(), shape, c.count,
+                            c.gflop(), t, aname.c_str(), ms, gf, 100 * gf / peak[t], err, roof);
                 std::fflush(stdout);
                 char js[512];
                 std::snprintf(js, sizeof js,
                               "%s{\"name\":\"%s\",\"shape\":\"%s\",\"count\":%d,\"gflop\":%.4f,\"threads\":%d,"
                               "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_peak\":%.4f,\"mem_floor_ms\":%.4f%s}",
                               first_json ? "" : ",", c.name.c_str(), shape, c.count, c.gflop(), t,
-                              algo ? (p.wino_tile == 6 ? "wino63" : "wino43") : "direct", ms, gf, gf / peak[t], mem_ms,
+                              aname.c_str(), ms, gf, gf / peak[t], mem_ms,
                               algo ? (",\"wino_rel_err\":" + std::to_string(werr)).c_str() : "");
                 json += js;
                 first_json = false;
@@ -146,8 +151,9 @@ int main(int argc, char** argv) {
     json += "],\"peak_gflops\":{";
     for (size_t i = 0; i < threads.size(); ++i) {
         int t = threads[i];
-        std::printf("sum of conv medians x count, %d thread(s): direct only %.1f ms, auto (winograd where chosen) %.1f ms\n",
-                    t, net_ms[t][0], net_ms[t][1]);
+        std::printf("sum of conv medians x count, %d thread(s): direct only %.1f ms, auto (winograd where chosen) "
+                    "%.1f ms with U stored, %.1f ms with U per call (the default)\n",
+                    t, net_ms[t][0], net_ms[t][1], net_ms[t][2]);
         json += (i ? ",\"" : "\"") + std::to_string(t) + "\":" + std::to_string(peak[t]);
     }
     json += "},\"mem_bw_gbs\":{";
@@ -161,7 +167,7 @@ int main(int argc, char** argv) {
     for (size_t i = 0; i < threads.size(); ++i) {
         int t = threads[i];
         json += (i ? ",\"" : "\"") + std::to_string(t) + "\":{\"direct\":" + std::to_string(net_ms[t][0]) +
-                ",\"auto\":" + std::to_string(net_ms[t][1]) + "}";
+                ",\"auto\":" + std::to_string(net_ms[t][1]) + ",\"auto_u_per_call\":" + std::to_string(net_ms[t][2]) + "}";
     }
     json += "}}";
     std::printf("%s\n", json.c_str());

@@ -41,7 +41,8 @@ static double fma_chain(int64_t iters) {
     return s.hsum();
 }
 
-double measure_fma_peak_gflops(int threads) {
+template <class V>
+static double fma_peak(int threads) {
     const int64_t iters = 20'000'000;
     double best = 0;
     volatile double sink = 0;
@@ -49,13 +50,21 @@ double measure_fma_peak_gflops(int threads) {
         auto t0 = std::chrono::steady_clock::now();
         double acc = 0;
 #pragma omp parallel num_threads(threads) reduction(+ : acc)
-        acc += fma_chain<simd::Vec>(iters);
+        acc += fma_chain<V>(iters);
         sink = sink + acc;
         double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        double flops = 2.0 * 12 * simd::Vec::W * (double)iters * threads;
+        double flops = 2.0 * 12 * V::W * (double)iters * threads;
         best = std::max(best, flops / s / 1e9);
     }
     return best;
+}
+
+double measure_fma_peak_gflops(int threads) { return fma_peak<simd::Vec>(threads); }
+
+double measure_fma_peak_gflops(int threads, KernelIsa isa) {
+    double r = 0;
+    gk::dispatch(resolve_isa(isa), [&]<class V>() { r = fma_peak<V>(threads); });
+    return r;
 }
 
 static volatile double g_mem_sink = 0;  // keeps the read pass's sums alive
