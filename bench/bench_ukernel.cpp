@@ -56,9 +56,9 @@ Result run_case(const Case& c, int threads, int reps, Arena& arena) {
     set_num_threads(threads);
     auto pass = [&] {
         parallel_for(threads, [&](int64_t t) {
-            const float* a = base + t * (afl + bfl + cfl);
-            const float* b = a + afl;
-            float* cb = const_cast<float*>(b) + bfl;
+            float* const mine = base + t * (afl + bfl + cfl);  // this thread's A, B and C
+            const float *a = mine, *b = mine + afl;
+            float* cb = mine + afl + bfl;
             gk::Epi e;
             e.bias_m = bias;
             e.act = Act::relu;

@@ -59,8 +59,6 @@ static double fma_peak(int threads) {
     return best;
 }
 
-double measure_fma_peak_gflops(int threads) { return fma_peak<simd::Vec>(threads); }
-
 double measure_fma_peak_gflops(int threads, KernelIsa isa) {
     double r = 0;
     gk::dispatch(resolve_isa(isa), [&]<class V>() { r = fma_peak<V>(threads); });

@@ -8,10 +8,10 @@
 
 namespace p3d::bench {
 
-// Measured fp32 FMA peak in GFLOP/s for `threads` threads (independent FMA chains, registers only).
-double measure_fma_peak_gflops(int threads);
-// The same with `isa`'s vectors (an AVX2 kernel's peak on an AVX-512 machine: half the width).
-double measure_fma_peak_gflops(int threads, KernelIsa isa);
+// Measured fp32 FMA peak in GFLOP/s for `threads` threads (independent FMA chains, registers only)
+// with `isa`'s vectors (best: the widest this CPU runs; an AVX2 kernel's peak on an AVX-512
+// machine is half the width).
+double measure_fma_peak_gflops(int threads, KernelIsa isa = KernelIsa::best);
 // Measured DRAM bandwidth in GB/s for `threads` threads over a 256 MB buffer in an Arena (huge
 // pages, as activations): `read` sums it with vector loads, `write` fills it with plain stores (the
 // kind the conv epilogues issue: each line is read for ownership first). Best of 3 passes.
