@@ -174,7 +174,7 @@ std::vector<ConvCase> resnet_conv_cases(int depth, int h, int w) {
         for (int b = 0; b < blocks.at(depth)[st]; ++b) {
             const int s = (b == 0 && st > 0) ? 2 : 1;
             const int oh = s == 2 ? half(ch) : ch, ow = s == 2 ? half(cw) : cw;
-            const std::string p = "l" + std::to_string(st + 1) + (b == 0 ? "b0" : "bN");
+            const std::string p = std::string("l").append(std::to_string(st + 1)).append(b == 0 ? "b0" : "bN");
             if (bottleneck) {
                 add(p + ".conv1_1x1", conv(in, width, 1, 1), ch, cw);
                 add(p + ".conv2_3x3" + (s == 2 ? "s2" : ""), conv(width, width, 3, s), ch, cw);

@@ -126,7 +126,7 @@ std::string kitti_label_text(const std::vector<ExportedBox>& boxes) {
         const double v[13] = {e.alpha, e.x1, e.y1, e.x2, e.y2, e.h, e.w, e.l, e.cam_x, e.cam_y, e.cam_z, e.ry,
                               (double)e.score};
         s += e.type + " 0 0";
-        for (double x : v) s += " " + py_round4(x);
+        for (double x : v) s.append(" ").append(py_round4(x));
         s += "\n";
     }
     return s;

@@ -65,7 +65,7 @@ std::map<std::string, Tensor> run_model(const BevHeightModel& model, GoldenCase&
     model.forward(img, cam, plan, ctx, heads, &taps);
 
     std::map<std::string, Tensor> out;
-    for (int l = 0; l < 4; ++l) out["c" + std::to_string(l + 2)] = taps.img_feats[l];
+    for (int l = 0; l < 4; ++l) out[std::string("c").append(std::to_string(l + 2))] = taps.img_feats[l];
     out["img_neck"] = taps.img_neck;
     out["height_logits"] = taps.height_logits;
     out["context"] = taps.context;

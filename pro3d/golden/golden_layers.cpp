@@ -146,7 +146,7 @@ Outputs run_concat(GoldenCase& c, Ctx& ctx) {
     if (!ch.is_array() || ch.size() > 15) bad_key(c, "channels", "must be a list of at most 15 channel counts");
     std::vector<Tensor> xs{input4(c, "x")};
     for (size_t i = 0; i < ch.size(); ++i) {
-        const Tensor& t = input4(c, ("x" + std::to_string(i + 1)).c_str());
+        const Tensor& t = input4(c, std::string("x").append(std::to_string(i + 1)).c_str());
         if (!ch[i].is_number_integer() || ch[i].get<int64_t>() != t.dim(1))
             bad_key(c, "channels", "entry " + std::to_string(i) + " does not match in/x" + std::to_string(i + 1));
         if (t.dim(0) != xs[0].dim(0) || t.dim(2) != xs[0].dim(2) || t.dim(3) != xs[0].dim(3))
@@ -220,7 +220,7 @@ Outputs run_resnet(GoldenCase& c, Ctx& ctx) {
     net.load(c.ws, "", rc);
     std::array<Tensor, 4> outs = net.forward(x, ctx);
     Outputs o;
-    for (int s = 0; s < rc.num_stages; ++s) o["c" + std::to_string(s + 2)] = outs[s];
+    for (int s = 0; s < rc.num_stages; ++s) o[std::string("c").append(std::to_string(s + 2))] = outs[s];
     return o;
 }
 

@@ -68,13 +68,14 @@ CamFiles camera_files(const CameraScene& S) {
     double T[12] = {c.R[0], c.R[1], c.R[2], c.t[0], c.R[3], c.R[4], c.R[5], c.t[1], c.R[6], c.R[7], c.R[8], c.t[2]};
     auto line = [](const char* k, const double* v, int n) {
         std::string s = k;
-        for (int i = 0; i < n; ++i) s += " " + fmt_num(v[i]);
+        for (int i = 0; i < n; ++i) s.append(" ").append(fmt_num(v[i]));
         return s;
     };
     const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-    f.kitti_calib = line("P0:", P, 12) + "\n" + line("P1:", P, 12) + "\n" + line("P2:", P, 12) + "\n" +
-                    line("P3:", P, 12) + "\n" + line("R0_rect:", I, 9) + "\n" + line("Tr_velo_to_cam:", T, 12) +
-                    "\n" + line("Tr_imu_to_velo:", T, 12);
+    f.kitti_calib.clear();
+    for (const char* k : {"P0:", "P1:", "P2:", "P3:"}) f.kitti_calib.append(line(k, P, 12)).append("\n");
+    f.kitti_calib.append(line("R0_rect:", I, 9)).append("\n");
+    f.kitti_calib.append(line("Tr_velo_to_cam:", T, 12)).append("\n").append(line("Tr_imu_to_velo:", T, 12));
     // Ground plane = LiDAR z = 0 seen from the camera (BEVHeight's DAIR rule): normal = third
     // column of R (the LiDAR up axis in the camera), d = -normal . t (camera height). Computed
     // here (not by the camera module) so the bytes stay under this file's fp-contract rule.
