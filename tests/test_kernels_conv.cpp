@@ -247,6 +247,10 @@ TEST_CASE("winograd F(4x4,3x3) and F(6x6,3x3) match the naive twin within their 
         {geom(36, 33, 3, 1, 1), 1, 14, 67},  // partial last tile column, odd channels
         {geom(34, 37, 3, 1, 1), 1, 18, 97},  // F(6x6): 16 tiles in a row plus one, two-run groups
         {geom(40, 20, 3, 1, 1), 3, 7, 6},    // F(6x6): one tile per row and image, batch 3
+        // tail sharing on 2 threads: 144 (F(6x6)) / 336 (F(4x4)) tiles, each thread's range ending
+        // in a part-filled one-vector panel at AVX-512 and AVX2; 25 tiles for the scalar kernels
+        {geom(32, 36, 3, 1, 1), 1, 54, 96},
+        {geom(16, 24, 3, 1, 1), 1, 20, 20},
         // dilated: tiles per output phase, input samples D apart
         {geom(32, 40, 3, 1, 2, 2), 1, 16, 16},     // dilation 2, every phase whole
         {geom(32, 24, 3, 1, 2, 2), 1, 12, 70},     // dilation 2, wide rows (no vector output runs)
@@ -337,6 +341,9 @@ TEST_CASE("conv2d outputs are bit-identical for 1, 2 and 3 threads", "[kernel][c
                                // (output channels split into 2 or 4 ranges)
                                {geom(40, 36, 3, 1, 1), 1, 40, 120},
                                {geom(352, 352, 3, 1, 1), 1, 8, 12},
+                               // tail sharing (2 and 3 threads, not 1): see the naive-twin test
+                               {geom(32, 36, 3, 1, 1), 1, 54, 96},
+                               {geom(16, 24, 3, 1, 1), 1, 20, 20},
                                {geom(40, 36, 3, 1, 4, 4), 2, 21, 26}};  // dilated Winograd
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];

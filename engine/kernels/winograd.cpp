@@ -276,6 +276,17 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             T = ((tiles + jt - 1) / jt + NR - 1) / NR * NR;
         }
     }
+    // Tail sharing (session 10): where each thread's one job would end in a one-vector panel only
+    // partly filled (e.g. 72 = 2 x 32 + 8 tiles of a 54x96 map, F(6x6), 2 threads; that panel
+    // costs ~2/3 of a full one), job j instead takes mt tiles (whole panels) with all channels
+    // plus every tail tile [nthr*mt, tiles) for its 1/nthr of the channels, right after them on
+    // the same hot U slice: the tail's GEMMs run filled panels, U is still streamed once per job,
+    // and only the tail's input transform is repeated in each job.
+    int64_t mt = 0, tl = 0;
+    if (nthr > 1 && jt == nthr && jm == 1) {
+        const int64_t m = tiles / nthr / NR * NR, t = tiles - nthr * m;
+        if (m >= NR && t > 0 && t <= nthr * W) mt = m, tl = t, T = mt + (tl + NR - 1) / NR * NR;
+    }
     const int kcb = gk::kblock(cin);
     // Per thread: V [NN][T*cin] (k-blocked panel layout), M [NN][mb][T], per-group gather
     // offsets [T], lane masks [T/W][2N] and row runs [T/W][2].
@@ -290,13 +301,16 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
     const bool idx32 = (int64_t)s.n * cin * HW < (int64_t(1) << 31);
     parallel_for_dynamic(jt * jm, [&](int64_t job) {
         const int64_t ti = job / jm, mi = job % jm;
-        const int64_t t0 = ti * tiles / jt, c0 = mi * npan / jm * MR;
-        const int nt_ = (int)((ti + 1) * tiles / jt - t0);
+        const int64_t t0 = mt ? job * mt : ti * tiles / jt, c0 = mt ? 0 : mi * npan / jm * MR;
+        const int nt_ = (int)(mt ? mt + tl : (ti + 1) * tiles / jt - t0);
+        const int64_t c1 = mt ? cout : std::min<int64_t>(cout, (mi + 1) * npan / jm * MR);
+        // the job's tile i (lanes past mt: the shared tail) and the channels that run the tail
+        auto tile_of = [&](int64_t i) { return mt && i >= mt ? nthr * mt + (i - mt) : t0 + i; };
+        const int64_t q0 = mt ? job * npan / nthr * MR : 0, q1 = mt ? std::min<int64_t>(cout, (job + 1) * npan / nthr * MR) : 0;
         const int ntp = (nt_ + W - 1) / W * W;  // columns the GEMMs run (the last job is short)
         // V columns the kernels read: ntp, unless the last panel is wider than one vector (then the
         // full-width kernel reads the whole panel; only the scalar build, W = 1 < NR = 4)
         const int ntv = ntp % NR <= W ? ntp : (ntp + NR - 1) / NR * NR;
-        const int64_t c1 = std::min<int64_t>(cout, (mi + 1) * npan / jm * MR);
         float* Vb = scr0 + thread_index() * per;
         float* Mb = Vb + vfl;
         int32_t* offs = reinterpret_cast<int32_t*>(Mb + mfl);
@@ -312,7 +326,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 offs[tw0 + l] = 0;
                 if (tw0 + l >= nt_) continue;  // padding lane: all masks off -> zeros
                 int n, oh0, ow0;
-                tile_at(t0 + tw0 + l, n, oh0, ow0);
+                tile_at(tile_of(tw0 + l), n, oh0, ow0);
                 const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                 offs[tw0 + l] = idx32 ? (int32_t)((int64_t)n * cin * HW + (int64_t)ih0 * Wd + iw0) : 0;
                 for (int i = 0; i < N; ++i) {
@@ -331,7 +345,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             const int lend = std::min(W, nt_ - gi * W);
             for (int l = 0; l < lend && cnt <= 2;) {
                 int n, oh0, ow0;
-                tile_at(t0 + gi * W + l, n, oh0, ow0);
+                tile_at(tile_of(gi * W + l), n, oh0, ow0);
                 const int len = std::min(lend - l, TW - ow0 / TM);
                 if (cnt < 2) {
                     WinoRun& u = runs[gi * 2 + cnt];
@@ -406,7 +420,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                     alignas(64) float gb[NN][W];
                     for (int l = 0; l < W; ++l) {
                         int n = 0, oh0 = 0, ow0 = 0;
-                        if (tw0 + l < nt_) tile_at(t0 + tw0 + l, n, oh0, ow0);
+                        if (tw0 + l < nt_) tile_at(tile_of(tw0 + l), n, oh0, ow0);
                         const int ih0 = oh0 - g.ph, iw0 = ow0 - g.pw;
                         const float* xl = xc + (int64_t)n * cin * HW;
                         for (int i = 0; i < N; ++i)
@@ -448,7 +462,12 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 pw.set(Ux + u_slice(npan, cin, MR) + (c0 / MR) * cin * MR, nullptr, 0, 1, (int)((c1 - c0 + MR - 1) / MR * cin * MR));
             else
                 pw.set(nullptr, nullptr, 0, 0, 0);
-            gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
+            if (mt) {  // the job's own panels, then the shared tail for its channels
+                gk::macro_tile<V>(c0, c1, 0, mt, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
+                gk::macro_tile<V>(q0, q1, mt, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
+            } else {
+                gk::macro_tile<V>(c0, c1, 0, ntp, cin, kcb, get_a, get_b, Mx, T, e0, nullptr, nullptr, &pw);
+            }
         }
         // 3. output transform, W tiles at a time. Each output row i of a group is transposed into
         // pixel order (tr[i][TM*l + j] = tile l's column j), so tiles side by side in one tile row
@@ -457,10 +476,11 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
         // a tile row, an image or the end, and dilated tiles, take the scalar path.
         for (int64_t co = c0; co < c1; ++co) {
             const float bv = bias ? bias[co] : 0.f;
-            for (int tw0 = 0; tw0 < nt_; tw0 += W) {
-                if (D == 1 && tw0 + W < nt_) {  // the next group's output (and residual) rows, requested now
+            const int ntc = mt && (co < q0 || co >= q1) ? (int)mt : nt_;  // this channel's tiles
+            for (int tw0 = 0; tw0 < ntc; tw0 += W) {
+                if (D == 1 && tw0 + W < ntc) {  // the next group's output (and residual) rows, requested now
                     int n, oh0, ow0;
-                    tile_at(t0 + tw0 + W, n, oh0, ow0);
+                    tile_at(tile_of(tw0 + W), n, oh0, ow0);
                     const int64_t o0 = ((int64_t)n * cout + co) * OHW + (int64_t)oh0 * OW + ow0;
                     for (int i = 0; i < TM; ++i)
                         for (int c = 0; c < TM * W; c += 16) {
@@ -489,7 +509,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 auto store_scalar = [&](int l0, int l1) {
                     for (int l = l0; l < l1; ++l) {
                         int nl, lh0, lw0;
-                        tile_at(t0 + tw0 + l, nl, lh0, lw0);
+                        tile_at(tile_of(tw0 + l), nl, lh0, lw0);
                         const int64_t lbase = ((int64_t)nl * cout + co) * OHW;
                         for (int i = 0; i < TM && lh0 + D * i < OH; ++i)
                             for (int j = 0; j < TM && lw0 + D * j < OW; ++j) {
@@ -500,11 +520,11 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                             }
                     }
                 };
-                const int lend = std::min(W, nt_ - tw0);
+                const int lend = std::min(W, ntc - tw0);
                 if constexpr (TM == 4) {
                     for (int q = 0; q * 4 < lend; ++q) {
                         int n, oh0, ow0;
-                        tile_at(t0 + tw0 + q * 4, n, oh0, ow0);
+                        tile_at(tile_of(tw0 + q * 4), n, oh0, ow0);
                         const int64_t base = ((int64_t)n * cout + co) * OHW;
                         if (D == 1 && W >= 4 && q * 4 + 4 <= lend && ow0 / 4 + 4 <= TW) {  // 4 tiles in one row
                             const int ncol = std::min(16, OW - ow0);
@@ -521,7 +541,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
                 } else {
                     for (int l = 0; l < lend;) {
                         int n, oh0, ow0;
-                        tile_at(t0 + tw0 + l, n, oh0, ow0);
+                        tile_at(tile_of(tw0 + l), n, oh0, ow0);
                         const int len = std::min(lend - l, TW - ow0 / TM);  // tiles left in this tile row
                         const int64_t base = ((int64_t)n * cout + co) * OHW;
                         const int ncol = std::min(TM * len, OW - ow0);
