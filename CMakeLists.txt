@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(pro3d_engine LANGUAGES CXX)
+project(pro3d_engine VERSION 0.5.0 LANGUAGES CXX)  # the one place the version is set
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -32,7 +32,6 @@ endif()
 message(STATUS "pro3d: P3D_ARCH=${P3D_ARCH} (${P3D_ARCH_FLAGS})")
 
 find_package(OpenMP REQUIRED)
-find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(CLI11 REQUIRED)
@@ -42,13 +41,16 @@ find_package(CLI11 REQUIRED)
 add_library(p3d_flags INTERFACE)
 target_compile_options(p3d_flags INTERFACE ${P3D_ARCH_FLAGS} -fno-math-errno -Wall -Wextra
   -Wno-unused-parameter $<$<CONFIG:Release>:-O3>)
-target_include_directories(p3d_flags INTERFACE ${CMAKE_SOURCE_DIR})
+target_include_directories(p3d_flags INTERFACE $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}>
+  $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/include>)
+configure_file(pro3d/api/version.h.in ${CMAKE_BINARY_DIR}/include/pro3d/api/version.h @ONLY)
 target_link_libraries(p3d_flags INTERFACE OpenMP::OpenMP_CXX)
 
-# engine <- weights_io ; engine <- layers <- pro3d (one-way, enforced by link order)
+# Libraries, one per folder; dependencies run one way (tests/check_layering.sh enforces the
+# includes): engine <- weights_io ; engine <- layers <- models <- api ; models <- tools <- cli.
 file(GLOB P3D_ENGINE_SRC CONFIGURE_DEPENDS engine/*.cpp engine/kernels/*.cpp)
 add_library(p3d_engine STATIC ${P3D_ENGINE_SRC})
-target_link_libraries(p3d_engine PUBLIC p3d_flags PRIVATE Eigen3::Eigen)
+target_link_libraries(p3d_engine PUBLIC p3d_flags)
 
 file(GLOB P3D_WIO_SRC CONFIGURE_DEPENDS weights_io/*.cpp)
 add_library(p3d_weights_io STATIC ${P3D_WIO_SRC})
@@ -58,15 +60,27 @@ file(GLOB P3D_LAYERS_SRC CONFIGURE_DEPENDS layers/*.cpp)
 add_library(p3d_layers STATIC ${P3D_LAYERS_SRC})
 target_link_libraries(p3d_layers PUBLIC p3d_engine p3d_weights_io)
 
-file(GLOB_RECURSE P3D_PRO3D_SRC CONFIGURE_DEPENDS pro3d/*.cpp)
-list(FILTER P3D_PRO3D_SRC EXCLUDE REGEX "pro3d/cli/.*")
-add_library(p3d_pro3d STATIC ${P3D_PRO3D_SRC})
-target_link_libraries(p3d_pro3d PUBLIC p3d_layers ${OpenCV_LIBS})
-target_include_directories(p3d_pro3d PUBLIC ${OpenCV_INCLUDE_DIRS})
+# Model graphs (bev, dino, pro3d) and the data formats they read. Links no tool.
+file(GLOB_RECURSE P3D_MODELS_SRC CONFIGURE_DEPENDS pro3d/models/*.cpp)
+add_library(p3d_models STATIC ${P3D_MODELS_SRC})
+target_link_libraries(p3d_models PUBLIC p3d_layers ${OpenCV_LIBS})
+target_include_directories(p3d_models SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+# The public C++ API (pro3d/api/pro3d.h): pimpl types over the models.
+file(GLOB P3D_API_SRC CONFIGURE_DEPENDS pro3d/api/*.cpp)
+add_library(p3d_api STATIC ${P3D_API_SRC})
+target_link_libraries(p3d_api PUBLIC p3d_models)
+
+# Tools: SynRoad, the evaluator, the golden runner (and what else the CLI needs beyond a model).
+file(GLOB_RECURSE P3D_TOOLS_SRC CONFIGURE_DEPENDS pro3d/tools/*.cpp)
+add_library(p3d_tools STATIC ${P3D_TOOLS_SRC})
+target_link_libraries(p3d_tools PUBLIC p3d_models)
 
 file(GLOB P3D_CLI_SRC CONFIGURE_DEPENDS pro3d/cli/*.cpp)
 add_executable(pro3d ${P3D_CLI_SRC})
-target_link_libraries(pro3d PRIVATE p3d_pro3d CLI11::CLI11)
+target_link_libraries(pro3d PRIVATE p3d_api p3d_tools CLI11::CLI11)
+
+include(cmake/install.cmake)
 
 if(P3D_BUILD_TESTS)
   enable_testing()

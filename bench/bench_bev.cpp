@@ -26,7 +26,7 @@
 #include "bench/common.h"
 #include "engine/ctx.h"
 #include "engine/parallel.h"
-#include "pro3d/bev/model.h"
+#include "pro3d/models/bev/model.h"
 #include "weights_io/tensor_file.h"
 
 using namespace p3d;

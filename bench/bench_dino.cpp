@@ -20,7 +20,7 @@
 
 #include "bench/common.h"
 #include "engine/parallel.h"
-#include "pro3d/dino/dino_model.h"
+#include "pro3d/models/dino/dino_model.h"
 
 using namespace p3d;
 

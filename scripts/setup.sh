@@ -2,8 +2,8 @@
 # Installs the Debian packages the engine, its tests and the PyTorch reference need.
 # Safe to re-run: installs only what is missing. Needs root (apt-get).
 set -euo pipefail
-PKGS=(build-essential cmake pkg-config libeigen3-dev libopencv-dev nlohmann-json3-dev
-      libcli11-dev catch2 libbenchmark-dev ccache
+PKGS=(build-essential cmake pkg-config libopencv-dev nlohmann-json3-dev
+      libcli11-dev catch2 ccache
       python3 python3-numpy python3-opencv python3-torch python3-torchvision python3-pil libjemalloc2)
 missing=()
 for p in "${PKGS[@]}"; do

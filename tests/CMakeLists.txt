@@ -1,14 +1,14 @@
 # One executable per tests/test_*.cpp (so one broken area never hides the others), all sharing
 # one compiled Catch2 main. Each is a ctest test; tags select subsets ([kernel] [layer] ...).
 add_library(p3d_catch_main OBJECT catch_main.cpp)
-target_link_libraries(p3d_catch_main PUBLIC p3d_pro3d)
+target_link_libraries(p3d_catch_main PUBLIC p3d_api p3d_tools)
 target_include_directories(p3d_catch_main PUBLIC /usr/include/catch2)
 
 file(GLOB P3D_TEST_SRC CONFIGURE_DEPENDS test_*.cpp)
 foreach(src ${P3D_TEST_SRC})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src} $<TARGET_OBJECTS:p3d_catch_main>)
-  target_link_libraries(${name} PRIVATE p3d_catch_main p3d_pro3d)
+  target_link_libraries(${name} PRIVATE p3d_catch_main p3d_api p3d_tools)
   add_test(NAME ${name} COMMAND ${name} --order rand --rng-seed 1234
            WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
   set_tests_properties(${name} PROPERTIES ENVIRONMENT

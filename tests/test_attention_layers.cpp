@@ -17,7 +17,7 @@
 #include "layers/deform_attn.h"
 #include "layers/norm.h"
 #include "layers/pos_embed.h"
-#include "pro3d/golden/golden.h"
+#include "pro3d/tools/golden/golden.h"
 #include "weights_io/weight_store.h"
 
 using namespace p3d;

@@ -8,7 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "pro3d/golden/golden.h"
+#include "pro3d/tools/golden/golden.h"
 
 using namespace p3d;
 

@@ -10,8 +10,8 @@
 
 #include "alloc_counter.h"
 #include "engine/parallel.h"
-#include "pro3d/bev/height_net.h"
-#include "pro3d/bev/model.h"
+#include "pro3d/models/bev/height_net.h"
+#include "pro3d/models/bev/model.h"
 #include "weights_io/tensor_file.h"
 
 using namespace p3d;

@@ -9,7 +9,7 @@
 #include <string>
 
 #include "engine/check.h"
-#include "pro3d/data/camera.h"
+#include "pro3d/models/data/camera.h"
 
 using namespace p3d;
 

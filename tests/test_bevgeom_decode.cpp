@@ -6,10 +6,10 @@
 #include <filesystem>
 #include <random>
 
-#include "pro3d/bev/decode.h"
-#include "pro3d/bev/export_labels.h"
-#include "pro3d/bev/nms.h"
-#include "pro3d/golden/golden.h"
+#include "pro3d/models/bev/decode.h"
+#include "pro3d/models/bev/export_labels.h"
+#include "pro3d/models/bev/nms.h"
+#include "pro3d/tools/golden/golden.h"
 
 using namespace p3d;
 

@@ -6,9 +6,9 @@
 
 #include "alloc_counter.h"
 #include "engine/parallel.h"
-#include "pro3d/bev/decode.h"
-#include "pro3d/bev/preprocess.h"
-#include "pro3d/bev/voxel_pool.h"
+#include "pro3d/models/bev/decode.h"
+#include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/bev/voxel_pool.h"
 
 using namespace p3d;
 

@@ -6,9 +6,9 @@
 #include <cmath>
 #include <limits>
 
-#include "pro3d/bev/export_labels.h"
-#include "pro3d/bev/geometry.h"
-#include "pro3d/bev/preprocess.h"
+#include "pro3d/models/bev/export_labels.h"
+#include "pro3d/models/bev/geometry.h"
+#include "pro3d/models/bev/preprocess.h"
 #include "weights_io/tensor_file.h"
 
 using namespace p3d;

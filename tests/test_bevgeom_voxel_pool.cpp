@@ -9,9 +9,9 @@
 
 #include "engine/kernels/voxel_pool.h"
 #include "engine/parallel.h"
-#include "pro3d/bev/preprocess.h"
-#include "pro3d/bev/voxel_pool.h"
-#include "pro3d/data/camera.h"
+#include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/bev/voxel_pool.h"
+#include "pro3d/models/data/camera.h"
 
 using namespace p3d;
 

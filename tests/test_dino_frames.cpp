@@ -6,7 +6,7 @@
 
 #include "alloc_counter.h"
 #include "engine/parallel.h"
-#include "pro3d/dino/dino_model.h"
+#include "pro3d/models/dino/dino_model.h"
 #include "weights_io/weight_store.h"
 
 using namespace p3d;

@@ -6,8 +6,8 @@
 #include <string>
 
 #include "engine/parallel.h"
-#include "pro3d/dino/dino_model.h"
-#include "pro3d/golden/golden.h"
+#include "pro3d/models/dino/dino_model.h"
+#include "pro3d/tools/golden/golden.h"
 
 using namespace p3d;
 

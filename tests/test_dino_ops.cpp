@@ -8,9 +8,9 @@
 #include <vector>
 
 #include "engine/check.h"
-#include "pro3d/dino/config.h"
-#include "pro3d/dino/dino_ops.h"
-#include "pro3d/dino/preprocess.h"
+#include "pro3d/models/dino/config.h"
+#include "pro3d/models/dino/dino_ops.h"
+#include "pro3d/models/dino/preprocess.h"
 
 using namespace p3d;
 using namespace p3d::dino;

@@ -2,7 +2,7 @@
 #include <catch.hpp>
 #include <cmath>
 
-#include "pro3d/eval/iou.h"
+#include "pro3d/tools/eval/iou.h"
 
 using namespace p3d::eval;
 

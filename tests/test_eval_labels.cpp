@@ -6,8 +6,8 @@
 #include <functional>
 
 #include "engine/check.h"
-#include "pro3d/data/labels.h"
-#include "pro3d/eval/eval_io.h"
+#include "pro3d/models/data/labels.h"
+#include "pro3d/tools/eval/eval_io.h"
 
 using namespace p3d;
 namespace fs = std::filesystem;

@@ -2,8 +2,8 @@
 #include <catch.hpp>
 #include <cmath>
 
-#include "pro3d/eval/coco_eval.h"
-#include "pro3d/eval/kitti_eval.h"
+#include "pro3d/tools/eval/coco_eval.h"
+#include "pro3d/tools/eval/kitti_eval.h"
 
 using namespace p3d;
 using namespace p3d::eval;

@@ -8,11 +8,11 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
-#include "pro3d/data/camera.h"
-#include "pro3d/data/labels.h"
-#include "pro3d/eval/eval_io.h"
-#include "pro3d/synth/frame.h"
-#include "pro3d/synth/synth.h"
+#include "pro3d/models/data/camera.h"
+#include "pro3d/models/data/labels.h"
+#include "pro3d/tools/eval/eval_io.h"
+#include "pro3d/tools/synth/frame.h"
+#include "pro3d/tools/synth/synth.h"
 
 using namespace p3d;
 using namespace p3d::synth;

@@ -11,7 +11,9 @@
 #include <vector>
 
 #include "engine/check.h"
-#include "pro3d/bev/detector.h"
+#include "pro3d/api/pro3d.h"
+#include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/data/camera.h"
 #include "pro3d/cli/cli.h"
 
 namespace p3d::cli {
@@ -107,29 +109,34 @@ void add_detect_cmd(CLI::App& app) {
         fs::create_directories(out, ec);
         if (!fs::is_directory(out, ec)) throw_input(out, ": cannot create output folder");
         // Validate every frame's inputs up front: a bad list entry fails before minutes of work.
-        std::vector<CameraModel> cams;
+        const pro3d::CalibFormat afmt = fmt == CalibFormat::kitti    ? pro3d::CalibFormat::kitti
+                                        : fmt == CalibFormat::rope3d ? pro3d::CalibFormat::rope3d
+                                                                     : pro3d::CalibFormat::dair;
+        std::vector<pro3d::Calibration> cams;
         for (const FrameSpec& f : frames) {
             if (!fs::exists(f.image, ec)) throw_input(f.image, ": image file not found");
-            cams.push_back(load_camera(f.calib, fmt));
+            cams.push_back(pro3d::Calibration::load(f.calib, afmt));
         }
-        BevDetector det(weights, fmt, exact);
-        const PreprocessConfig& pc = det.preprocess_config();
+        pro3d::Options opt;
+        opt.winograd = exact ? pro3d::Winograd::off : pro3d::Winograd::per_call;
+        opt.label_format = afmt;
+        pro3d::Detector det = pro3d::Detector::open(weights, opt);
+        if (det.kind() == pro3d::ModelKind::dino)
+            throw_input(weights, ": a 2D (dino) model; use `pro3d detect2d`");
         std::vector<double> times;
-        BevFrameResult r;
+        pro3d::Result r;
         for (size_t i = 0; i < frames.size(); ++i) {
             auto t0 = std::chrono::steady_clock::now();
             cv::Mat img = read_image_bgr(frames[i].image);
-            CameraModel& cam = cams[i];
-            cam.img_w = pc.src_w;  // 2D boxes are clipped to the source image
-            cam.img_h = pc.src_h;
-            det.run(img, cam, r, frames[i].image);
+            pro3d::Frame fr;
+            fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
+            fr.calib = &cams[i];
+            fr.name = frames[i].image;
+            det.run(fr, r);
             const std::string stem = fs::path(frames[i].image).stem().string();
-            write_file((fs::path(out) / (stem + ".txt")).string(), kitti_label_text(r.exported));
-            nlohmann::json j = detections_json(r.exported);
-            j["image"] = frames[i].image;
-            j["calib"] = frames[i].calib;
-            j["num_decoded"] = r.boxes.size();
-            write_file((fs::path(out) / (stem + ".json")).string(), j.dump(1) + "\n");
+            write_file((fs::path(out) / (stem + ".txt")).string(), r.kitti_labels());
+            write_file((fs::path(out) / (stem + ".json")).string(),
+                       r.json({{"image", frames[i].image}, {"calib", frames[i].calib}}));
             times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
             if (!quiet && frames.size() > 1) progress(i + 1, frames.size(), times.back());
         }
@@ -139,9 +146,9 @@ void add_detect_cmd(CLI::App& app) {
         for (double t : times) sum += t;
         std::printf("%zu frame(s), %zu box(es) in the last; per frame ms: mean %.1f  median %.1f  min %.1f  max %.1f"
                     "  (first frame %.1f, includes plan build and warm-up)\n",
-                    frames.size(), r.exported.size(), sum / times.size(), s[s.size() / 2], s.front(), s.back(), times[0]);
-        std::printf("last frame: preprocess %.1f ms, network %.1f ms, decode+export %.1f ms\n", r.ms_preprocess,
-                    r.ms_network, r.ms_decode);
+                    frames.size(), r.boxes.size(), sum / times.size(), s[s.size() / 2], s.front(), s.back(), times[0]);
+        std::printf("last frame: preprocess %.1f ms, network %.1f ms, decode+export %.1f ms\n", r.timing.preprocess_ms,
+                    r.timing.network_ms, r.timing.decode_ms);
         exit_code = 0;
     });
 }

@@ -12,8 +12,8 @@
 
 #include "engine/check.h"
 #include "pro3d/cli/cli.h"
-#include "pro3d/dino/dino_model.h"
-#include "pro3d/dino/preprocess.h"
+#include "pro3d/api/pro3d.h"
+#include "pro3d/models/dino/preprocess.h"
 
 namespace p3d::cli {
 
@@ -33,36 +33,31 @@ void add_detect2d_cmd(CLI::App& app) {
         apply_threads(threads);
         if (!std::isfinite(thresh) || thresh < 0 || thresh > 1)
             throw_input("--score-thresh ", thresh, ": must be a number in [0, 1]");
-        TensorFile f = TensorFile::open(weights);
-        if (f.meta("graph") != "dino")
-            throw_input(weights, ": metadata graph is '", f.meta("graph"), "', expected 'dino' (export.py --dino)");
-        WeightStore ws(f);
-        dino::DinoConfig cfg = dino::DinoConfig::from_json(ws.config(), weights);
-        dino::DinoModel model;
-        model.load(ws, cfg);
-        ws.check_all_used();
-        Ctx ctx;
-        ctx.prof.enabled = profile;
-        dino::DinoImage img = dino::load_dino_image(image, cfg, ctx);
-        dino::DinoOutput o = model.forward(img.x, ctx);
-        Tensor dets = model.post_process(o, (float)img.orig_h, (float)img.orig_w, ctx);
+        pro3d::Detector det = pro3d::Detector::open(weights);
+        if (det.kind() != pro3d::ModelKind::dino)
+            throw_input(weights, ": not a 2D detector (metadata graph must be 'dino', from export.py --dino)");
+        det.set_score_threshold_2d((float)thresh);  // the threshold as a float32 score
+        det.set_profile(profile);
+        const std::vector<std::string> names = det.class_names_2d();
+        cv::Mat img = dino::read_image_quiet(image);
+        pro3d::Frame fr;
+        fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
+        fr.name = image;
+        pro3d::Result r;
+        det.run(fr, r);
         nlohmann::json j;
         j["image"] = image;
-        j["width"] = img.orig_w;
-        j["height"] = img.orig_h;
+        j["width"] = img.cols;
+        j["height"] = img.rows;
         j["detections"] = nlohmann::json::array();
-        for (int64_t r = 0; r < dets.dim(0); ++r) {
-            const float* d = dets.data() + r * 6;
-            if (d[4] < (float)thresh) continue;  // the threshold as a float32 score
-            const int c = (int)d[5];
-            j["detections"].push_back({{"box", {d[0], d[1], d[2], d[3]}}, {"class_id", c},
-                                       {"class_name", cfg.class_name(c)}, {"score", d[4]}});
-        }
+        for (const pro3d::Box2D& d : r.detections2d)
+            j["detections"].push_back({{"box", {d.x0, d.y0, d.x1, d.y1}}, {"class_id", d.class_id},
+                                       {"class_name", names[(size_t)d.class_id]}, {"score", d.score}});
         std::ofstream os(out);
         if (!os) throw_input(out, ": cannot write the output file");
         os << j.dump(1) << "\n";
         if (!os) throw_input(out, ": write failed");
-        if (profile) std::fputs(ctx.prof.table().c_str(), stderr);
+        if (profile) std::fputs(det.profile_table().c_str(), stderr);
         std::printf("%s: %zu detections -> %s\n", image.c_str(), j["detections"].size(), out.c_str());
     });
 }

@@ -12,11 +12,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
-#include "pro3d/bev/export_labels.h"
-#include "pro3d/bev/preprocess.h"
+#include "pro3d/models/bev/export_labels.h"
+#include "pro3d/models/bev/preprocess.h"
 #include "pro3d/cli/cli.h"
-#include "pro3d/data/camera.h"
-#include "pro3d/data/labels.h"
+#include "pro3d/models/data/camera.h"
+#include "pro3d/models/data/labels.h"
 
 namespace p3d::cli {
 

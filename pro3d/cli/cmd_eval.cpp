@@ -6,7 +6,7 @@
 
 #include "engine/check.h"
 #include "pro3d/cli/cli.h"
-#include "pro3d/eval/eval_io.h"
+#include "pro3d/tools/eval/eval_io.h"
 
 namespace p3d::cli {
 

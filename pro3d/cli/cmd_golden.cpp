@@ -6,7 +6,7 @@
 
 #include "engine/check.h"
 #include "pro3d/cli/cli.h"
-#include "pro3d/golden/golden.h"
+#include "pro3d/tools/golden/golden.h"
 
 namespace p3d::cli {
 

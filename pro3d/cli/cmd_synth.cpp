@@ -5,7 +5,7 @@
 
 #include "engine/check.h"
 #include "pro3d/cli/cli.h"
-#include "pro3d/synth/synth.h"
+#include "pro3d/tools/synth/synth.h"
 
 namespace p3d::cli {
 

@@ -5,6 +5,7 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
+#include "pro3d/api/pro3d.h"
 #include "pro3d/cli/cli.h"
 
 namespace p3d::cli {
@@ -42,6 +43,10 @@ int main(int argc, char** argv) {
     } catch (const CLI::ParseError& e) {
         std::fprintf(stderr, "pro3d: error: %s (see --help)\n", e.what());
         return 2;
+    } catch (const pro3d::Error& e) {
+        std::fprintf(stderr, "pro3d: %s%s\n", e.kind() == pro3d::Error::Kind::bad_input ? "error: " : "internal error: ",
+                     e.what());
+        return e.kind() == pro3d::Error::Kind::bad_input ? 2 : 3;
     } catch (const p3d::InputError& e) {
         std::fprintf(stderr, "pro3d: error: %s\n", e.what());
         return 2;

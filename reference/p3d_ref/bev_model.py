@@ -2,7 +2,7 @@
 BEVHeight Lightning checkpoints (keys under "model."; 1167 entries for R101, 861 for R50).
 
 Spec: /work/shared/specs/bevheight.md §1, §3, §4, §6, §7.1-7.3, §11. Every size comes from a flat
-config dict (keys = BevHeightConfig members in pro3d/bev/model.h); PRESETS holds the two DAIR
+config dict (keys = BevHeightConfig members in pro3d/models/bev/model.h); PRESETS holds the two DAIR
 configs. Geometry / voxel ids / pooling / the camera vector come from p3d_ref.bev_geom (the
 geometry half's reference)."""
 import copy

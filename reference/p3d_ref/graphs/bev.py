@@ -1,11 +1,11 @@
-"""Golden graphs of the BEVHeight network half (C++ runners: pro3d/golden/golden_bev.cpp).
+"""Golden graphs of the BEVHeight network half (C++ runners: pro3d/tools/golden/golden_bev.cpp).
 
   bev_dcn      DCNv1 (mmcv DeformConv2dPack: conv_offset + deformable 3x3, groups) alone
   bev_network  the whole BEVHeight graph at a small config: every stage is an output
                (C2..C5, image neck, height logits + context, height softmax, pooled BEV, trunk
                stages, BEV neck, shared conv, every task branch, decoded boxes per sample as sets)
 
-The network's config keys are BevHeightConfig's (pro3d/bev/model.h) plus camera keys; the image
+The network's config keys are BevHeightConfig's (pro3d/models/bev/model.h) plus camera keys; the image
 size comes from the input shape (B,3,H,W). The lifting uses the reference geometry, fed to the
 engine as in/geom_xyz so the network and geometry halves are checked separately."""
 import math

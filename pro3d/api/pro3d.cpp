@@ -1,0 +1,187 @@
+// The public API over the model detectors (pro3d/models/*/detector.h). Every engine exception is
+// translated to pro3d::Error here; nothing else crosses the header.
+#include "pro3d/api/pro3d.h"
+
+#include <atomic>
+#include <chrono>
+#include <optional>
+
+#include <opencv2/imgproc.hpp>
+
+#include "engine/check.h"
+#include "engine/parallel.h"
+#include "pro3d/api/api_impl.h"
+#include "pro3d/models/bev/detector.h"
+#include "pro3d/models/dino/detector.h"
+#include "weights_io/tensor_file.h"
+
+namespace pro3d {
+
+// ---------------------------------------------------------------------------------------------
+// Calibration
+
+Calibration::Calibration() : impl_(std::make_unique<Impl>()) {}
+Calibration::~Calibration() = default;
+Calibration::Calibration(const Calibration& o) : impl_(std::make_unique<Impl>(*o.impl_)) {}
+Calibration& Calibration::operator=(const Calibration& o) {
+    *impl_ = *o.impl_;
+    return *this;
+}
+Calibration::Calibration(Calibration&&) noexcept = default;
+Calibration& Calibration::operator=(Calibration&&) noexcept = default;
+
+Calibration Calibration::load(const std::string& spec, CalibFormat fmt) {
+    return guarded([&] {
+        Calibration c;
+        c.impl_->cam = p3d::load_camera(spec, to_engine(fmt));
+        return c;
+    });
+}
+
+Calibration Calibration::from_matrices(const double K[9], const double l2c[16], const double* denorm) {
+    return guarded([&] {
+        p3d::Mat3 k;
+        p3d::Mat4 t;
+        std::copy(K, K + 9, k.begin());
+        std::copy(l2c, l2c + 16, t.begin());
+        std::array<double, 4> d{};
+        if (denorm) std::copy(denorm, denorm + 4, d.begin());
+        Calibration c;
+        c.impl_->cam = p3d::make_camera(k, t, denorm ? &d : nullptr, "calibration matrices");
+        return c;
+    });
+}
+
+// ---------------------------------------------------------------------------------------------
+// Detector
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+p3d::WinoWeights wino_of(Winograd w) {
+    switch (w) {
+        case Winograd::stored: return p3d::WinoWeights::stored;
+        case Winograd::off: return p3d::WinoWeights::none;
+        default: return p3d::WinoWeights::per_call;
+    }
+}
+
+}  // namespace
+
+struct Detector::Impl {
+    ModelKind kind = ModelKind::bevheight;
+    std::optional<p3d::BevDetector> bev;
+    std::optional<p3d::dino::DinoDetector> dino;
+    std::atomic<bool> running{false};
+    float thresh_2d = 0;
+    cv::Mat bgr_;                          // RGB input converted (reused)
+    p3d::BevFrameResult bev_r;
+    std::vector<p3d::dino::Detection2D> dets;
+};
+
+Detector::Detector(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Detector::Detector(Detector&&) noexcept = default;
+Detector& Detector::operator=(Detector&&) noexcept = default;
+Detector::~Detector() = default;
+
+Detector Detector::open(const std::string& path, const Options& opt) {
+    return guarded([&] {
+        if (opt.threads < 0) p3d::throw_input("Options::threads ", opt.threads, ": must be >= 0");
+        if (opt.threads > 0) p3d::set_num_threads(opt.threads);
+        std::string graph;
+        {
+            p3d::TensorFile f = p3d::TensorFile::open(path);
+            graph = f.meta("graph");
+        }
+        auto impl = std::make_unique<Impl>();
+        const bool exact = opt.winograd == Winograd::off;
+        if (graph == "bevheight") {
+            impl->kind = ModelKind::bevheight;
+            impl->bev.emplace(path, to_engine(opt.label_format), exact, wino_of(opt.winograd));
+        } else if (graph == "dino") {
+            impl->kind = ModelKind::dino;
+            impl->dino.emplace(path, wino_of(opt.winograd), exact);
+        } else {
+            p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight' and 'dino' weights");
+        }
+        return Detector(std::move(impl));
+    });
+}
+
+ModelKind Detector::kind() const { return impl_->kind; }
+
+int Detector::source_width() const {
+    if (impl_->bev) return impl_->bev->preprocess_config().src_w;
+    return 0;
+}
+int Detector::source_height() const {
+    if (impl_->bev) return impl_->bev->preprocess_config().src_h;
+    return 0;
+}
+
+std::vector<std::string> Detector::class_names_2d() const {
+    std::vector<std::string> out;
+    if (impl_->dino)
+        for (int c = 0; c < impl_->dino->config().num_classes; ++c) out.push_back(impl_->dino->config().class_name(c));
+    return out;
+}
+
+void Detector::set_score_threshold_2d(float t) {
+    guarded([&] {
+        if (!(t >= 0 && t <= 1)) p3d::throw_input("2D score threshold ", t, ": must be a number in [0, 1]");
+        impl_->thresh_2d = t;
+        return 0;
+    });
+}
+
+namespace {
+p3d::Ctx& ctx_of(Detector::Impl& m) { return m.bev ? m.bev->ctx() : m.dino->ctx(); }
+}  // namespace
+
+void Detector::set_profile(bool on) { ctx_of(*impl_).prof.enabled = on; }
+std::string Detector::profile_table() const { return ctx_of(*impl_).prof.table(); }
+
+void Detector::run(const Frame& frame, Result& out) {
+    bool expected = false;
+    if (!impl_->running.compare_exchange_strong(expected, true))
+        throw Error(Error::Kind::busy, "pro3d::Detector::run: instance already running on another thread");
+    struct Release {
+        std::atomic<bool>& r;
+        ~Release() { r.store(false); }
+    } release{impl_->running};
+    guarded([&] {
+        Impl& m = *impl_;
+        const cv::Mat bgr = as_bgr(frame.image, m.bgr_, frame.name);
+        out.boxes.clear();
+        out.detections2d.clear();
+        out.unlifted.clear();
+        out.timing = Timing{};
+        if (m.bev) {
+            if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
+            if (frame.prompts) p3d::throw_input(frame.name, ": a BEVHeight model takes no prompts");
+            if (frame.prior) p3d::throw_input(frame.name, ": a BEVHeight model takes no scene prior");
+            p3d::CameraModel cam = frame.calib->impl().cam;
+            cam.img_w = m.bev->preprocess_config().src_w;  // 2D boxes are clipped to the source image
+            cam.img_h = m.bev->preprocess_config().src_h;
+            m.bev->run(bgr, cam, m.bev_r, frame.name);
+            out.num_decoded = (int)m.bev_r.boxes.size();
+            for (const p3d::ExportedBox& e : m.bev_r.exported) out.boxes.push_back(to_api(e));
+            out.timing.preprocess_ms = m.bev_r.ms_preprocess;
+            out.timing.network_ms = m.bev_r.ms_network;
+            out.timing.decode_ms = m.bev_r.ms_decode + m.bev_r.ms_plan;
+        } else if (m.dino) {
+            auto t0 = std::chrono::steady_clock::now();
+            m.dino->run(bgr, m.thresh_2d, m.dets, frame.name);
+            out.timing.detect2d_ms = ms_since(t0);
+            for (const auto& d : m.dets) out.detections2d.push_back({d.x0, d.y0, d.x1, d.y1, d.class_id, d.score});
+        }
+        return 0;
+    });
+}
+
+const char* version() { return PRO3D_VERSION_STRING; }
+
+}  // namespace pro3d

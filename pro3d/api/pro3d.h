@@ -1,0 +1,164 @@
+#pragma once
+// The public C++ API of the Pro3D engine: the one header an integrator includes.
+// Standard library only; every engine type stays behind the pimpl.
+//
+//   pro3d::Detector det = pro3d::Detector::open("model.safetensors", {.threads = 2});
+//   pro3d::Calibration cal = pro3d::Calibration::load("cam.json,l2c.json", pro3d::CalibFormat::dair);
+//   pro3d::Frame f{.image = {pixels, 1920, 1080, 1920 * 3, pro3d::PixelFormat::bgr}, .calib = &cal};
+//   pro3d::Result r;
+//   det.run(f, r);              // r.boxes: 3D boxes; r.detections2d: 2D boxes (2D models, prompts)
+//
+// Thread safety:
+// * One Detector is used by one thread at a time. A second thread calling run() on an instance
+//   that is already running throws Error{Kind::busy}; it never races.
+// * Separate Detector instances are independent (each owns its weights, activation pool and
+//   scratch) and may run concurrently on separate threads.
+// * Options::threads sets the engine's worker count for the process (OpenMP); set it to the
+//   same value in every instance, or leave it 0 (keep the current setting, default: all cores).
+// * Results are bit-identical for any thread count.
+// Memory: after the first frame of a given size, run() makes no heap allocation in the network;
+// the Result's vectors are reused when the same Result is passed again.
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "pro3d/api/version.h"
+
+namespace pro3d {
+
+// Every failure the API reports. bad_input: a file, value or frame the caller handed in is
+// wrong (the message names it); busy: concurrent run() on one instance; internal: a broken
+// engine invariant (a bug: please report it).
+class Error : public std::runtime_error {
+  public:
+    enum class Kind { bad_input, busy, internal };
+    Error(Kind k, const std::string& what) : std::runtime_error(what), kind_(k) {}
+    Kind kind() const { return kind_; }
+
+  private:
+    Kind kind_;
+};
+
+enum class Winograd { per_call, stored, off };  // off = direct summation order ("exact")
+enum class CalibFormat { dair, kitti, rope3d };
+enum class PixelFormat { bgr, rgb };            // 8-bit, 3 interleaved channels
+enum class ModelKind { bevheight, dino, pro3d };
+
+struct Options {
+    int threads = 0;                      // 0: keep the process setting
+    Winograd winograd = Winograd::per_call;
+    CalibFormat label_format = CalibFormat::dair;  // KITTI class map of the label output
+};
+
+// A camera's calibration: intrinsics, ego (virtual LiDAR) -> camera, ground plane.
+class Calibration {
+  public:
+    // spec as `pro3d detect --calib`: dair "INTR.json[,L2C.json]", kitti/rope3d "CALIB.txt[,DENORM.txt]".
+    static Calibration load(const std::string& spec, CalibFormat fmt);
+    // K row-major 3x3 (original image pixels), lidar_to_cam row-major 4x4; denorm (a, b, c, d)
+    // camera-frame ground plane with (a, b, c) up, or null for "ego plane z = 0".
+    static Calibration from_matrices(const double K[9], const double lidar_to_cam[16], const double* denorm = nullptr);
+    Calibration();
+    ~Calibration();
+    Calibration(const Calibration&);
+    Calibration& operator=(const Calibration&);
+    Calibration(Calibration&&) noexcept;
+    Calibration& operator=(Calibration&&) noexcept;
+
+    struct Impl;
+    const Impl& impl() const { return *impl_; }
+
+  private:
+    std::unique_ptr<Impl> impl_;
+};
+
+struct Image {
+    const std::uint8_t* data = nullptr;
+    int width = 0, height = 0;
+    std::size_t stride = 0;               // bytes per row (>= 3 * width)
+    PixelFormat format = PixelFormat::bgr;
+};
+
+// A 2D box: a prompt handed in, or a 2D detection out. Pixels of the original image.
+struct Box2D {
+    float x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+    int class_id = 0;                     // index into Detector::class_names_2d()
+    float score = 1;
+};
+
+struct Frame {
+    Image image;
+    const Calibration* calib = nullptr;   // required by 3D models
+    const Image* prior = nullptr;         // the camera's scene prior (Pro3D models trained with one)
+    const std::vector<Box2D>* prompts = nullptr;  // Pro3D: external 2D boxes instead of its own detector
+    std::string name = "frame";           // names the frame in error messages
+};
+
+// A 3D box. Ego frame (virtual LiDAR): bottom centre x, y, z (m), w (across yaw), l (along
+// yaw), h, yaw (rad). `camera`: the KITTI label values (camera frame, physical sizes) and the
+// box's projection clipped to the image.
+struct Box3D {
+    float x = 0, y = 0, z = 0, w = 0, l = 0, h = 0, yaw = 0;
+    int class_index = 0;                  // the model's 3D class (head label)
+    std::string label;                    // KITTI type written to label files
+    float score = 0;
+    struct Camera {
+        double x = 0, y = 0, z = 0, h = 0, w = 0, l = 0, ry = 0, alpha = 0;
+        double box2d[4] = {0, 0, 0, 0};   // x1, y1, x2, y2
+    } camera;
+    int prompt = -1;                      // Pro3D: index of the 2D box it came from, -1 none
+    float iou_2d = 0;                     // IoU of the projection with that 2D box
+    bool unsupported = false;             // Pro3D: no prompt matches its projection
+};
+
+struct Timing {
+    double preprocess_ms = 0, detect2d_ms = 0, network_ms = 0, decode_ms = 0;
+};
+
+struct Result {
+    std::vector<Box3D> boxes;             // after the model's score cut, descending score
+    std::vector<Box2D> detections2d;      // 2D models; Pro3D: the prompts used
+    std::vector<int> unlifted;            // Pro3D: prompts that produced no 3D box
+    int num_decoded = 0;                  // 3D boxes before the score cut
+    Timing timing;
+    std::string kitti_labels() const;     // one KITTI line per 3D box (BEVHeight's result2kitti)
+    // The JSON `pro3d detect` writes (docs/bevheight-io.md); `extra` string fields are added
+    // at the top level (e.g. image, calib).
+    std::string json(const std::vector<std::pair<std::string, std::string>>& extra = {}) const;
+};
+
+class Detector {
+  public:
+    // Opens a weights file written by reference/export.py; throws Error{bad_input} naming the
+    // file on anything wrong with it.
+    static Detector open(const std::string& weights_path, const Options& opt = {});
+    Detector(Detector&&) noexcept;
+    Detector& operator=(Detector&&) noexcept;
+    ~Detector();
+
+    ModelKind kind() const;
+    int source_width() const;             // image size the model expects (3D models)
+    int source_height() const;
+    std::vector<std::string> class_names_2d() const;  // 2D / prompt classes (empty for BEVHeight)
+    void set_score_threshold_2d(float t); // 2D detections kept (dino; Pro3D's own prompts)
+    void set_profile(bool on);            // per-stage timing (off by default)
+    std::string profile_table() const;    // the stages' times so far, one line each
+
+    // Runs one frame. Throws Error{bad_input} for a bad frame (size, missing calibration or
+    // prior, bad prompts), Error{busy} on concurrent use.
+    void run(const Frame& frame, Result& out);
+
+    struct Impl;
+
+  private:
+    explicit Detector(std::unique_ptr<Impl> impl);
+    std::unique_ptr<Impl> impl_;
+};
+
+const char* version();  // PRO3D_VERSION_STRING
+
+}  // namespace pro3d

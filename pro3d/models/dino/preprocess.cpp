@@ -1,0 +1,103 @@
+#include "pro3d/models/dino/preprocess.h"
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include "engine/check.h"
+
+namespace p3d::dino {
+
+namespace {
+
+// cv::imread with the codec libraries' own stderr chatter (libpng "Read Error", libjpeg warnings)
+// silenced, so a bad image gives exactly our one-line error.
+cv::Mat imread_quiet(const std::string& path) {
+    std::fflush(stderr);
+    const int saved = ::dup(2);
+    const int null_fd = ::open("/dev/null", O_WRONLY);
+    if (saved >= 0 && null_fd >= 0) ::dup2(null_fd, 2);
+    cv::Mat img;
+    try {
+        img = cv::imread(path, cv::IMREAD_COLOR);
+    } catch (const cv::Exception&) {
+        img = cv::Mat();
+    }
+    if (saved >= 0 && null_fd >= 0) ::dup2(saved, 2);
+    if (null_fd >= 0) ::close(null_fd);
+    if (saved >= 0) ::close(saved);
+    return img;
+}
+
+}  // namespace
+
+void dino_resize_hw(int h, int w, int size, int max_size, int& oh, int& ow) {
+    if (max_size > 0) {
+        const double mn = std::min(w, h), mx = std::max(w, h);
+        // python: int(round(max_size * mn / mx)) (round half to even, as Python's round)
+        if (mx / mn * size > max_size) size = (int)std::nearbyint(max_size * mn / mx);
+    }
+    if ((w <= h && w == size) || (h <= w && h == size)) {
+        oh = h;
+        ow = w;
+    } else if (w < h) {
+        ow = size;
+        oh = (int)((double)size * h / w);
+    } else {
+        oh = size;
+        ow = (int)((double)size * w / h);
+    }
+}
+
+cv::Mat read_image_quiet(const std::string& path) {
+    {
+        std::ifstream f(path, std::ios::binary);
+        if (!f) throw_input(path, ": cannot open the image file");
+    }
+    cv::Mat img = imread_quiet(path);
+    if (img.empty()) throw_input(path, ": not a readable image (OpenCV could not decode it)");
+    return img;
+}
+
+DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& ctx) {
+    return preprocess_dino(read_image_quiet(path), cfg, ctx, path);
+}
+
+DinoImage preprocess_dino(const cv::Mat& img, const DinoConfig& cfg, Ctx& ctx, const std::string& path) {
+    if (img.depth() != CV_8U || img.channels() != 3) throw_input(path, ": image must decode to 8-bit colour");
+    if (img.rows < 2 || img.cols < 2) throw_input(path, ": image is too small (", img.cols, "x", img.rows, ")");
+    DinoImage out;
+    out.orig_h = img.rows;
+    out.orig_w = img.cols;
+    int oh = 0, ow = 0;
+    dino_resize_hw(img.rows, img.cols, cfg.resize_short, cfg.resize_max, oh, ow);
+    if (oh < 1 || ow < 1) throw_input(path, ": image ", img.cols, "x", img.rows, " resizes to an empty size");
+    cv::Mat rgb;
+    cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+    if (oh != img.rows || ow != img.cols) {
+        cv::Mat r;
+        cv::resize(rgb, r, cv::Size(ow, oh), 0, 0, cv::INTER_LINEAR);
+        rgb = r;
+    }
+    out.x = ctx.arena.alloc({1, 3, oh, ow});
+    float* x = out.x.data();
+    const int64_t plane = (int64_t)oh * ow;
+    for (int i = 0; i < oh; ++i) {
+        const uint8_t* row = rgb.ptr<uint8_t>(i);
+        for (int j = 0; j < ow; ++j)
+            for (int c = 0; c < 3; ++c) {
+                // numpy: (x.astype(f32) / f32(255) - mean) / std, all float32
+                const float v = (float)row[j * 3 + c] / 255.f;
+                x[c * plane + (int64_t)i * ow + j] = (v - cfg.mean[(size_t)c]) / cfg.std[(size_t)c];
+            }
+    }
+    return out;
+}
+
+}  // namespace p3d::dino

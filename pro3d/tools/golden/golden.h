@@ -1,0 +1,56 @@
+#pragma once
+// Golden files: self-describing safetensors files written by reference/make_golden.py.
+//   tensors   : the graph's weights under their state-dict names; inputs under "in/<name>";
+//               expected outputs (per stage) under "out/<name>"
+//   metadata  : graph (name), config (JSON), input_shape ("N,C,H,W"), seed, tolerance (JSON:
+//               {"atol","rtol","nmse", "outputs": {"<name>": {...overrides...}}})
+// run_golden() builds the named graph from the config, loads its weights (all must be used),
+// runs it on the inputs and compares every "out/" tensor.
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "engine/ctx.h"
+#include "pro3d/tools/golden/compare.h"
+#include "weights_io/weight_store.h"
+
+namespace p3d {
+
+struct GoldenCase {
+    const TensorFile& file;
+    WeightStore& ws;
+    nlohmann::json config;
+    std::map<std::string, Tensor> inputs;  // without the "in/" prefix
+    const Tensor& input(const std::string& name) const;
+};
+
+// A graph runner returns its outputs by name (without "out/"). Outputs the golden does not hold
+// are ignored; golden outputs the runner does not produce fail.
+using GoldenFn = std::map<std::string, Tensor> (*)(GoldenCase& c, Ctx& ctx);
+struct GoldenGraph {
+    const char* name;
+    GoldenFn fn;
+};
+// One table per area, each defined in its own file (golden_*.cpp).
+std::vector<GoldenGraph> golden_graphs_layers();
+std::vector<GoldenGraph> golden_graphs_attention();
+std::vector<GoldenGraph> golden_graphs_dino();
+std::vector<GoldenGraph> golden_graphs_bev();
+std::vector<GoldenGraph> golden_graphs_bevgeom();
+std::vector<GoldenGraph> all_golden_graphs();
+
+struct GoldenReport {
+    std::string file, graph;
+    std::vector<CompareResult> outputs;
+    bool pass = false;
+    std::string error;  // set when the golden could not be run at all
+};
+struct GoldenOptions {
+    bool exact = false;
+};
+// Throws InputError for a malformed or unknown file; comparison failures are in the report.
+GoldenReport run_golden(const std::string& path, const GoldenOptions& opt = {});
+
+}  // namespace p3d
