@@ -5,7 +5,7 @@
 //   msda_enc_core  the sampling core alone (ms_deform_attn_f32)
 //   msda_dec       decoder cross-attention (Lq = 900, 4-d box refs, value_proj over all N tokens)
 //   mha            decoder self-attention (q = k = tgt + pos, v = tgt)
-// Median ms and GFLOP/s (MACs x 2; sampling counted as in dino_sam.md A.14: 5 MAC per sample and
+// Median ms and GFLOP/s (MACs x 2; sampling counted as 5 MAC per sample and
 // channel), then the same cases in PyTorch (bench/bench_attention_torch.py, same thread count,
 // run by this binary; its big cases skip the warm-up: one call takes tens of seconds) and the
 // speed-up. "cpu ms" is process CPU time per call: on a loaded machine it is closer to the

@@ -1,5 +1,5 @@
 #pragma once
-// MSDeformAttn (Deformable-DETR / DINO multi-scale deformable attention, dino_sam.md A.7):
+// MSDeformAttn (Deformable-DETR / DINO multi-scale deformable attention, docs/attention.md):
 //   V = value_proj(input), zeroed at padded tokens; offsets = sampling_offsets(query);
 //   logits = attention_weights(query); out = output_proj(ms_deform_attn_f32(V, ref, offsets, logits)).
 // State-dict names under `prefix`: sampling_offsets, attention_weights, value_proj, output_proj

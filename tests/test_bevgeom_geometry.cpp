@@ -1,5 +1,5 @@
 // Height-based geometry: hand-computed cases, a 3D box projected into the image and lifted back
-// through the ground plane, the frustum rules of spec §5.1/§14.3, voxel-id truncation, the camera
+// through the ground plane, the frustum rules (docs/bevheight-io.md), voxel-id truncation, the camera
 // vector, and the golden cross-check of voxel cells computed from the engine's own geometry.
 #include <catch.hpp>
 

@@ -1,5 +1,5 @@
 // DINO kernels and config: top-k against its naive twin (ties, awkward sizes), the border-proposal
-// rule against counts derived by hand from the spec (1104 invalid tokens of 27552 at 864x1536),
+// rule against counts derived by hand (docs/dino.md; 1104 invalid tokens of 27552 at 864x1536),
 // IEEE inf through the box refinement, post-processing, resize rule, config validation.
 #include <catch.hpp>
 
@@ -46,7 +46,7 @@ TEST_CASE("proposals: invalid border tokens at 864x1536 match the spec's count",
     for (int l = 0; l < 4; ++l)
         for (int64_t i = 0; i < h[l] * w[l]; ++i, ++t)
             if (!valid[(size_t)t]) ++invalid, ++invalid_l[l];
-    CHECK(invalid == 1104);  // dino_sam.md A.9
+    CHECK(invalid == 1104);  // docs/dino.md, "Tests and bench"
     // level 0: 2 border columns each side and 1 border row each side; level 1: 1-pixel border
     CHECK(invalid_l[0] == 108 * 192 - (108 - 2) * (192 - 4));
     CHECK(invalid_l[1] == 54 * 96 - 52 * 94);

@@ -193,7 +193,7 @@ TEST_CASE("DontCare removes 2D false positives only", "[eval]") {
 }
 
 TEST_CASE("frames are pooled: thresholds come from all frames", "[eval]") {
-    // Spec example split over two frames gives the same 1.6667.
+    // The 1.6667 example above, split over two frames, gives the same 1.6667.
     EvalFrame a, b;
     a.gt = {obj("Car", 0, 20, 0, 0)};
     a.dt = {obj("Car", -8, 50, 0.95, 300), obj("Car", 0, 20, 0.9, 0)};

@@ -1,5 +1,5 @@
 #pragma once
-// Multi-scale deformable attention core (Deformable-DETR / DINO MSDeformAttn, spec dino_sam.md A.7),
+// Multi-scale deformable attention core (Deformable-DETR / DINO MSDeformAttn, docs/attention.md),
 // everything after the four projections, fused in one pass per query:
 //   a[m, l*P+p]  = softmax over the L*P logits of head m
 //   loc[m,l,p]   = ref_l.xy + off[m,l,p] / (W_l, H_l)                  (ref_dim 2)

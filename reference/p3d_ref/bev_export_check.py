@@ -3,7 +3,7 @@
 
   bev_export_check.py ckpt    --preset P [--config JSON] [--seed S] --out X.ckpt
       a Lightning checkpoint with EXACTLY the released BEVHeight key names and shapes (random
-      weights); asserts the entry count (1167 for R101, 861 for R50) and spot shapes of spec §11
+      weights); asserts the entry count (1167 for R101, 861 for R50) and spot shapes (docs/bevheight.md)
   bev_export_check.py released
       both released configs at the released resolution: entry counts, spot shapes, frustum shape
   bev_export_check.py verify  --ckpt X.ckpt --weights W.safetensors
@@ -26,7 +26,7 @@ from p3d_ref import bev_model as bm  # noqa: E402
 from p3d_ref.graphs import bev as gbev  # noqa: E402
 
 EXPECTED_ENTRIES = {101: 1167, 50: 861}
-# spec §11 (shapes that do not depend on the input resolution or BEV size)
+# released shapes, docs/bevheight.md (shapes that do not depend on the input resolution or BEV size)
 SPOT_SHAPES = {
     "backbone.img_backbone.conv1.weight": (64, 3, 7, 7),
     "backbone.img_neck.deblocks.0.0.weight": (128, 256, 4, 4),

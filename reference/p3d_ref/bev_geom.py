@@ -1,4 +1,4 @@
-"""Plain-PyTorch reference of BEVHeight's non-network half (spec bevheight.md §2, §5-§8):
+"""Plain-PyTorch reference of BEVHeight's non-network half (docs/bevheight-io.md):
 calibration -> model matrices, image preprocessing (OpenCV resize, the engine's choice), frustum,
 height-based lifting, voxel ids, voxel pooling, CenterPoint decoding, circle NMS, KITTI label lines.
 

@@ -1,7 +1,7 @@
 """Plain-PyTorch BEVHeight (no mmcv / mmdet / mmdet3d), state-dict compatible with the released
 BEVHeight Lightning checkpoints (keys under "model."; 1167 entries for R101, 861 for R50).
 
-Spec: /work/shared/specs/bevheight.md §1, §3, §4, §6, §7.1-7.3, §11. Every size comes from a flat
+Graph and state-dict names: docs/bevheight.md. Every size comes from a flat
 config dict (keys = BevHeightConfig members in pro3d/models/bev/model.h); PRESETS holds the two DAIR
 configs. Geometry / voxel ids / pooling / the camera vector come from p3d_ref.bev_geom (the
 geometry half's reference)."""
@@ -270,13 +270,13 @@ class HeightNet(nn.Module):
 
 
 def camera_vector(mats):
-    """The 27-value HeightNet input (§4.1) of camera 0 from the mats dict (§2.3) -> [B, 27]."""
+    """The 27-value HeightNet input (docs/bevheight-io.md) of camera 0 from the mats dict -> [B, 27]."""
     m = mats_4x4(mats)
     return bev_geom.camera_mlp_input(m["sensor2ego"], m["intrin"], m["ida"], m["bda"])[:, 0]
 
 
 # ---------------------------------------------------------------------------------------------
-# Geometry / pooling: the geometry half's reference (p3d_ref.bev_geom, §5-§6 of the spec).
+# Geometry / pooling: the geometry half's reference (p3d_ref.bev_geom; docs/bevheight-io.md, 3-4).
 
 def mats_4x4(mats):
     """BEVHeight's mats dict (B, S=1, N, 4, 4) / reference_heights (B, S=1, N) -> bev_geom's (B, N, ...)."""
@@ -315,7 +315,7 @@ class LSSFPN(nn.Module):
         return feats, self.img_neck(feats)
 
     def lift_pool(self, height_logits, context, mats, geom=None):
-        """height_logits [B, D, fH, fW], context [B, C, fH, fW] -> BEV [B, C, Y, X] (§4.3, §6).
+        """height_logits [B, D, fH, fW], context [B, C, fH, fW] -> BEV [B, C, Y, X] (docs/bevheight-io.md).
         geom: ego xyz [B, 1, D, fH, fW, 3] (default: from mats)."""
         prob = height_logits.softmax(1)
         if geom is None:
@@ -392,7 +392,7 @@ class BEVHeight(nn.Module):
         self.head = BEVHeightHead(cfg)
 
     def forward(self, img, mats, taps=None, geom=None):
-        """img [B, 3, H, W] (S = N = 1 squeezed), mats as in §2.3 -> list per task of dicts."""
+        """img [B, 3, H, W] (S = N = 1 squeezed), mats as in camera_vector -> list per task of dicts."""
         return self.head(self.backbone(img, mats, taps, geom), taps)
 
 

@@ -1,5 +1,5 @@
 """Test helper: a DINO state dict spelled out key by key as the released IDEA-Research/DINO
-checkpoints name them (spec dino_sam.md A.13), written independently of the reference modules so
+checkpoints name them (docs/dino.md, "Key mapping"), written independently of the reference modules so
 that a naming drift in dino.py is caught by strict loading.
 
   python3 -m p3d_ref.dino_released make --config JSON --seed S --out ckpt.pth [--wrap]

@@ -1,5 +1,5 @@
 #pragma once
-// BEVHeightHead (spec §7.1-7.3; weights under `head.`): BEV ResNet trunk (mmdet ResNet with
+// BEVHeightHead (docs/bevheight.md, graph; weights under `head.`): BEV ResNet trunk (mmdet ResNet with
 // BasicBlocks, 7x7 s2 stem, no max-pool), SECONDFPN over [BEV input, stage outputs], and the
 // CenterHead: shared 3x3 conv + per task SeparateHead branches reg/height/dim/rot/vel/heatmap,
 // each ConvModule 3x3 (BN, ReLU) -> Conv2d 3x3 (bias).

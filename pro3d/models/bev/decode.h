@@ -1,5 +1,5 @@
 #pragma once
-// CenterPoint box decoding of BEVHeight's CenterHead outputs (spec bevheight.md §7.4-7.5,
+// CenterPoint box decoding of BEVHeight's CenterHead outputs (docs/bevheight-io.md, section 5;
 // mmdet3d v0.18.1 CenterPointBBoxCoder + CenterHead.get_bboxes with nms_type 'circle'):
 //   heat = sigmoid(heatmap); top-K per class over H*W, then top-K over classes; gather reg,
 //   height, dim, rot, vel; x = (col + reg0) * osf * vx + pc_x, y = (row + reg1) * osf * vy + pc_y,
@@ -45,7 +45,7 @@ struct DecodeConfig {
     void validate(const std::string& where) const;
 };
 
-// A decoded box in the ego (virtual LiDAR) frame. BEVHeight's box semantics (§8): dx = box[3] is
+// A decoded box in the ego (virtual LiDAR) frame. BEVHeight's box semantics (docs/bevheight-io.md): dx = box[3] is
 // the physical WIDTH, dy = box[4] the physical LENGTH (along yaw), dz the height.
 struct Box3D {
     float x = 0, y = 0, z = 0;     // centre x, y; z = gravity centre before the merge, BOTTOM after

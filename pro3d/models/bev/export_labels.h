@@ -1,6 +1,6 @@
 #pragma once
 // Conversion of decoded boxes (ego frame, bottom centre) to BEVHeight's KITTI-format label lines
-// (evaluators/result2kitti.py, spec §8) and to JSON (docs/bevheight-io.md).
+// (evaluators/result2kitti.py) and to JSON (docs/bevheight-io.md, "6. Outputs of pro3d detect").
 //   keep score > score_threshold and a class in class_map; location = T_l2c * bottom centre;
 //   h w l = dz, box[3] (width), box[4] (length along yaw); ry = pi/2 - yaw; alpha from the heading
 //   in the camera frame; 2D box = projection of the 8 corners, min/max, clipped to the image;

@@ -1,5 +1,5 @@
 #pragma once
-// BEVHeight's height-based geometry (spec bevheight.md §5, §14.3-5): the frustum of
+// BEVHeight's height-based geometry (docs/bevheight-io.md, "3. Geometry"): the frustum of
 // (pixel, height-bin) points, their lifting through the ground plane into the ego frame, the
 // 27-value camera vector of HeightNet's MLP, and voxel ids.
 #include <array>
@@ -58,7 +58,7 @@ void compute_geometry(const CameraModel& cam, const Mat4& ida, const Mat4& bda, 
 // augmented-image pixel (u', v') at height d above the reference plane -> ego xyz.
 Vec3 lift_pixel(const CameraModel& cam, const Mat4& ida, const Mat4& bda, double u_aug, double v_aug, double d);
 
-// HeightNet's 27-value camera vector (spec §4.1), float32:
+// HeightNet's 27-value camera vector (docs/bevheight-io.md, "3. Geometry"), float32:
 //   fx fy cx cy | ida00 ida01 ida03 ida10 ida11 ida13 | bda00 bda01 bda10 bda11 bda22 | sensor2ego[:3,:4]
 std::array<float, 27> camera_mlp_input(const CameraModel& cam, const Mat4& ida, const Mat4& bda);
 

@@ -1,5 +1,5 @@
 #pragma once
-// BEVHeight network (spec /work/shared/specs/bevheight.md §1, §3, §4, §6-§7.3, §11): image ResNet +
+// BEVHeight network (docs/bevheight.md, "The graph as implemented"): image ResNet +
 // SECONDFPN -> HeightNet (camera-aware MLP/SE, 3 BasicBlocks, ASPP, DCNv1) -> height softmax ->
 // fused lift + voxel pooling (pro3d/models/bev/voxel_pool.h, the geometry half) -> BEV ResNet-18-like
 // trunk -> BEV SECONDFPN -> CenterHead task heads. Decoding of the head outputs lives in the
@@ -130,7 +130,7 @@ class BevHeightModel {
     const BevHeightConfig& config() const;
 
     // img     [B, 3, final_h, final_w] preprocessed (normalised, channel order as trained)
-    // cam_vec [B, 27] the HeightNet camera vector (§4.1; pro3d/models/bev/geometry.h computes it)
+    // cam_vec [B, 27] the HeightNet camera vector (docs/bevheight-io.md; pro3d/models/bev/geometry.h computes it)
     // plan    the frustum -> voxel table of the camera (shared by the batch)
     // Per-frame path: writes into `out` (its vector is sized once, then reused: no allocation).
     void forward(const Tensor& img, const Tensor& cam_vec, const FrustumPlan& plan, Ctx& ctx, BevHeadOutputs& out,

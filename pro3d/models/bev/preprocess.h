@@ -1,5 +1,5 @@
 #pragma once
-// Image preprocessing of BEVHeight (spec bevheight.md §2.1) with OpenCV:
+// Image preprocessing of BEVHeight (docs/bevheight-io.md, "2. Preprocessing") with OpenCV:
 //   resize the image to resize_dims (test-time ida: resize = max(final_h/src_h, final_w/src_w)),
 //   crop to final_dim (zero padding outside), normalise (x - mean) / std per channel, HWC -> CHW.
 // Channel order: with bgr_quirk (ON for released checkpoints) the network sees (B, G, R) with

@@ -1,6 +1,6 @@
 #pragma once
 // Label files: KITTI-style text labels (15 columns, 16 with a score), DAIR-V2X-I label/camera
-// JSON, the DAIR split JSON, and BEVHeight's dair2kitti conversion (eval_formats.md §1.3, §2).
+// JSON, the DAIR split JSON, and BEVHeight's dair2kitti conversion (docs/eval.md, "Inputs").
 // Readers validate everything and throw InputError "<file>:<line>: <problem>" on bad input.
 #include <array>
 #include <string>
@@ -38,7 +38,7 @@ std::string format_kitti_line(const KittiObject& o, bool with_score);
 // location = geometric centre, rotation = yaw about +z with l along (cos r, sin r).
 struct DairObject {
     std::string type;
-    int truncated_state = 0, occluded_state = 0;  // 0/1/2 codes (§1.3)
+    int truncated_state = 0, occluded_state = 0;  // 0/1/2 codes (DAIR integer states; docs/eval.md)
     double alpha = 0;
     std::array<double, 4> box2d{};  // xmin ymin xmax ymax
     double h = 0, w = 0, l = 0;
@@ -59,7 +59,7 @@ struct Lidar2Cam {
 // From a row-major 4x4 [R t; 0 1] (CameraModel::lidar2cam of pro3d/models/data/camera.h).
 Lidar2Cam lidar2cam_from_mat4(const std::array<double, 16>& m);
 
-// BEVHeight dair2kitti for one object (§2.1): bottom centre to camera, alpha recomputed with
+// BEVHeight dair2kitti for one object (docs/eval.md): bottom centre to camera, alpha recomputed with
 // normalize_angle, ry = -pi/2 - rotation, h w l order, type title-cased then merged
 // (Truck/Van/Bus -> Car, Tricyclist/Motorcyclist/Barrowlist -> Cyclist).
 KittiObject dair_to_kitti(const DairObject& o, const Lidar2Cam& l2c);

@@ -1,7 +1,7 @@
 #pragma once
 // DINO 4-scale detector (IDEA-Research/DINO, inference), from an engine weights file written by
 // reference/export.py --dino or by make_golden (parameter names = the released state dict).
-// Graph (docs/dino.md; spec dino_sam.md part A):
+// Graph (docs/dino.md, "Graph as implemented"):
 //   ResNet body -> C_s for s in return_interm_indices -> input_proj (1x1 conv + GN; extra levels:
 //   3x3 s2 conv + GN on raw C_last, then on the previous projection) -> tokens [N, d] + sine PE
 //   (T = pe_temperature) + level_embed -> encoder (post-norm MSDeformAttn + FFN) -> memory ->

@@ -1,5 +1,5 @@
 #pragma once
-// Overlaps used by the KITTI protocol (eval_formats.md §3.3), in double precision with exact
+// Overlaps used by the KITTI protocol (docs/eval.md), in double precision with exact
 // convex clipping, so boxes that share edges or coincide get their true IoU (the original CUDA
 // kernel can return 0.33 or 0 for identical boxes; docs/eval.md).
 #include <array>

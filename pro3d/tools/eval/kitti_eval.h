@@ -1,5 +1,5 @@
 #pragma once
-// The KITTI R40 protocol as BEVHeight runs it on DAIR-V2X-I (eval_formats.md §3, docs/eval.md):
+// The KITTI R40 protocol as BEVHeight runs it on DAIR-V2X-I (docs/eval.md):
 // per class, difficulty (Easy/Moderate/Hard), metric (2D bbox / BEV / 3D) and threshold set
 // (strict / loose): clean_data ignore rules, two-pass greedy matching, the 41-threshold selection
 // (every TP is a threshold when n_valid_gt <= 41), monotone precision, AP_R40 over slots 1..40,
