@@ -1,5 +1,5 @@
 #pragma once
-// BEVHeight HeightNet (spec §4; weights under `backbone.height_net.`): camera-aware MLP + SE gates
+// BEVHeight HeightNet (docs/bevheight.md; weights under `backbone.height_net.`): camera-aware MLP + SE gates
 // on the reduced image feature, a context branch (1x1 conv) and a height branch (3 BasicBlocks,
 // ASPP, DCNv1 groups 4, 1x1 height_layer). Outputs height logits and context separately.
 #include <string>

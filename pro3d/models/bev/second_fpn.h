@@ -1,5 +1,5 @@
 #pragma once
-// mmdet3d SECONDFPN (spec §3.2, §7.2): one deblock per input level = (Conv2d k=s=1/x for x < 1 |
+// mmdet3d SECONDFPN (docs/bevheight.md, graph): one deblock per input level = (Conv2d k=s=1/x for x < 1 |
 // ConvTranspose2d k=s=x for x >= 1, no bias) -> BN (eps 1e-3) -> ReLU; outputs concatenated on
 // channels in level order. Weights: `prefix.deblocks.{i}.0.weight` ([out, in, k, k] for the conv,
 // [in, out, k, k] for the deconv) and BN `prefix.deblocks.{i}.1.*`.
