@@ -10,6 +10,7 @@
 
 #include "alloc_counter.h"
 #include "engine/parallel.h"
+#include "engine/kernels/channel_ops.h"
 #include "pro3d/models/bev/height_net.h"
 #include "pro3d/models/bev/model.h"
 #include "weights_io/tensor_file.h"

@@ -11,7 +11,7 @@
 // the widened grid OH x Wq (Wq = OW + (kw-1)*dw/sw; the extra columns are discarded) into
 // per-thread scratch, then bias, residual and activation are applied on the copy to y. Same k order, same K-blocks and same epilogue arithmetic as the implicit GEMM: the result
 // is bit-identical to conv2d_implicit_gemm_f32.
-#include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_types.h"
 
 namespace p3d {
 

@@ -7,7 +7,7 @@
 // Vectorised over output columns; all cout x (column vectors) accumulators stay in registers.
 // Same operation order as conv2d_implicit_gemm_f32 (fma over k from 0, then + bias, + residual,
 // act), so the result is bit-identical to it, for any thread count.
-#include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_types.h"
 
 namespace p3d {
 

@@ -6,7 +6,7 @@
 // (N = TM + 2), as N^2 GEMMs M[xi][co, tile] = U[xi][co, ci] x V[xi][ci, tile] on the shared
 // micro-kernel. The tile is fixed per conv at pack time (PackedConv::wino_tile).
 // Not bit-exact with the direct sum (different arithmetic): see docs/perf.md for its error.
-#include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_types.h"
 
 namespace p3d {
 

@@ -75,13 +75,23 @@ std::string Result::kitti_labels() const { return p3d::kitti_label_text(engine_b
 
 std::string Result::json(const std::vector<std::pair<std::string, std::string>>& extra) const {
     nlohmann::json j = p3d::detections_json(engine_boxes(boxes));
+    if (prompted) {  // the 2D <-> 3D link (docs/pro3d.md)
+        nlohmann::json& objs = j["objects"];
+        for (size_t i = 0; i < boxes.size(); ++i) {
+            const Box3D& b = boxes[i];
+            objs[i]["prompt"] = b.prompt;
+            objs[i]["iou_2d"] = b.iou_2d;
+            objs[i]["unsupported"] = b.unsupported;
+        }
+        j["unlifted"] = unlifted;
+    }
     for (const auto& [k, v] : extra) j[k] = v;
     j["num_decoded"] = num_decoded;
     if (!detections2d.empty()) {
         nlohmann::json d = nlohmann::json::array();
         for (const Box2D& b : detections2d)
             d.push_back({{"box", {b.x0, b.y0, b.x1, b.y1}}, {"class_id", b.class_id}, {"score", b.score}});
-        j["detections2d"] = d;
+        j[prompted ? "prompts" : "detections2d"] = d;
     }
     return j.dump(1) + "\n";
 }

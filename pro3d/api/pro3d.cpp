@@ -13,6 +13,8 @@
 #include "pro3d/api/api_impl.h"
 #include "pro3d/models/bev/detector.h"
 #include "pro3d/models/dino/detector.h"
+#include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/pro3d/prompts.h"
 #include "weights_io/tensor_file.h"
 
 namespace pro3d {
@@ -75,6 +77,8 @@ struct Detector::Impl {
     ModelKind kind = ModelKind::bevheight;
     std::optional<p3d::BevDetector> bev;
     std::optional<p3d::dino::DinoDetector> dino;
+    struct Nothing { p3d::Ctx c; p3d::PreprocessConfig pc; float score_threshold_2d = 0; p3d::Ctx& ctx() { return c; } const p3d::PreprocessConfig& preprocess_config() const { return pc; } };
+    std::optional<Nothing> pro3d;
     std::atomic<bool> running{false};
     float thresh_2d = 0;
     cv::Mat bgr_;                          // RGB input converted (reused)
@@ -105,7 +109,9 @@ Detector Detector::open(const std::string& path, const Options& opt) {
             impl->kind = ModelKind::dino;
             impl->dino.emplace(path, wino_of(opt.winograd), exact);
         } else {
-            p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight' and 'dino' weights");
+            p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight', 'pro3d' and 'dino' weights");
+        if (!opt.detector2d.empty() && impl->kind != ModelKind::pro3d)
+            p3d::throw_input(path, ": Options::detector2d is for Pro3D weights only");
         }
         return Detector(std::move(impl));
     });
@@ -115,10 +121,12 @@ ModelKind Detector::kind() const { return impl_->kind; }
 
 int Detector::source_width() const {
     if (impl_->bev) return impl_->bev->preprocess_config().src_w;
+    if (impl_->pro3d) return impl_->pro3d->preprocess_config().src_w;
     return 0;
 }
 int Detector::source_height() const {
     if (impl_->bev) return impl_->bev->preprocess_config().src_h;
+    if (impl_->pro3d) return impl_->pro3d->preprocess_config().src_h;
     return 0;
 }
 
@@ -133,13 +141,24 @@ void Detector::set_score_threshold_2d(float t) {
     guarded([&] {
         if (!(t >= 0 && t <= 1)) p3d::throw_input("2D score threshold ", t, ": must be a number in [0, 1]");
         impl_->thresh_2d = t;
+        if (impl_->pro3d) impl_->pro3d->score_threshold_2d = t;
         return 0;
     });
 }
 
 namespace {
-p3d::Ctx& ctx_of(Detector::Impl& m) { return m.bev ? m.bev->ctx() : m.dino->ctx(); }
+p3d::Ctx& ctx_of(Detector::Impl& m) { return m.bev ? m.bev->ctx() : m.pro3d ? m.pro3d->ctx() : m.dino->ctx(); }
 }  // namespace
+
+std::vector<Box2D> Detector::read_prompts(const std::string& path, int img_w, int img_h) const {
+    return guarded([&] {
+        if (!impl_->pro3d) p3d::throw_input(path, ": prompts need Pro3D weights (graph 'pro3d')");
+        std::vector<Box2D> out;
+        for (const p3d::Prompt2D& p : p3d::read_prompts_json(path, {}, img_w, img_h))
+            out.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
+        return out;
+    });
+}
 
 void Detector::set_profile(bool on) { ctx_of(*impl_).prof.enabled = on; }
 std::string Detector::profile_table() const { return ctx_of(*impl_).prof.table(); }
@@ -159,6 +178,8 @@ void Detector::run(const Frame& frame, Result& out) {
         out.detections2d.clear();
         out.unlifted.clear();
         out.timing = Timing{};
+        out.prompted = false;
+        out.num_decoded = 0;
         if (m.bev) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             if (frame.prompts) p3d::throw_input(frame.name, ": a BEVHeight model takes no prompts");

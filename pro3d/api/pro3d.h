@@ -52,6 +52,7 @@ struct Options {
     int threads = 0;                      // 0: keep the process setting
     Winograd winograd = Winograd::per_call;
     CalibFormat label_format = CalibFormat::dair;  // KITTI class map of the label output
+    std::string detector2d;               // Pro3D: DINO weights for its own prompts (optional)
 };
 
 // A camera's calibration: intrinsics, ego (virtual LiDAR) -> camera, ground plane.
@@ -124,6 +125,7 @@ struct Result {
     std::vector<Box2D> detections2d;      // 2D models; Pro3D: the prompts used
     std::vector<int> unlifted;            // Pro3D: prompts that produced no 3D box
     int num_decoded = 0;                  // 3D boxes before the score cut
+    bool prompted = false;                // a Pro3D result: boxes carry their prompt link
     Timing timing;
     std::string kitti_labels() const;     // one KITTI line per 3D box (BEVHeight's result2kitti)
     // The JSON `pro3d detect` writes (docs/bevheight-io.md); `extra` string fields are added
@@ -145,6 +147,9 @@ class Detector {
     int source_height() const;
     std::vector<std::string> class_names_2d() const;  // 2D / prompt classes (empty for BEVHeight)
     void set_score_threshold_2d(float t); // 2D detections kept (dino; Pro3D's own prompts)
+    // Pro3D: reads a prompts JSON file (docs/pro3d.md "Prompts") against this model's prompt
+    // classes, validated and clipped to an image of img_w x img_h; Error{bad_input} naming the file.
+    std::vector<Box2D> read_prompts(const std::string& json_path, int img_w, int img_h) const;
     void set_profile(bool on);            // per-stage timing (off by default)
     std::string profile_table() const;    // the stages' times so far, one line each
 

@@ -21,7 +21,7 @@ namespace p3d::cli {
 namespace {
 
 struct FrameSpec {
-    std::string image, calib, where;
+    std::string image, calib, where, prompts;
 };
 
 // List file: one frame per line, "IMAGE CALIB" (CALIB as --calib); '#' comments and blank lines
@@ -53,10 +53,11 @@ std::vector<FrameSpec> read_list(const std::string& path) {
         size_t h = line.find('#');
         if (h != std::string::npos) line.resize(h);
         std::istringstream ls(line);
-        std::string img, cal, extra;
+        std::string img, cal, pr, extra;
         if (!(ls >> img)) continue;
-        if (!(ls >> cal) || (ls >> extra)) throw_input(path, ":", n, ": expected 'IMAGE CALIB'");
-        frames.push_back({resolve(img), resolve(cal), path + ":" + std::to_string(n)});
+        if (!(ls >> cal) || ((ls >> pr) && (ls >> extra)))
+            throw_input(path, ":", n, ": expected 'IMAGE CALIB [PROMPTS]'");
+        frames.push_back({resolve(img), resolve(cal), path + ":" + std::to_string(n), pr.empty() ? "" : resolve(pr)});
     }
     if (frames.empty()) throw_input(path, ": list file has no frames");
     return frames;
@@ -79,15 +80,20 @@ void progress(size_t done, size_t total, double ms) {
 }  // namespace
 
 void add_detect_cmd(CLI::App& app) {
-    auto* sub = app.add_subcommand("detect", "BEVHeight 3D detection: KITTI label + JSON per frame");
-    static std::string weights, image, calib, list, format = "dair", out;
+    auto* sub = app.add_subcommand("detect", "3D detection (BEVHeight or Pro3D weights): KITTI label + JSON per frame");
+    static std::string weights, image, calib, list, format = "dair", out, prompts, prior, det2d;
+    static double thresh2d = 0.3;
     static int threads = 0;
     static bool exact = false, quiet = false;
     sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt")->required();
     sub->add_option("--image", image, "image file (the model's source size, 1920x1080 for DAIR/Rope3D)");
     sub->add_option("--calib", calib,
                     "calibration: dair INTR.json[,L2C.json] | kitti CALIB.txt[,DENORM.txt] | rope3d CALIB.txt[,DENORM.txt]");
-    sub->add_option("--list", list, "file of 'IMAGE CALIB' lines (many frames)");
+    sub->add_option("--list", list, "file of 'IMAGE CALIB [PROMPTS]' lines (many frames)");
+    sub->add_option("--prompts", prompts, "Pro3D: 2D boxes from any detector (JSON, docs/pro3d.md 'Prompts')");
+    sub->add_option("--prior", prior, "Pro3D: the camera's scene prior image (pro3d prior)");
+    sub->add_option("--detector2d", det2d, "Pro3D: DINO weights that make the prompts when none are given");
+    sub->add_option("--score-thresh-2d", thresh2d, "Pro3D: 2D detections kept as prompts (default 0.3)");
     sub->add_option("--format", format, "calibration format: dair | kitti | rope3d");
     sub->add_option("--out", out, "output folder")->required();
     add_threads_option(sub, threads);
@@ -102,7 +108,7 @@ void add_detect_cmd(CLI::App& app) {
             frames = read_list(list);
         } else {
             if (image.empty() || calib.empty()) throw_input("pro3d detect: --image and --calib are required (or --list)");
-            frames.push_back({image, calib, image});
+            frames.push_back({image, calib, image, prompts});
         }
         namespace fs = std::filesystem;
         std::error_code ec;
@@ -120,9 +126,21 @@ void add_detect_cmd(CLI::App& app) {
         pro3d::Options opt;
         opt.winograd = exact ? pro3d::Winograd::off : pro3d::Winograd::per_call;
         opt.label_format = afmt;
+        opt.detector2d = det2d;
         pro3d::Detector det = pro3d::Detector::open(weights, opt);
         if (det.kind() == pro3d::ModelKind::dino)
             throw_input(weights, ": a 2D (dino) model; use `pro3d detect2d`");
+        const bool is_pro3d = det.kind() == pro3d::ModelKind::pro3d;
+        if (!is_pro3d && (!prompts.empty() || !prior.empty() || !det2d.empty()))
+            throw_input(weights, ": --prompts, --prior and --detector2d need Pro3D weights (graph 'pro3d')");
+        if (is_pro3d) det.set_score_threshold_2d((float)thresh2d);
+        cv::Mat prior_img;
+        pro3d::Image prior_px;
+        if (!prior.empty()) {
+            prior_img = read_image_bgr(prior);
+            prior_px = {prior_img.data, prior_img.cols, prior_img.rows, prior_img.step[0], pro3d::PixelFormat::bgr};
+        }
+        std::vector<pro3d::Box2D> frame_prompts;
         std::vector<double> times;
         pro3d::Result r;
         for (size_t i = 0; i < frames.size(); ++i) {
@@ -132,11 +150,20 @@ void add_detect_cmd(CLI::App& app) {
             fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
             fr.calib = &cams[i];
             fr.name = frames[i].image;
+            if (!prior.empty()) fr.prior = &prior_px;
+            if (!frames[i].prompts.empty()) {
+                if (!is_pro3d) throw_input(frames[i].where, ": prompts need Pro3D weights");
+                frame_prompts = det.read_prompts(frames[i].prompts, img.cols, img.rows);
+                fr.prompts = &frame_prompts;
+            }
             det.run(fr, r);
             const std::string stem = fs::path(frames[i].image).stem().string();
             write_file((fs::path(out) / (stem + ".txt")).string(), r.kitti_labels());
-            write_file((fs::path(out) / (stem + ".json")).string(),
-                       r.json({{"image", frames[i].image}, {"calib", frames[i].calib}}));
+            std::vector<std::pair<std::string, std::string>> extra = {{"image", frames[i].image},
+                                                                       {"calib", frames[i].calib}};
+            if (!frames[i].prompts.empty()) extra.push_back({"prompts_file", frames[i].prompts});
+            if (!prior.empty()) extra.push_back({"prior", prior});
+            write_file((fs::path(out) / (stem + ".json")).string(), r.json(extra));
             times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
             if (!quiet && frames.size() > 1) progress(i + 1, frames.size(), times.back());
         }

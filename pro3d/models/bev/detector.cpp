@@ -51,30 +51,19 @@ BevDetector::BevDetector(const std::string& path, CalibFormat fmt, bool exact, W
     export_ = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
     if (!ej.empty()) export_ = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
     img_ = Tensor::empty({1, 3, pc.final_h, pc.final_w});
-    cam_vec_ = Tensor::empty({1, 27});
 }
 
 void BevDetector::run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where) {
     auto t0 = std::chrono::steady_clock::now();
     out.plan_rebuilt = false;
     // A fixed roadside camera: the plan depends only on the calibration (and the fixed ida/bda).
-    if (!have_plan_ || cam.K != plan_K_ || cam.lidar2cam != plan_l2c_ || cam.denorm != plan_denorm_) {
-        const Mat4 bda = mat4_identity();
-        plan_ = build_frustum_plan(cam, pre_.aug().ida, bda, model_.config().grid());
-        std::array<float, 27> v = camera_mlp_input(cam, pre_.aug().ida, bda);
-        std::copy(v.begin(), v.end(), cam_vec_.data());
-        plan_K_ = cam.K;
-        plan_l2c_ = cam.lidar2cam;
-        plan_denorm_ = cam.denorm;
-        have_plan_ = true;
-        out.plan_rebuilt = true;
-    }
+    out.plan_rebuilt = plan_.update(cam, pre_.aug(), model_.config().grid());
     out.ms_plan = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
     pre_.run(bgr, img_.data(), where);
     out.ms_preprocess = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
-    model_.forward(img_, cam_vec_, plan_, ctx_, heads_);
+    model_.forward(img_, plan_.cam_vec, plan_.plan, ctx_, heads_);
     out.ms_network = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
     decoder_.decode(heads_.tasks, 0, out.boxes);

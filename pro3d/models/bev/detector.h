@@ -15,6 +15,7 @@
 #include "pro3d/models/bev/decode.h"
 #include "pro3d/models/bev/export_labels.h"
 #include "pro3d/models/bev/model.h"
+#include "pro3d/models/bev/plan_cache.h"
 #include "pro3d/models/bev/preprocess.h"
 #include "pro3d/models/bev/voxel_pool.h"
 #include "weights_io/tensor_file.h"
@@ -48,12 +49,8 @@ class BevDetector {
     BoxDecoder decoder_;
     LabelExportConfig export_;
     Ctx ctx_;
-    Tensor img_, cam_vec_;  // [1, 3, H, W], [1, 27]
-    FrustumPlan plan_;
-    bool have_plan_ = false;
-    Mat3 plan_K_{};
-    Mat4 plan_l2c_{};
-    std::array<double, 4> plan_denorm_{};
+    Tensor img_;  // [1, 3, H, W]
+    PlanCache plan_;
     BevHeadOutputs heads_;
 };
 

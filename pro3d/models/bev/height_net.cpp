@@ -4,41 +4,10 @@
 #include <cstring>
 #include <vector>
 
-#include "engine/kernels/deform_conv2d.h"
+#include "engine/kernels/channel_ops.h"
 #include "engine/parallel.h"
 
 namespace p3d {
-
-void softmax_channels_nchw_f32(float* x, int64_t n, int64_t c, int64_t hw) {
-    const int64_t chunk = 64;
-    const int64_t per = (hw + chunk - 1) / chunk;
-    parallel_for(n * per, [&](int64_t job) {
-        const int64_t b = job / per, p0 = (job % per) * chunk, p1 = std::min(hw, p0 + chunk);
-        float* base = x + b * c * hw;
-        float mx[64], sum[64];
-        for (int64_t p = p0; p < p1; ++p) mx[p - p0] = base[p], sum[p - p0] = 0.f;
-        for (int64_t k = 1; k < c; ++k)
-            for (int64_t p = p0; p < p1; ++p) mx[p - p0] = std::max(mx[p - p0], base[k * hw + p]);
-        for (int64_t k = 0; k < c; ++k)
-            for (int64_t p = p0; p < p1; ++p) {
-                const float e = std::exp(base[k * hw + p] - mx[p - p0]);
-                base[k * hw + p] = e;
-                sum[p - p0] += e;
-            }
-        for (int64_t p = p0; p < p1; ++p) sum[p - p0] = 1.f / sum[p - p0];
-        for (int64_t k = 0; k < c; ++k)
-            for (int64_t p = p0; p < p1; ++p) base[k * hw + p] *= sum[p - p0];
-    });
-}
-
-void se_gate_nchw_f32(const float* x, const float* g, int64_t n, int64_t c, int64_t hw, float* y) {
-    parallel_for(n * c, [&](int64_t j) {
-        const float s = 1.f / (1.f + std::exp(-g[j]));
-        const float* xi = x + j * hw;
-        float* yo = y + j * hw;
-        for (int64_t p = 0; p < hw; ++p) yo[p] = xi[p] * s;
-    });
-}
 
 // ---------------------------------------------------------------------------------------------
 
@@ -114,25 +83,6 @@ Tensor Aspp::forward(const Tensor& x, Ctx& ctx) const {
 }
 
 // ---------------------------------------------------------------------------------------------
-
-void DeformConv2d::load(WeightStore& ws, const std::string& p, int c_, int groups_) {
-    c = c_, groups = groups_;
-    P3D_CHECK(groups > 0 && c % groups == 0, p, ": DCN channels ", c, " not divisible by groups ", groups);
-    weight = ws.get(p + ".weight", {c, c / groups, 3, 3});
-    Conv2dGeom g;
-    g.cin = c, g.cout = 18, g.kh = g.kw = 3, g.ph = g.pw = 1;
-    offset.load(ws, p + ".conv_offset", g, true);
-}
-
-Tensor DeformConv2d::forward(const Tensor& x, Ctx& ctx) const {
-    P3D_CHECK(x.ndim() == 4 && x.dim(1) == c, "DCN expects [N, ", c, ", H, W], got ", x.shape().to_string());
-    Tensor off = offset.forward(x, ctx);  // [N, 18, H, W]: (dy, dx) per tap
-    Tensor y = ctx.arena.alloc(x.shape());
-    DeformConv2dShape s;
-    s.n = (int)x.dim(0), s.cin = c, s.cout = c, s.h = (int)x.dim(2), s.w = (int)x.dim(3), s.groups = groups;
-    deform_conv2d_nchw_f32(s, x.data(), off.data(), weight.data(), y.data(), ctx.arena);
-    return y;
-}
 
 // ---------------------------------------------------------------------------------------------
 

@@ -6,6 +6,7 @@
 
 #include "engine/ctx.h"
 #include "layers/conv.h"
+#include "layers/deform_conv.h"
 #include "layers/linear.h"
 #include "layers/resnet.h"
 
@@ -26,17 +27,6 @@ struct Aspp {
     Tensor forward(const Tensor& x, Ctx& ctx) const;
 };
 
-// mmcv DeformConv2dPack (DCNv1): conv_offset 3x3 (bias) -> 18 offsets -> deformable 3x3 conv
-// (groups, no bias, no BN after it).
-struct DeformConv2d {
-    int c = 0, groups = 1;
-    Conv2d offset;  // [18, c, 3, 3] + bias
-    Tensor weight;  // [c, c / groups, 3, 3]
-    void load(WeightStore& ws, const std::string& prefix, int c, int groups);
-    // x [N, c, H, W] -> [N, c, H, W]
-    Tensor forward(const Tensor& x, Ctx& ctx) const;
-};
-
 struct HeightNet {
     int cin = 0, mid = 0, context = 0, bins = 0;
     Conv2d reduce;                    // reduce_conv: 3x3 (bias) + BN + ReLU, [mid, cin, 3, 3]
@@ -53,10 +43,5 @@ struct HeightNet {
     // x [N, cin, H, W], cam_vec [N, 27] -> logits [N, bins, H, W], context [N, context, H, W]
     void forward(const Tensor& x, const Tensor& cam_vec, Ctx& ctx, Tensor& logits, Tensor& ctx_out) const;
 };
-
-// Softmax over the channel axis of [N, C, H, W] (per pixel, max-subtracted), in place.
-void softmax_channels_nchw_f32(float* x, int64_t n, int64_t c, int64_t hw);
-// x[n, c, :] *= sigmoid(g[n, c]) into y (the SE gate), x/y [N, C, HW], g [N, C].
-void se_gate_nchw_f32(const float* x, const float* g, int64_t n, int64_t c, int64_t hw, float* y);
 
 }  // namespace p3d

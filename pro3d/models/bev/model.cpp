@@ -6,6 +6,7 @@
 
 #include "layers/resnet.h"
 #include "pro3d/models/bev/bev_head.h"
+#include "engine/kernels/channel_ops.h"
 #include "pro3d/models/bev/height_net.h"
 #include "pro3d/models/bev/second_fpn.h"
 

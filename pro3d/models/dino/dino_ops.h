@@ -5,7 +5,14 @@
 #include <cmath>
 #include <cstdint>
 
+#include "engine/kernels/select.h"
+
 namespace p3d::dino {
+
+using p3d::row_max_f32;
+using p3d::topk_desc_f32;
+using p3d::topk_desc_f32_ref;
+using p3d::transpose_f32;
 
 inline float sigmoid_f32(float x) { return 1.f / (1.f + std::exp(-x)); }
 // DINO's inverse_sigmoid: x clamped to [0, 1], then log(max(x, eps) / max(1 - x, eps)).
@@ -22,21 +29,9 @@ inline float inverse_sigmoid_f32(float x, float eps) {
 // logit [N, 4]; valid [N] (1 / 0).
 void proposals_f32(int levels, const int64_t* h, const int64_t* w, float* logit, uint8_t* valid);
 
-// Indices of the k largest of x[0..n) in descending order; ties go to the lower index.
-// idx [k] out; scratch [n] int32.
-void topk_desc_f32(int64_t n, const float* x, int64_t k, int32_t* idx, int32_t* scratch);
-// Naive twin (full selection by repeated scans), test oracle.
-void topk_desc_f32_ref(int64_t n, const float* x, int64_t k, int32_t* idx);
-
-// out[r] = max_c x[r, c]; x [rows, n].
-void row_max_f32(int64_t rows, int64_t n, const float* x, float* out);
-
 // Iterative box refinement: out[q, c] = sigmoid(delta[q, c] + inverse_sigmoid(ref[q, c], eps)),
 // delta, ref, out [q, 4].
 void box_refine_f32(int64_t q, const float* delta, const float* ref, float eps, float* out);
-
-// dst[c, r] = src[r, c]: src [rows, cols] -> dst [cols, rows] (NCHW level <-> token rows).
-void transpose_f32(int64_t rows, int64_t cols, const float* src, float* dst);
 
 // DINO PostProcess: scores = sigmoid(logits) over the flattened [Q, C]; top `k`; query = i / C,
 // label = i % C; box cxcywh -> xyxy times (img_w, img_h, img_w, img_h).
