@@ -144,6 +144,25 @@ def gen_sineembed_for_position(pos_tensor):
     raise ValueError(f"Unknown pos_tensor shape(-1):{pos_tensor.size(-1)}")
 
 
+def fourier_features(coords, gaussian):
+    """SAM _pe_encoding: coords (..., 2) (x, y) in [0, 1], gaussian (2, F) ->
+    [sin 2pi(2c-1)G | cos 2pi(2c-1)G] (..., 2F): all sines, then all cosines."""
+    coords = 2 * coords - 1
+    coords = coords @ gaussian
+    coords = 2 * math.pi * coords
+    return torch.cat([torch.sin(coords), torch.cos(coords)], dim=-1)
+
+
+def pixel_centre_grid(h, w, dtype=torch.float32):
+    """SAM's dense grid: (h, w, 2) with (x, y) = ((j + 0.5) / w, (i + 0.5) / h)."""
+    grid = torch.ones((h, w), dtype=dtype)
+    y_embed = grid.cumsum(dim=0) - 0.5
+    x_embed = grid.cumsum(dim=1) - 0.5
+    y_embed = y_embed / h
+    x_embed = x_embed / w
+    return torch.stack([x_embed, y_embed], dim=-1)
+
+
 class PositionEmbeddingRandom(nn.Module):
     """SAM: random spatial frequencies; the buffer is stored in checkpoints."""
 
@@ -154,19 +173,11 @@ class PositionEmbeddingRandom(nn.Module):
         self.register_buffer("positional_encoding_gaussian_matrix", scale * torch.randn((2, num_pos_feats)))
 
     def _pe_encoding(self, coords):
-        coords = 2 * coords - 1
-        coords = coords @ self.positional_encoding_gaussian_matrix
-        coords = 2 * math.pi * coords
-        return torch.cat([torch.sin(coords), torch.cos(coords)], dim=-1)
+        return fourier_features(coords, self.positional_encoding_gaussian_matrix)
 
     def forward(self, size):
         h, w = size
-        grid = torch.ones((h, w), dtype=self.positional_encoding_gaussian_matrix.dtype)
-        y_embed = grid.cumsum(dim=0) - 0.5
-        x_embed = grid.cumsum(dim=1) - 0.5
-        y_embed = y_embed / h
-        x_embed = x_embed / w
-        pe = self._pe_encoding(torch.stack([x_embed, y_embed], dim=-1))
+        pe = self._pe_encoding(pixel_centre_grid(h, w, self.positional_encoding_gaussian_matrix.dtype))
         return pe.permute(2, 0, 1)  # C x H x W
 
     def forward_with_coords(self, coords_input, image_size):

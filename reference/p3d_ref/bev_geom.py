@@ -370,6 +370,20 @@ def box_corners(l, w, h, yaw, bottom):
     return R @ c + np.asarray(bottom, dtype=np.float64).reshape(3, 1)
 
 
+def box_image_rect(b, P, T, img_wh):
+    """Image rectangle (x1, y1, x2, y2) of a decoded box b (x y z_bottom dx dy dz yaw ..., float64):
+    its 8 corners (length b[4] along yaw, as result2kitti's get_lidar_3d_8points) projected with
+    P = [K|0] and T = T_l2c, min/max, clipped to [0, W] x [0, H]. Corners behind the camera are
+    not handled (as the reference)."""
+    corners = box_corners(b[4], b[3], b[5], b[6], [b[0], b[1], b[2]])
+    ext = np.concatenate([corners, np.ones((1, 8))], 0)
+    p2 = P @ (T @ ext)
+    u, v = p2[0] / p2[2], p2[1] / p2[2]
+    x1, y1 = max(u.min(), 0.0), max(v.min(), 0.0)
+    x2, y2 = min(u.max(), img_wh[0]), min(v.max(), img_wh[1])
+    return x1, y1, x2, y2
+
+
 def kitti_lines(boxes, scores, labels, K, lidar2cam, img_wh=(1920, 1080), score_thr=0.45,
                 class_names=CLASSES, class_map=DAIR_MAP):
     """boxes (M, 9) with z = bottom (ego). Returns the label file lines (no newline)."""
@@ -397,12 +411,7 @@ def kitti_lines(boxes, scores, labels, K, lidar2cam, img_wh=(1920, 1080), score_
             alpha += 2.0 * math.pi
         alpha = _normalize_angle(alpha)
         ry = 0.5 * np.pi - yaw
-        corners = box_corners(w, l, h, yaw, [x, y, z])  # get_lidar_3d_8points([w, l, h]): box[4] along yaw
-        ext = np.concatenate([corners, np.ones((1, 8))], 0)
-        p2 = P @ (T @ ext)
-        u, v = p2[0] / p2[2], p2[1] / p2[2]
-        x1, y1 = max(u.min(), 0.0), max(v.min(), 0.0)
-        x2, y2 = min(u.max(), img_wh[0]), min(v.max(), img_wh[1])
+        x1, y1, x2, y2 = box_image_rect(b, P, T, img_wh)
         vals = [alpha, x1, y1, x2, y2, h, l, w, bc[0, 0], bc[1, 0], bc[2, 0], ry, s]
         # columns 8-10 are written h, l(var), w(var) = dz, box[3], box[4]
         lines.append(" ".join([class_map[name], "0", "0"] + [str(round(float(v_), 4)) for v_ in vals]))

@@ -36,13 +36,15 @@ R50_128 = dict(copy.deepcopy(R101_256), img_depth=50, x_bound=[0.0, 102.4, 0.8],
 PRESETS = {"r101_256x256": R101_256, "r50_128x128": R50_128}
 
 
-def make_config(cfg=None):
-    """Preset (key "preset", default r101_256x256) with the given keys merged over it."""
+def make_config(cfg=None, presets=None, default="r101_256x256"):
+    """Preset (key "preset", default r101_256x256) with the given keys merged over it. presets /
+    default: another model's preset table (p3d_ref.pro3d_model)."""
+    presets = PRESETS if presets is None else presets
     cfg = dict(cfg or {})
-    name = cfg.pop("preset", "r101_256x256")
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset '{name}' (have {sorted(PRESETS)})")
-    out = copy.deepcopy(PRESETS[name])
+    name = cfg.pop("preset", default)
+    if name not in presets:
+        raise ValueError(f"unknown preset '{name}' (have {sorted(presets)})")
+    out = copy.deepcopy(presets[name])
     unknown = set(cfg) - set(out)
     if unknown:
         raise ValueError(f"unknown config key(s) {sorted(unknown)}")
@@ -292,11 +294,11 @@ def geometry(frustum, mats):
 
 
 class LSSFPN(nn.Module):
-    def __init__(self, cfg):
+    def __init__(self, cfg, in_channels=3):
         super().__init__()
         self.cfg = cfg
         chans = img_channels(cfg)
-        self.img_backbone = ResNet(cfg["img_depth"], cfg["img_base_width"])
+        self.img_backbone = ResNet(cfg["img_depth"], cfg["img_base_width"], in_channels=in_channels)
         self.img_neck = SECONDFPN(chans, cfg["img_neck_out"], cfg["img_neck_strides"])
         self.height_net = HeightNet(cfg["img_neck_out"] * len(cfg["img_neck_strides"]), cfg["height_mid"],
                                     cfg["context_channels"], int(cfg["d_bound"][2]), cfg["dcn_groups"])
@@ -382,6 +384,14 @@ class BEVHeightHead(nn.Module):
             taps.update({f"trunk{i}": o for i, o in enumerate(outs[1:])})
             taps.update(bev_neck=neck, shared=shared)
         return [t(shared) for t in self.task_heads]
+
+
+def decode_cfg(mc):
+    """bev_geom.get_bboxes's decoding config from a model config."""
+    return dict(pc_range_xy=mc["pc_range_xy"], voxel_size=mc["coder_voxel_size"], out_size_factor=mc["out_size_factor"],
+                max_num=mc["max_num"], score_threshold=mc["score_threshold"],
+                post_center_range=mc["post_center_range"], min_radius=mc["min_radius"],
+                post_max_size=mc["post_max_size"], task_classes=[len(t) for t in mc["tasks"]], norm_bbox=True)
 
 
 class BEVHeight(nn.Module):

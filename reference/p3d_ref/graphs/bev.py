@@ -66,8 +66,15 @@ def model_config(cfg, shape):
     return bm.make_config(mc)
 
 
-def synthetic_camera(cfg, final_hw, batch):
-    """A pitched roadside camera over the ego ground: BEVHeight's mats dict (B, 1, 1, 4, 4)."""
+def synthetic_intrinsics(cfg, final_hw):
+    """K of the original image (final_hw * orig_scale), principal point at its centre (float64)."""
+    s = cfg["orig_scale"]
+    oh, ow = final_hw[0] * s, final_hw[1] * s
+    return np.array([[cfg["focal"], 0, ow / 2], [0, cfg["focal"], oh / 2], [0, 0, 1]])
+
+
+def synthetic_lidar2cam(cfg):
+    """T_l2c (ego -> camera, float64) of the pitched, yawed camera at cam_height."""
     th, yw = math.radians(cfg["cam_pitch_deg"]), math.radians(cfg["cam_yaw_deg"])
     fwd = np.array([math.cos(th) * math.cos(yw), math.cos(th) * math.sin(yw), -math.sin(th)])
     right = np.array([math.sin(yw), -math.cos(yw), 0.0])
@@ -75,10 +82,14 @@ def synthetic_camera(cfg, final_hw, batch):
     c2e = np.eye(4)
     c2e[:3, 0], c2e[:3, 1], c2e[:3, 2] = right, down, fwd
     c2e[:3, 3] = [0.0, 0.0, cfg["cam_height"]]
-    l2c = np.linalg.inv(c2e)
+    return np.linalg.inv(c2e)
+
+
+def synthetic_camera(cfg, final_hw, batch):
+    """A pitched roadside camera over the ego ground: BEVHeight's mats dict (B, 1, 1, 4, 4)."""
+    l2c = synthetic_lidar2cam(cfg)
+    K = synthetic_intrinsics(cfg, final_hw)
     s = cfg["orig_scale"]
-    oh, ow = final_hw[0] * s, final_hw[1] * s
-    K = np.array([[cfg["focal"], 0, ow / 2], [0, cfg["focal"], oh / 2], [0, 0, 1]])
     cm = bev_geom.camera_mats(K, l2c)
     ida = torch.eye(4)
     ida[0, 0] = ida[1, 1] = 1.0 / s
@@ -92,11 +103,7 @@ def synthetic_camera(cfg, final_hw, batch):
             "bda_mat": torch.eye(4).reshape(1, 4, 4).repeat(batch, 1, 1)}
 
 
-def decode_cfg(mc):
-    return dict(pc_range_xy=mc["pc_range_xy"], voxel_size=mc["coder_voxel_size"], out_size_factor=mc["out_size_factor"],
-                max_num=mc["max_num"], score_threshold=mc["score_threshold"],
-                post_center_range=mc["post_center_range"], min_radius=mc["min_radius"],
-                post_max_size=mc["post_max_size"], task_classes=[len(t) for t in mc["tasks"]], norm_bbox=True)
+decode_cfg = bm.decode_cfg
 
 
 def box_rows(boxes, scores, labels):
@@ -112,20 +119,30 @@ def calibrate_(model, mc, cam_cfg, batch, seed):
     mats = synthetic_camera(cam_cfg, (mc["final_h"], mc["final_w"]), batch)
     cam = bm.camera_vector(mats)
     g = _seeded(seed + 1)
-    bn = model.backbone.height_net.bn
-    bn.running_mean.copy_(cam[0] + torch.randn(27, generator=g) * (0.05 * cam[0].abs() + 0.05))
-    bn.running_var.copy_((0.2 * cam[0].abs() + 0.5) ** 2)
+    calibrate_camera_bn_(model.backbone.height_net.bn, cam, g)
     img = torch.randn(batch, 3, mc["final_h"], mc["final_w"], generator=g)
     geom = bm.geometry(model.backbone.frustum, mats)  # [B, 1, D, fH, fW, 3]
     preds = model(img, mats, None, geom)
+    rescale_heads_(model.head.task_heads, preds)
+    return img, mats, cam, geom
+
+
+def calibrate_camera_bn_(bn, cam, g):
+    """HeightNet's BatchNorm1d(27) statistics near the camera vector cam [B, 27] (O(1) MLP inputs)."""
+    bn.running_mean.copy_(cam[0] + torch.randn(27, generator=g) * (0.05 * cam[0].abs() + 0.05))
+    bn.running_var.copy_((0.2 * cam[0].abs() + 0.5) ** 2)
+
+
+def rescale_heads_(task_heads, preds):
+    """Rescales each task branch's output conv so that, on the input that gave preds, regressions
+    are O(1) and heatmap logits have mean -1, std 1.5."""
     for t, p in enumerate(preds):
         for k, v in p.items():
-            conv = getattr(model.head.task_heads[t], k)[1]
+            conv = getattr(task_heads[t], k)[1]
             mean, std = v.mean(dim=(0, 2, 3)), v.std(dim=(0, 2, 3)) + 1e-6
             want_std, want_mean = (1.5, -1.0) if k == "heatmap" else (0.5 if k == "dim" else 1.0, 0.0)
             conv.weight.data.mul_((want_std / std).view(-1, 1, 1, 1))
             conv.bias.data.copy_((conv.bias.data - mean) * want_std / std + want_mean)
-    return img, mats, cam, geom
 
 
 def reference_outputs(model, mc, img, mats, geom):
