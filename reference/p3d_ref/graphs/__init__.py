@@ -21,7 +21,7 @@ class Graph:
     input_shape: str = "1,3,32,32"
 
 
-_MODULES = ["layers", "attention", "dino", "bev", "bevgeom"]
+_MODULES = ["layers", "attention", "dino", "bev", "bevgeom", "pro3d"]
 
 
 def all_graphs():
