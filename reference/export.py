@@ -4,6 +4,7 @@ model config as JSON in the metadata key "config", the graph name in "graph").
 
   export.py --ckpt BEVHEIGHT.ckpt [--config JSON] --out W.safetensors   BEVHeight Lightning checkpoint
   export.py --dino DINO.pth       [--config JSON] --out W.safetensors   DINO state dict
+  export.py --pro3d PRO3D.ckpt    [--config JSON] --out W.safetensors   Pro3D checkpoint or state dict
 """
 import argparse
 import json
@@ -18,6 +19,7 @@ def main():
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--ckpt", help="BEVHeight PyTorch-Lightning checkpoint (.ckpt)")
     g.add_argument("--dino", help="DINO state dict (.pth)")
+    g.add_argument("--pro3d", help="Pro3D Lightning checkpoint or state dict (names of docs/pro3d.md)")
     ap.add_argument("--config", default="{}", help="JSON merged over the model's default config")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
@@ -25,9 +27,14 @@ def main():
         cfg = json.loads(a.config)
     except json.JSONDecodeError as e:
         raise SystemExit(f"export: --config is not valid JSON: {e}")
+    if not isinstance(cfg, dict):
+        raise SystemExit("export: --config must be a JSON object")
     if a.ckpt:
         from p3d_ref import export_bev
         export_bev.export(a.ckpt, cfg, a.out)
+    elif a.pro3d:
+        from p3d_ref import export_pro3d
+        export_pro3d.export(a.pro3d, cfg, a.out)
     else:
         from p3d_ref import export_dino
         export_dino.export(a.dino, cfg, a.out)

@@ -21,6 +21,7 @@ DAIR_CLASSES = ["car", "truck", "van", "bus", "pedestrian", "cyclist", "tricycli
 FUNCTION_TASKS = [["vehicle"], ["cyclist"], ["pedestrian"]]
 APPEARANCE_TASKS = [["car", "van"], ["truck", "bus"], ["cyclist", "tricyclist", "motorcyclist", "barrowlist"],
                     ["pedestrian"]]
+APPEARANCE_GROUPS = {c: [c] for t in APPEARANCE_TASKS for c in t}  # with tasks = APPEARANCE_TASKS
 FUNCTION_GROUPS = {"vehicle": ["car", "van", "truck", "bus"],
                    "cyclist": ["cyclist", "tricyclist", "motorcyclist", "barrowlist"],
                    "pedestrian": ["pedestrian"]}

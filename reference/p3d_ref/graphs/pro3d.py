@@ -15,7 +15,8 @@ Conditioning: inputs are random, and a draw is rejected (the next sub-seed is tr
 when a discrete decision sits near its threshold, so the tolerance cannot flip it: decoding must
 give the same boxes with the score threshold moved by 1e-3, the centre range by 0.05 m and the
 circle-NMS radii by 1 % + 0.02; the top-k cut (max_num) must not split scores closer than 1e-4;
-NMS neighbours (within 1.05 radius) differ in score by >= 1e-4; per_prompt's top-1 box of the
+NMS neighbours (within 1.05 radius) and the boxes either side of the post_max_size cut differ in
+score by >= 1e-4; per_prompt's top-1 box of the
 prompt's group leads the second by >= 1e-3 and every pass has one; the link's IoUs lie >= 0.03
 from link_iou and a box's two best candidate prompts differ by >= 0.02."""
 import math
@@ -187,6 +188,11 @@ def decode_well_conditioned(preds, mc):
             return False
         r = bev_geom.decode_task(p, dc)[0]
         xy, sc = r["bboxes"][:, :2].double(), r["scores"].double()
+        dets = torch.cat([r["bboxes"][:, :2], r["scores"].view(-1, 1)], 1).numpy()
+        kept = bev_geom.circle_nms(dets, rad[t], dets.shape[0] + 1)
+        cut = dc["post_max_size"]
+        if len(kept) > cut and float(sc[kept[cut - 1]] - sc[kept[cut]]) < 1e-4:
+            return False
         near = torch.cdist(xy, xy) ** 2 <= 1.05 * rad[t] + 0.02
         gap = (sc[:, None] - sc[None, :]).abs()
         near.fill_diagonal_(False)
