@@ -22,13 +22,18 @@ def fail(msg):
     raise SystemExit(f"export: {msg}")
 
 
-def read_checkpoint(path):
+def load_torch(path):
+    """torch.load on the CPU; a missing or unreadable file is one export: line."""
     try:
-        ck = torch.load(path, map_location="cpu")
+        return torch.load(path, map_location="cpu")
     except FileNotFoundError:
         fail(f"{path}: no such file")
     except Exception as e:  # noqa: BLE001 - torch raises many types for a bad file
         fail(f"{path}: not a PyTorch checkpoint ({type(e).__name__}: {e})")
+
+
+def read_checkpoint(path):
+    ck = load_torch(path)
     if not isinstance(ck, dict) or "state_dict" not in ck or not isinstance(ck["state_dict"], dict):
         fail(f"{path}: no 'state_dict' (expected a PyTorch-Lightning checkpoint)")
     sd = ck["state_dict"]

@@ -21,12 +21,7 @@ fail = export_bev.fail
 
 
 def read_state_dict(path):
-    try:
-        ck = torch.load(path, map_location="cpu")
-    except FileNotFoundError:
-        fail(f"{path}: no such file")
-    except Exception as e:  # noqa: BLE001 - torch raises many types for a bad file
-        fail(f"{path}: not a PyTorch checkpoint ({type(e).__name__}: {e})")
+    ck = export_bev.load_torch(path)
     sd = ck.get("state_dict", ck) if isinstance(ck, dict) else None
     if not isinstance(sd, dict) or not sd or not all(isinstance(v, torch.Tensor) for v in sd.values()):
         fail(f"{path}: neither a Lightning checkpoint nor a state dict of tensors")
