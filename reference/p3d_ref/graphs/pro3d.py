@@ -32,6 +32,7 @@ from p3d_ref.graphs import Graph
 from p3d_ref.graphs import bev as gb
 
 ATTEMPTS = 200
+MAX_PER_PROMPT = 16  # per_prompt goldens: p{k}.boxes tolerances exist for k < 16
 
 
 def _gen(seed, k):
@@ -115,6 +116,8 @@ def run_fusion(cfg, shape, seed):
     pe.pe_gaussian.copy_(torch.randn(pe.pe_gaussian.shape, generator=g))
     init_fusion_(fusion, g)
     k = cfg["num_prompts"]
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise SystemExit(f"make_golden: config key 'num_prompts': {k!r} is not a positive integer")
     image = torch.randn(1, d, h, w, generator=g)
     tokens = torch.randn(3 * k, d, generator=g)
     image_pe = pe.dense_pe(h, w)
@@ -221,6 +224,9 @@ def run_pro3d(cfg, shape, seed):
     g = _gen(seed, 4)
     gb.calibrate_camera_bn_(model.backbone.height_net.bn, cam, g)
     k = cfg["num_prompts"]
+    if not isinstance(k, int) or isinstance(k, bool) or not 1 <= k <= (MAX_PER_PROMPT if mc["fusion_mode"] == "per_prompt" else 64):
+        raise SystemExit(f"make_golden: config key 'num_prompts': {k!r} outside [1, {MAX_PER_PROMPT}] (per_prompt) "
+                         "or [1, 64] (joint)")
     ncls = len(mc["prompt_classes"])
 
     def draw(gen):
@@ -356,7 +362,7 @@ def run_link(cfg, shape, seed):
 _EXACT = {"atol": 0.0, "rtol": 0.0, "nmse": 0.0}
 _ROWS = dict(gb.NET_TOL["outputs"]["boxes0"])
 PRO3D_TOL = {"atol": 2e-4, "rtol": 2e-3, "nmse": 1e-6,
-             "outputs": dict({"boxes": _ROWS, "box_prompt": _EXACT}, **{f"p{k}.boxes": _ROWS for k in range(16)})}
+             "outputs": dict({"boxes": _ROWS, "box_prompt": _EXACT}, **{f"p{k}.boxes": _ROWS for k in range(MAX_PER_PROMPT)})}
 LINK_TOL = {"atol": 1e-4, "rtol": 1e-4, "nmse": 1e-9,
             "outputs": {"proj": {"atol": 2e-3, "rtol": 1e-5, "nmse": 1e-9}, "assign": _EXACT, "unlifted": _EXACT}}
 
