@@ -16,8 +16,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from p3d_ref import st  # noqa: E402
+from p3d_ref import st
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

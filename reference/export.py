@@ -8,10 +8,6 @@ model config as JSON in the metadata key "config", the graph name in "graph").
 """
 import argparse
 import json
-import os
-import sys
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 
 def main():

@@ -11,14 +11,11 @@ input_shape, seed, tolerance."""
 import argparse
 import json
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import torch
 
-import torch  # noqa: E402
-
-from p3d_ref import st  # noqa: E402
-from p3d_ref.graphs import all_graphs  # noqa: E402
+from p3d_ref import st
+from p3d_ref.graphs import all_graphs
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 MANIFEST = os.path.join(HERE, "..", "tests", "golden", "manifest.json")

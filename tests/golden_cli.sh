@@ -57,17 +57,16 @@ EDITS=(
     cfg_cout "$ok1" "$(cfg "del c['cout']")"
     small "$ok1" "$(cfg "c['padding'] = 0"); t['in/x'] = t['in/x'][:, :, :1, :1].copy()"
 )
-$PY - "$SRC/reference" "$TMP" "${EDITS[@]}" <<'PYEOF' || fail "python edits of goldens failed"
+PYTHONPATH="$SRC/reference" $PY - "$TMP" "${EDITS[@]}" <<'PYEOF' || fail "python edits of goldens failed"
 import json, sys
-sys.path.insert(0, sys.argv[1])
 from p3d_ref import st
-args = sys.argv[3:]
+args = sys.argv[2:]
 for i in range(0, len(args), 3):
     name, src, code = args[i:i + 3]
     t, m = st.load(src)
     t = {k: v.copy() for k, v in t.items()}
     exec(code)
-    st.save(f"{sys.argv[2]}/{name}.safetensors", t, m)
+    st.save(f"{sys.argv[1]}/{name}.safetensors", t, m)
 PYEOF
 
 # --- passing goldens: per-output line with the three metrics and PASS, then the summary

@@ -28,11 +28,9 @@ fi
 # 2. The checker itself can fail: a perturbed output, a changed config and a missing file.
 f=layers_conv2d_3x3.safetensors
 mkdir -p "$TMP/bad"
-$PY - "$SRC/reference" "$TMP/regen/$f" "$TMP/bad/$f" <<'PYEOF'
+PYTHONPATH="$SRC/reference" $PY - "$TMP/regen/$f" "$TMP/bad/$f" <<'PYEOF'
 import sys
-sys.path.insert(0, sys.argv[1])
 from p3d_ref import st
-sys.argv = sys.argv[1:]
 t, m = st.load(sys.argv[1])
 t["out/y"] = t["out/y"].copy()
 t["out/y"].flat[5] += 1e-3
@@ -65,9 +63,8 @@ grep -q "^make_golden: config key 'groups'" "$TMP/badcfg.log" || fail "make_gold
 
 # 4. Fresh goldens: configs / shapes / seeds not among the bundled ones (one Python process).
 mkdir -p "$TMP/fresh"
-$PY - "$SRC/reference" "$TMP/fresh" <<'PYEOF' || fail "making fresh goldens failed"
+PYTHONPATH="$SRC/reference" $PY - "$TMP/fresh" <<'PYEOF' || fail "making fresh goldens failed"
 import sys
-sys.path.insert(0, sys.argv[1])
 import make_golden
 FRESH = [
     ("conv_g3_s3", "layers_conv2d", {"cout": 6, "kernel": [3, 2], "stride": 3, "padding": [1, 0], "groups": 3, "bn": True, "bn_eps": 0.01}, "2,9,10,7", 41),
@@ -85,7 +82,7 @@ FRESH = [
     ("resnet18_trunk", "layers_resnet", {"depth": 18, "base_width": 3, "num_stages": 2, "maxpool": False, "bn_eps": 0.001}, "1,7,20,24", 53),
 ]
 for name, graph, cfg, shape, seed in FRESH:
-    make_golden.make(graph, cfg, shape, seed, f"{sys.argv[2]}/{name}.safetensors")
+    make_golden.make(graph, cfg, shape, seed, f"{sys.argv[1]}/{name}.safetensors")
 PYEOF
 if ! "$CLI" golden "$TMP"/fresh/*.safetensors > "$TMP/fresh.log" 2>&1; then
     cat "$TMP/fresh.log"

@@ -8,27 +8,27 @@
 set -u
 SRC=${P3D_SOURCE_DIR:-$(pwd)}
 PY=/usr/bin/python3
+export PYTHONPATH="$SRC/reference"
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 fails=0
 fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 
 # a random tiny model (use_prior false, linear PE, id token: all read back from the weights)
-$PY - "$SRC/reference" "$TMP" <<'PYEOF' || fail "making checkpoints failed"
+$PY - "$TMP" <<'PYEOF' || fail "making checkpoints failed"
 import sys
-sys.path.insert(0, sys.argv[1])
 import torch
 from p3d_ref import pro3d_model as pm
 cfg = pm.make_config({"preset": "pro3d_tiny", "use_prior": False, "prompt_pe": "linear", "class_token": "id",
                       "fusion_mlp": 24, "bev_conv_out": 6})
 m = pm.randomize_(pm.Pro3D(cfg), 4)
 sd = m.state_dict()
-torch.save({"state_dict": {"model." + k: v for k, v in sd.items()}, "epoch": 3}, f"{sys.argv[2]}/lightning.ckpt")
-torch.save(sd, f"{sys.argv[2]}/plain.pth")
+torch.save({"state_dict": {"model." + k: v for k, v in sd.items()}, "epoch": 3}, f"{sys.argv[1]}/lightning.ckpt")
+torch.save(sd, f"{sys.argv[1]}/plain.pth")
 bad = dict(sd)
 del bad["fusion.norm4.bias"]
-torch.save(bad, f"{sys.argv[2]}/missing.pth")
-torch.save(sd, f"{sys.argv[2]}/ref.pth")
+torch.save(bad, f"{sys.argv[1]}/missing.pth")
+torch.save(sd, f"{sys.argv[1]}/ref.pth")
 PYEOF
 cfg='{"preset": "pro3d_tiny"}'
 for f in lightning.ckpt plain.pth; do
@@ -37,14 +37,13 @@ for f in lightning.ckpt plain.pth; do
 done
 cmp -s "$TMP/lightning.ckpt.safetensors" "$TMP/plain.pth.safetensors" || fail "Lightning and plain exports differ"
 
-$PY - "$SRC/reference" "$TMP" "$SRC/tests/golden" <<'PYEOF' || fail "exported file check failed"
+$PY - "$TMP" "$SRC/tests/golden" <<'PYEOF' || fail "exported file check failed"
 import json, sys
-sys.path.insert(0, sys.argv[1])
 import numpy as np
 import torch
 from p3d_ref import pro3d_model as pm, st
-t, meta = st.load(f"{sys.argv[2]}/plain.pth.safetensors")
-sd = torch.load(f"{sys.argv[2]}/ref.pth")
+t, meta = st.load(f"{sys.argv[1]}/plain.pth.safetensors")
+sd = torch.load(f"{sys.argv[1]}/ref.pth")
 assert meta["graph"] == "pro3d", meta["graph"]
 cfg = json.loads(meta["config"])
 assert cfg == pm.make_config(dict(cfg)), "config is not a full Pro3DConfig"
@@ -56,7 +55,7 @@ assert set(t) == set(sd), f"names differ: {sorted(set(t) ^ set(sd))[:5]}"
 for k, v in sd.items():  # (st writes 0-dim tensors as [1])
     assert t[k].size == v.numel() and np.array_equal(t[k].reshape(v.shape), v.numpy()), f"{k} differs"
 # a bundled pro3d golden: its weights (everything but in/ out/) are a state dict of its config
-gt, gm = st.load(f"{sys.argv[3]}/pro3d_noprior_fpn_appearance.safetensors")
+gt, gm = st.load(f"{sys.argv[2]}/pro3d_noprior_fpn_appearance.safetensors")
 gcfg = json.loads(gm["config"])
 shape = [int(v) for v in gm["input_shape"].split(",")]
 mc = {k: v for k, v in gcfg.items() if k in pm.PRO3D_TINY}

@@ -8,17 +8,16 @@
 # them passes vacuously. Needs /usr/bin/python3 with torch; run from the repo root.
 set -u
 SRC=${P3D_SOURCE_DIR:-$(pwd)}
-/usr/bin/python3 - "$SRC/reference" <<'PYEOF'
+PYTHONPATH="$SRC/reference" /usr/bin/python3 - <<'PYEOF'
 import math
 import sys
 
-sys.path.insert(0, sys.argv[1])
-import torch  # noqa: E402
+import torch
 
-from p3d_ref import bev_model as bm  # noqa: E402
-from p3d_ref import pro3d_model as pm  # noqa: E402
-from p3d_ref.graphs import bev as gb  # noqa: E402
-from p3d_ref.graphs import pro3d as gp  # noqa: E402
+from p3d_ref import bev_model as bm
+from p3d_ref import pro3d_model as pm
+from p3d_ref.graphs import bev as gb
+from p3d_ref.graphs import pro3d as gp
 
 torch.set_num_threads(1)
 fails = []

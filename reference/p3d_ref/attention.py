@@ -89,12 +89,14 @@ def _sine_from_embeds(y_embed, x_embed, num_pos_feats, temperature_h, temperatur
 
 
 class PositionEmbeddingSineHW(nn.Module):
-    """DINO: mask (B, H, W) bool, True = padding -> (B, 2F, H, W)."""
+    """DINO: mask (B, H, W) bool, True = padding -> (B, 2F, H, W). offset: subtracted from the
+    cumulative counts before normalising (0 for DINO, 0.5 for Deformable-DETR)."""
 
-    def __init__(self, num_pos_feats=128, temperatureH=20, temperatureW=20, normalize=True, scale=2 * math.pi):
+    def __init__(self, num_pos_feats=128, temperatureH=20, temperatureW=20, normalize=True, scale=2 * math.pi,
+                 offset=0.0):
         super().__init__()
         self.num_pos_feats, self.temperatureH, self.temperatureW = num_pos_feats, temperatureH, temperatureW
-        self.normalize, self.scale = normalize, scale
+        self.normalize, self.scale, self.offset = normalize, scale, offset
 
     def forward(self, mask):
         not_mask = ~mask
@@ -102,34 +104,25 @@ class PositionEmbeddingSineHW(nn.Module):
         x_embed = not_mask.cumsum(2, dtype=torch.float32)
         if self.normalize:
             eps = 1e-6
-            y_embed = y_embed / (y_embed[:, -1:, :] + eps) * self.scale
-            x_embed = x_embed / (x_embed[:, :, -1:] + eps) * self.scale
+            y_embed = (y_embed - self.offset) / (y_embed[:, -1:, :] + eps) * self.scale
+            x_embed = (x_embed - self.offset) / (x_embed[:, :, -1:] + eps) * self.scale
         return _sine_from_embeds(y_embed, x_embed, self.num_pos_feats, self.temperatureH, self.temperatureW)
 
 
-class PositionEmbeddingSine(nn.Module):
+class PositionEmbeddingSine(PositionEmbeddingSineHW):
     """Deformable-DETR: as above with temperature 10000 and the -0.5 offset."""
 
     def __init__(self, num_pos_feats=128, temperature=10000, normalize=True, scale=2 * math.pi):
-        super().__init__()
-        self.num_pos_feats, self.temperature, self.normalize, self.scale = num_pos_feats, temperature, normalize, scale
-
-    def forward(self, mask):
-        not_mask = ~mask
-        y_embed = not_mask.cumsum(1, dtype=torch.float32)
-        x_embed = not_mask.cumsum(2, dtype=torch.float32)
-        if self.normalize:
-            eps = 1e-6
-            y_embed = (y_embed - 0.5) / (y_embed[:, -1:, :] + eps) * self.scale
-            x_embed = (x_embed - 0.5) / (x_embed[:, :, -1:] + eps) * self.scale
-        return _sine_from_embeds(y_embed, x_embed, self.num_pos_feats, self.temperature, self.temperature)
+        super().__init__(num_pos_feats, temperature, temperature, normalize, scale, offset=0.5)
+        self.temperature = temperature
 
 
-def gen_sineembed_for_position(pos_tensor):
-    """DINO: pos (Q, B, 2|4) in [0, 1] -> (Q, B, 256|512), blocks (y, x[, w, h])."""
+def gen_sineembed_for_position(pos_tensor, num_feats=128):
+    """DINO: pos (Q, B, 2|4) in [0, 1] -> (Q, B, num_feats * (2|4)), blocks (y, x[, w, h]); T = 10000.
+    The released code hard-codes num_feats = 128 (= d_model / 2 at d_model 256)."""
     scale = 2 * math.pi
-    dim_t = torch.arange(128, dtype=torch.float32, device=pos_tensor.device)
-    dim_t = 10000 ** (2 * (dim_t // 2) / 128)
+    dim_t = torch.arange(num_feats, dtype=torch.float32, device=pos_tensor.device)
+    dim_t = 10000 ** (2 * (dim_t // 2) / num_feats)
 
     def one(c):
         e = pos_tensor[:, :, c] * scale

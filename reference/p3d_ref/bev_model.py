@@ -14,6 +14,8 @@ import torch.nn.functional as F
 import torchvision
 
 from p3d_ref import bev_geom
+from p3d_ref import resnet
+from p3d_ref.resnet import BasicBlock
 
 R101_256 = {
     "img_depth": 101, "img_base_width": 64,
@@ -53,98 +55,18 @@ def make_config(cfg=None, presets=None, default="r101_256x256"):
 
 
 # ---------------------------------------------------------------------------------------------
-# ResNets (torchvision / mmdet names: conv1, bn1, layer{s}.{b}.conv1/bn1/..., downsample.0/1)
+# ResNets: p3d_ref.resnet (torchvision / mmdet names: conv1, bn1, layer{s}.{b}.conv1/bn1/...,
+# downsample.0/1), PyTorch's default init (randomize_ re-draws every weight).
 
-class BasicBlock(nn.Module):
-    expansion = 1
-
-    def __init__(self, inplanes, planes, stride=1, downsample=None):
-        super().__init__()
-        self.conv1 = nn.Conv2d(inplanes, planes, 3, stride, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU(inplace=True)
-        self.downsample = downsample
-
-    def forward(self, x):
-        idt = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
-        return self.relu(out + idt)
-
-
-class Bottleneck(nn.Module):
-    expansion = 4
-
-    def __init__(self, inplanes, planes, stride=1, downsample=None):
-        super().__init__()
-        self.conv1 = nn.Conv2d(inplanes, planes, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)  # pytorch style: stride on 3x3
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.conv3 = nn.Conv2d(planes, planes * 4, 1, bias=False)
-        self.bn3 = nn.BatchNorm2d(planes * 4)
-        self.relu = nn.ReLU(inplace=True)
-        self.downsample = downsample
-
-    def forward(self, x):
-        idt = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.relu(self.bn2(self.conv2(out)))
-        out = self.bn3(self.conv3(out))
-        return self.relu(out + idt)
-
-
-RESNET_BLOCKS = {18: (BasicBlock, [2, 2, 2, 2]), 34: (BasicBlock, [3, 4, 6, 3]),
-                 50: (Bottleneck, [3, 4, 6, 3]), 101: (Bottleneck, [3, 4, 23, 3]),
-                 152: (Bottleneck, [3, 8, 36, 3])}
-
-
-def make_layer(block, inplanes, planes, blocks, stride):
-    down = None
-    if stride != 1 or inplanes != planes * block.expansion:
-        down = nn.Sequential(nn.Conv2d(inplanes, planes * block.expansion, 1, stride, bias=False),
-                             nn.BatchNorm2d(planes * block.expansion))
-    layers = [block(inplanes, planes, stride, down)]
-    for _ in range(1, blocks):
-        layers.append(block(planes * block.expansion, planes))
-    return nn.Sequential(*layers)
-
-
-class ResNet(nn.Module):
+def ResNet(depth, base, in_channels=3, blocks=None, strides=None, with_maxpool=True):
     """Stem conv1 7x7 s2 (+ maxpool unless with_maxpool=False), then len(blocks) stages of widths
     base * 2^s. forward returns every stage output."""
-
-    def __init__(self, depth, base, in_channels=3, blocks=None, strides=None, with_maxpool=True):
-        super().__init__()
-        block, default_blocks = RESNET_BLOCKS[depth]
-        blocks = blocks or default_blocks
-        strides = strides or [1, 2, 2, 2][:len(blocks)]
-        self.conv1 = nn.Conv2d(in_channels, base, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(base)
-        self.relu = nn.ReLU(inplace=True)
-        self.with_maxpool = with_maxpool
-        inplanes = base
-        self.num_stages = len(blocks)
-        for s, (n, st) in enumerate(zip(blocks, strides)):
-            planes = base * 2 ** s
-            setattr(self, f"layer{s + 1}", make_layer(block, inplanes, planes, n, st))
-            inplanes = planes * block.expansion
-
-    def forward(self, x):
-        x = self.relu(self.bn1(self.conv1(x)))
-        if self.with_maxpool:
-            x = F.max_pool2d(x, 3, 2, 1)
-        outs = []
-        for s in range(self.num_stages):
-            x = getattr(self, f"layer{s + 1}")(x)
-            outs.append(x)
-        return outs
+    return resnet.ResNet(depth, base, in_channels, maxpool=with_maxpool, blocks=blocks, strides=strides,
+                         torchvision_init=False)
 
 
 def img_channels(cfg):
-    exp = RESNET_BLOCKS[cfg["img_depth"]][0].expansion
+    exp = resnet.BLOCKS[cfg["img_depth"]][0].expansion
     return [cfg["img_base_width"] * exp * 2 ** i for i in range(4)]
 
 

@@ -1,11 +1,13 @@
 """DINO backbone pieces in plain PyTorch, with the released DINO code's module names:
-FrozenBatchNorm2d, a torchvision-named ResNet body (conv1/bn1/layer1..4, v1.5: stride on the 3x3),
-and PositionEmbeddingSineHW (DINO: normalize, scale 2*pi, temperature 20 on H and W, no -0.5)."""
-import math
-
+FrozenBatchNorm2d, a torchvision-named ResNet body (p3d_ref.resnet: conv1/bn1/layer1..4, v1.5:
+stride on the 3x3), and PositionEmbeddingSineHW (p3d_ref.attention's, DINO: normalize, scale
+2*pi, temperature 20 on H and W, no -0.5)."""
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from p3d_ref import attention as A
+from p3d_ref import resnet
 
 
 class FrozenBatchNorm2d(nn.Module):
@@ -36,81 +38,22 @@ class FrozenBatchNorm2d(nn.Module):
         return x * scale + bias
 
 
-class BasicBlock(nn.Module):
-    expansion = 1
+class ResNetBody(resnet.ResNet):
+    """torchvision ResNet without avgpool/fc (DINO's IntermediateLayerGetter keeps only these),
+    FrozenBatchNorm2d everywhere. forward returns the outputs of the stages listed in
+    return_interm_indices (0 = layer1) and stops after the last of them."""
 
-    def __init__(self, cin, width, stride):
-        super().__init__()
-        cout = width * self.expansion
-        self.conv1 = nn.Conv2d(cin, width, 3, stride, 1, bias=False)
-        self.bn1 = FrozenBatchNorm2d(width)
-        self.conv2 = nn.Conv2d(width, width, 3, 1, 1, bias=False)
-        self.bn2 = FrozenBatchNorm2d(width)
-        self.downsample = None
-        if stride != 1 or cin != cout:
-            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), FrozenBatchNorm2d(cout))
-
-    def forward(self, x):
-        idt = x if self.downsample is None else self.downsample(x)
-        y = F.relu(self.bn1(self.conv1(x)))
-        y = self.bn2(self.conv2(y))
-        return F.relu(y + idt)
-
-
-class Bottleneck(nn.Module):
-    expansion = 4
-
-    def __init__(self, cin, width, stride):
-        super().__init__()
-        cout = width * self.expansion
-        self.conv1 = nn.Conv2d(cin, width, 1, bias=False)
-        self.bn1 = FrozenBatchNorm2d(width)
-        self.conv2 = nn.Conv2d(width, width, 3, stride, 1, bias=False)  # torchvision v1.5
-        self.bn2 = FrozenBatchNorm2d(width)
-        self.conv3 = nn.Conv2d(width, cout, 1, bias=False)
-        self.bn3 = FrozenBatchNorm2d(cout)
-        self.downsample = None
-        if stride != 1 or cin != cout:
-            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), FrozenBatchNorm2d(cout))
-
-    def forward(self, x):
-        idt = x if self.downsample is None else self.downsample(x)
-        y = F.relu(self.bn1(self.conv1(x)))
-        y = F.relu(self.bn2(self.conv2(y)))
-        y = self.bn3(self.conv3(y))
-        return F.relu(y + idt)
-
-
-class ResNetBody(nn.Module):
-    """torchvision ResNet without avgpool/fc (DINO's IntermediateLayerGetter keeps only these).
-    forward returns the outputs of the stages listed in return_interm_indices (0 = layer1)."""
-
-    DEPTHS = {18: (BasicBlock, [2, 2, 2, 2]), 34: (BasicBlock, [3, 4, 6, 3]), 50: (Bottleneck, [3, 4, 6, 3]),
-              101: (Bottleneck, [3, 4, 23, 3]), 152: (Bottleneck, [3, 8, 36, 3])}
+    DEPTHS = resnet.BLOCKS
 
     def __init__(self, depth, width, return_interm_indices):
-        super().__init__()
         if depth not in self.DEPTHS:
             raise ValueError(f"backbone_depth must be one of {sorted(self.DEPTHS)}")
-        blk, layers = self.DEPTHS[depth]
-        self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
-        self.bn1 = FrozenBatchNorm2d(width)
-        cin = width
-        self.channels = []
-        for i, n in enumerate(layers):
-            w = width * (2 ** i)
-            blocks = []
-            for b in range(n):
-                blocks.append(blk(cin, w, 2 if (b == 0 and i > 0) else 1))
-                cin = w * blk.expansion
-            setattr(self, f"layer{i + 1}", nn.Sequential(*blocks))
-            self.channels.append(cin)
+        super().__init__(depth, width, norm_layer=FrozenBatchNorm2d, torchvision_init=False)
         self.return_interm_indices = list(return_interm_indices)
         self.num_channels = [self.channels[i] for i in self.return_interm_indices]
 
     def forward(self, x):
-        x = F.relu(self.bn1(self.conv1(x)))
-        x = F.max_pool2d(x, 3, 2, 1)
+        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         outs = []
         for i in range(4):
             x = getattr(self, f"layer{i + 1}")(x)
@@ -119,27 +62,6 @@ class ResNetBody(nn.Module):
             if i >= max(self.return_interm_indices):
                 break
         return outs
-
-
-def sine_pos_embed_hw(mask, num_pos_feats, temperature_h, temperature_w, offset=0.0):
-    """PositionEmbeddingSineHW.forward (DINO), mask (bs, H, W) bool True = padding
-    -> (bs, 2*num_pos_feats, H, W): channels [0, F) = y, [F, 2F) = x, interleaved sin/cos."""
-    scale = 2 * math.pi
-    not_mask = ~mask
-    y_embed = not_mask.cumsum(1, dtype=torch.float32)
-    x_embed = not_mask.cumsum(2, dtype=torch.float32)
-    eps = 1e-6
-    y_embed = (y_embed - offset) / (y_embed[:, -1:, :] + eps) * scale
-    x_embed = (x_embed - offset) / (x_embed[:, :, -1:] + eps) * scale
-    dim_tx = torch.arange(num_pos_feats, dtype=torch.float32)
-    dim_tx = temperature_w ** (2 * (dim_tx // 2) / num_pos_feats)
-    pos_x = x_embed[:, :, :, None] / dim_tx
-    dim_ty = torch.arange(num_pos_feats, dtype=torch.float32)
-    dim_ty = temperature_h ** (2 * (dim_ty // 2) / num_pos_feats)
-    pos_y = y_embed[:, :, :, None] / dim_ty
-    pos_x = torch.stack((pos_x[:, :, :, 0::2].sin(), pos_x[:, :, :, 1::2].cos()), dim=4).flatten(3)
-    pos_y = torch.stack((pos_y[:, :, :, 0::2].sin(), pos_y[:, :, :, 1::2].cos()), dim=4).flatten(3)
-    return torch.cat((pos_y, pos_x), dim=3).permute(0, 3, 1, 2)
 
 
 class Backbone(nn.Module):
@@ -159,14 +81,11 @@ class Backbone(nn.Module):
         return outs
 
 
-class PositionEmbeddingSineHW(nn.Module):
-    def __init__(self, num_pos_feats, temperature):
-        super().__init__()
-        self.num_pos_feats = num_pos_feats
-        self.temperature = temperature
+class PositionEmbeddingSineHW(A.PositionEmbeddingSineHW):
+    """DINO's sine PE with one temperature for H and W (normalize, scale 2 pi, no -0.5 offset)."""
 
-    def forward(self, mask):
-        return sine_pos_embed_hw(mask, self.num_pos_feats, self.temperature, self.temperature)
+    def __init__(self, num_pos_feats, temperature):
+        super().__init__(num_pos_feats, temperature, temperature, normalize=True)
 
 
 class Joiner(nn.Sequential):

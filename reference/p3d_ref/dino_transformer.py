@@ -3,12 +3,11 @@ released module names: MSDeformAttn, DeformableTransformerEncoderLayer, Transfor
 DeformableTransformerDecoderLayer, TransformerDecoder, DeformableTransformer (two_stage
 'standard', embed_init_tgt, iterative refinement). Inference only: no DN, no dropout."""
 import copy
-import math
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from p3d_ref.attention import ms_deform_attn_core_pytorch  # noqa: F401  (one reference for both areas)
+from p3d_ref.attention import MSDeformAttn, gen_sineembed_for_position  # one reference for both areas
 
 
 class MLP(nn.Module):
@@ -31,41 +30,6 @@ def inverse_sigmoid(x, eps=1e-3):
     x1 = x.clamp(min=eps)
     x2 = (1 - x).clamp(min=eps)
     return torch.log(x1 / x2)
-
-
-class MSDeformAttn(nn.Module):
-    def __init__(self, d_model=256, n_levels=4, n_heads=8, n_points=4):
-        super().__init__()
-        assert d_model % n_heads == 0
-        self.im2col_step = 64
-        self.d_model, self.n_levels, self.n_heads, self.n_points = d_model, n_levels, n_heads, n_points
-        self.sampling_offsets = nn.Linear(d_model, n_heads * n_levels * n_points * 2)
-        self.attention_weights = nn.Linear(d_model, n_heads * n_levels * n_points)
-        self.value_proj = nn.Linear(d_model, d_model)
-        self.output_proj = nn.Linear(d_model, d_model)
-
-    def forward(self, query, reference_points, input_flatten, input_spatial_shapes, input_level_start_index,
-                input_padding_mask=None):
-        N, Len_q, _ = query.shape
-        N, Len_in, _ = input_flatten.shape
-        value = self.value_proj(input_flatten)
-        if input_padding_mask is not None:
-            value = value.masked_fill(input_padding_mask[..., None], float(0))
-        value = value.view(N, Len_in, self.n_heads, self.d_model // self.n_heads)
-        sampling_offsets = self.sampling_offsets(query).view(N, Len_q, self.n_heads, self.n_levels, self.n_points, 2)
-        attention_weights = self.attention_weights(query).view(N, Len_q, self.n_heads, self.n_levels * self.n_points)
-        attention_weights = F.softmax(attention_weights, -1).view(N, Len_q, self.n_heads, self.n_levels, self.n_points)
-        if reference_points.shape[-1] == 2:
-            offset_normalizer = torch.stack([input_spatial_shapes[..., 1], input_spatial_shapes[..., 0]], -1)
-            sampling_locations = reference_points[:, :, None, :, None, :] \
-                + sampling_offsets / offset_normalizer[None, None, None, :, None, :]
-        elif reference_points.shape[-1] == 4:
-            sampling_locations = reference_points[:, :, None, :, None, :2] \
-                + sampling_offsets / self.n_points * reference_points[:, :, None, :, None, 2:] * 0.5
-        else:
-            raise ValueError("reference_points must have 2 or 4 coordinates")
-        output = ms_deform_attn_core_pytorch(value, input_spatial_shapes, sampling_locations, attention_weights)
-        return self.output_proj(output)
 
 
 class DeformableTransformerEncoderLayer(nn.Module):
@@ -107,22 +71,6 @@ class TransformerEncoder(nn.Module):
         for layer in self.layers:
             out = layer(out, pos, ref, spatial_shapes, level_start_index, key_padding_mask)
         return out
-
-
-def gen_sineembed_for_position(pos_tensor, num_feats=128):
-    """(nq, bs, 2|4) -> (nq, bs, num_feats * (2|4)); order (y, x[, w, h]); T = 10000.
-    The released code hard-codes num_feats = 128 (= d_model / 2 at d_model 256)."""
-    scale = 2 * math.pi
-    dim_t = torch.arange(num_feats, dtype=torch.float32)
-    dim_t = 10000 ** (2 * (dim_t // 2) / num_feats)
-
-    def one(c):
-        p = (pos_tensor[:, :, c] * scale)[:, :, None] / dim_t
-        return torch.stack((p[:, :, 0::2].sin(), p[:, :, 1::2].cos()), dim=3).flatten(2)
-
-    if pos_tensor.size(-1) == 2:
-        return torch.cat((one(1), one(0)), dim=2)
-    return torch.cat((one(1), one(0), one(2), one(3)), dim=2)
 
 
 class DeformableTransformerDecoderLayer(nn.Module):
