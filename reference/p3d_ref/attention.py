@@ -89,12 +89,14 @@ def _sine_from_embeds(y_embed, x_embed, num_pos_feats, temperature_h, temperatur
 
 
 class PositionEmbeddingSineHW(nn.Module):
-    """DINO: mask (B, H, W) bool, True = padding -> (B, 2F, H, W)."""
+    """DINO: mask (B, H, W) bool, True = padding -> (B, 2F, H, W). offset: subtracted from the
+    cumulative counts before normalising (0 for DINO, 0.5 for Deformable-DETR)."""
 
-    def __init__(self, num_pos_feats=128, temperatureH=20, temperatureW=20, normalize=True, scale=2 * math.pi):
+    def __init__(self, num_pos_feats=128, temperatureH=20, temperatureW=20, normalize=True, scale=2 * math.pi,
+                 offset=0.0):
         super().__init__()
         self.num_pos_feats, self.temperatureH, self.temperatureW = num_pos_feats, temperatureH, temperatureW
-        self.normalize, self.scale = normalize, scale
+        self.normalize, self.scale, self.offset = normalize, scale, offset
 
     def forward(self, mask):
         not_mask = ~mask
@@ -102,34 +104,25 @@ class PositionEmbeddingSineHW(nn.Module):
         x_embed = not_mask.cumsum(2, dtype=torch.float32)
         if self.normalize:
             eps = 1e-6
-            y_embed = y_embed / (y_embed[:, -1:, :] + eps) * self.scale
-            x_embed = x_embed / (x_embed[:, :, -1:] + eps) * self.scale
+            y_embed = (y_embed - self.offset) / (y_embed[:, -1:, :] + eps) * self.scale
+            x_embed = (x_embed - self.offset) / (x_embed[:, :, -1:] + eps) * self.scale
         return _sine_from_embeds(y_embed, x_embed, self.num_pos_feats, self.temperatureH, self.temperatureW)
 
 
-class PositionEmbeddingSine(nn.Module):
+class PositionEmbeddingSine(PositionEmbeddingSineHW):
     """Deformable-DETR: as above with temperature 10000 and the -0.5 offset."""
 
     def __init__(self, num_pos_feats=128, temperature=10000, normalize=True, scale=2 * math.pi):
-        super().__init__()
-        self.num_pos_feats, self.temperature, self.normalize, self.scale = num_pos_feats, temperature, normalize, scale
-
-    def forward(self, mask):
-        not_mask = ~mask
-        y_embed = not_mask.cumsum(1, dtype=torch.float32)
-        x_embed = not_mask.cumsum(2, dtype=torch.float32)
-        if self.normalize:
-            eps = 1e-6
-            y_embed = (y_embed - 0.5) / (y_embed[:, -1:, :] + eps) * self.scale
-            x_embed = (x_embed - 0.5) / (x_embed[:, :, -1:] + eps) * self.scale
-        return _sine_from_embeds(y_embed, x_embed, self.num_pos_feats, self.temperature, self.temperature)
+        super().__init__(num_pos_feats, temperature, temperature, normalize, scale, offset=0.5)
+        self.temperature = temperature
 
 
-def gen_sineembed_for_position(pos_tensor):
-    """DINO: pos (Q, B, 2|4) in [0, 1] -> (Q, B, 256|512), blocks (y, x[, w, h])."""
+def gen_sineembed_for_position(pos_tensor, num_feats=128):
+    """DINO: pos (Q, B, 2|4) in [0, 1] -> (Q, B, num_feats * (2|4)), blocks (y, x[, w, h]); T = 10000.
+    The released code hard-codes num_feats = 128 (= d_model / 2 at d_model 256)."""
     scale = 2 * math.pi
-    dim_t = torch.arange(128, dtype=torch.float32, device=pos_tensor.device)
-    dim_t = 10000 ** (2 * (dim_t // 2) / 128)
+    dim_t = torch.arange(num_feats, dtype=torch.float32, device=pos_tensor.device)
+    dim_t = 10000 ** (2 * (dim_t // 2) / num_feats)
 
     def one(c):
         e = pos_tensor[:, :, c] * scale
@@ -144,6 +137,25 @@ def gen_sineembed_for_position(pos_tensor):
     raise ValueError(f"Unknown pos_tensor shape(-1):{pos_tensor.size(-1)}")
 
 
+def fourier_features(coords, gaussian):
+    """SAM _pe_encoding: coords (..., 2) (x, y) in [0, 1], gaussian (2, F) ->
+    [sin 2pi(2c-1)G | cos 2pi(2c-1)G] (..., 2F): all sines, then all cosines."""
+    coords = 2 * coords - 1
+    coords = coords @ gaussian
+    coords = 2 * math.pi * coords
+    return torch.cat([torch.sin(coords), torch.cos(coords)], dim=-1)
+
+
+def pixel_centre_grid(h, w, dtype=torch.float32):
+    """SAM's dense grid: (h, w, 2) with (x, y) = ((j + 0.5) / w, (i + 0.5) / h)."""
+    grid = torch.ones((h, w), dtype=dtype)
+    y_embed = grid.cumsum(dim=0) - 0.5
+    x_embed = grid.cumsum(dim=1) - 0.5
+    y_embed = y_embed / h
+    x_embed = x_embed / w
+    return torch.stack([x_embed, y_embed], dim=-1)
+
+
 class PositionEmbeddingRandom(nn.Module):
     """SAM: random spatial frequencies; the buffer is stored in checkpoints."""
 
@@ -154,19 +166,11 @@ class PositionEmbeddingRandom(nn.Module):
         self.register_buffer("positional_encoding_gaussian_matrix", scale * torch.randn((2, num_pos_feats)))
 
     def _pe_encoding(self, coords):
-        coords = 2 * coords - 1
-        coords = coords @ self.positional_encoding_gaussian_matrix
-        coords = 2 * math.pi * coords
-        return torch.cat([torch.sin(coords), torch.cos(coords)], dim=-1)
+        return fourier_features(coords, self.positional_encoding_gaussian_matrix)
 
     def forward(self, size):
         h, w = size
-        grid = torch.ones((h, w), dtype=self.positional_encoding_gaussian_matrix.dtype)
-        y_embed = grid.cumsum(dim=0) - 0.5
-        x_embed = grid.cumsum(dim=1) - 0.5
-        y_embed = y_embed / h
-        x_embed = x_embed / w
-        pe = self._pe_encoding(torch.stack([x_embed, y_embed], dim=-1))
+        pe = self._pe_encoding(pixel_centre_grid(h, w, self.positional_encoding_gaussian_matrix.dtype))
         return pe.permute(2, 0, 1)  # C x H x W
 
     def forward_with_coords(self, coords_input, image_size):
