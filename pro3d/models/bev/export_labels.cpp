@@ -60,6 +60,27 @@ void box_corners_ego(const Box3D& b, double out[8][3]) {
     corners(b.dy, b.dx, b.dz, b.yaw, c, out);  // length box[4] along yaw, width box[3]
 }
 
+void box_image_rect(const Box3D& b, const Mat3& K, const Mat4& T, int img_w, int img_h, double out[4]) {
+    // the 8 corners with length box[4] along yaw, projected with [K | 0] T_l2c
+    double c8[8][3];
+    const double bottom[3] = {b.x, b.y, b.z};
+    corners(b.dy, b.dx, b.dz, b.yaw, bottom, c8);
+    double umin = INFINITY, vmin = INFINITY, umax = -INFINITY, vmax = -INFINITY;
+    for (int i = 0; i < 8; ++i) {
+        Vec3 pc = mat4_apply_point(T, {c8[i][0], c8[i][1], c8[i][2]});
+        Vec3 q = mat3_apply(K, pc);
+        const double u = q[0] / q[2], v = q[1] / q[2];  // no behind-camera handling (as the reference)
+        umin = std::min(umin, u);
+        umax = std::max(umax, u);
+        vmin = std::min(vmin, v);
+        vmax = std::max(vmax, v);
+    }
+    out[0] = std::max(umin, 0.0);
+    out[1] = std::max(vmin, 0.0);
+    out[2] = std::min(umax, (double)img_w);
+    out[3] = std::min(vmax, (double)img_h);
+}
+
 std::vector<ExportedBox> export_boxes(const std::vector<Box3D>& boxes, const std::vector<std::string>& names,
                                       const CameraModel& cam, const LabelExportConfig& cfg) {
     std::vector<ExportedBox> out;
@@ -93,22 +114,12 @@ std::vector<ExportedBox> export_boxes(const std::vector<Box3D>& boxes, const std
         if (std::cos(alpha) < 0) an += M_PI;
         e.alpha = an;
         e.ry = 0.5 * M_PI - yaw;
-        // 2D box: the 8 corners with length box[4] along yaw, projected with [K | 0] T_l2c
-        corners(w, l, h, yaw, bottom, c8);
-        double umin = INFINITY, vmin = INFINITY, umax = -INFINITY, vmax = -INFINITY;
-        for (int i = 0; i < 8; ++i) {
-            Vec3 pc = mat4_apply_point(T, {c8[i][0], c8[i][1], c8[i][2]});
-            Vec3 q = mat3_apply(cam.K, pc);
-            const double u = q[0] / q[2], v = q[1] / q[2];  // no behind-camera handling (as the reference)
-            umin = std::min(umin, u);
-            umax = std::max(umax, u);
-            vmin = std::min(vmin, v);
-            vmax = std::max(vmax, v);
-        }
-        e.x1 = std::max(umin, 0.0);
-        e.y1 = std::max(vmin, 0.0);
-        e.x2 = std::min(umax, (double)cam.img_w);
-        e.y2 = std::min(vmax, (double)cam.img_h);
+        double r[4];
+        box_image_rect(b, cam.K, T, cam.img_w, cam.img_h, r);
+        e.x1 = r[0];
+        e.y1 = r[1];
+        e.x2 = r[2];
+        e.y2 = r[3];
         e.cam_x = bc[0];
         e.cam_y = bc[1];
         e.cam_z = bc[2];

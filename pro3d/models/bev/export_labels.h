@@ -53,5 +53,9 @@ nlohmann::json detections_json(const std::vector<ExportedBox>& boxes);
 // The 8 corners (ego frame) of a box: length box[4] along yaw, width box[3] across, z_bottom up.
 // Order as result2kitti: (+l/2,+w/2,0) (+l/2,-w/2,0) (-l/2,-w/2,0) (-l/2,+w/2,0), then +h.
 void box_corners_ego(const Box3D& b, double out[8][3]);
+// The image rectangle (x1, y1, x2, y2) of a box as result2kitti's 2D box: its 8 corners (length
+// box[4] along yaw, from z_bottom up) projected with [K | 0] T_l2c, min/max, clipped to
+// [0, img_w] x [0, img_h]. Corners behind the camera are not handled (as the reference).
+void box_image_rect(const Box3D& b, const Mat3& K, const Mat4& T_l2c, int img_w, int img_h, double out[4]);
 
 }  // namespace p3d

@@ -12,7 +12,8 @@ const Tensor& GoldenCase::input(const std::string& name) const {
 
 std::vector<GoldenGraph> all_golden_graphs() {
     std::vector<GoldenGraph> all;
-    for (auto* f : {golden_graphs_layers, golden_graphs_attention, golden_graphs_dino, golden_graphs_bev, golden_graphs_bevgeom})
+    for (auto* f : {golden_graphs_layers, golden_graphs_attention, golden_graphs_dino, golden_graphs_bev, golden_graphs_bevgeom,
+                    golden_graphs_pro3d})
         for (const GoldenGraph& g : f()) all.push_back(g);
     return all;
 }

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/ctx.h"
+#include "pro3d/models/bev/decode.h"
 #include "pro3d/tools/golden/compare.h"
 #include "weights_io/weight_store.h"
 
@@ -39,7 +40,11 @@ std::vector<GoldenGraph> golden_graphs_attention();
 std::vector<GoldenGraph> golden_graphs_dino();
 std::vector<GoldenGraph> golden_graphs_bev();
 std::vector<GoldenGraph> golden_graphs_bevgeom();
+std::vector<GoldenGraph> golden_graphs_pro3d();
 std::vector<GoldenGraph> all_golden_graphs();
+
+// Decoded boxes as golden rows [M, 11]: x y z_bottom dx dy dz yaw vx vy score label.
+Tensor box_rows(const std::vector<Box3D>& boxes);
 
 struct GoldenReport {
     std::string file, graph;

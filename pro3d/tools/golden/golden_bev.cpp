@@ -33,15 +33,6 @@ std::map<std::string, Tensor> run_dcn(GoldenCase& c, Ctx& ctx) {
     return {{"offset", off}, {"y", y}};
 }
 
-Tensor box_rows(const std::vector<Box3D>& boxes) {
-    Tensor t = Tensor::empty({(int64_t)boxes.size(), 11});
-    for (size_t i = 0; i < boxes.size(); ++i) {
-        const Box3D& b = boxes[i];
-        const float r[11] = {b.x, b.y, b.z, b.dx, b.dy, b.dz, b.yaw, b.vx, b.vy, b.score, (float)b.label};
-        for (int k = 0; k < 11; ++k) t.data()[i * 11 + k] = r[k];
-    }
-    return t;
-}
 
 // Runs a loaded model on in/img, in/cam_vec and the reference geometry in/geom_xyz; every stage
 // and the decoded boxes per sample as outputs.
@@ -117,6 +108,16 @@ std::map<std::string, Tensor> run_bevheight(GoldenCase& c, Ctx& ctx) {
 }
 
 }  // namespace
+
+Tensor box_rows(const std::vector<Box3D>& boxes) {
+    Tensor t = Tensor::empty({(int64_t)boxes.size(), 11});
+    for (size_t i = 0; i < boxes.size(); ++i) {
+        const Box3D& b = boxes[i];
+        const float r[11] = {b.x, b.y, b.z, b.dx, b.dy, b.dz, b.yaw, b.vx, b.vy, b.score, (float)b.label};
+        for (int k = 0; k < 11; ++k) t.data()[i * 11 + k] = r[k];
+    }
+    return t;
+}
 
 std::vector<GoldenGraph> golden_graphs_bev() {
     return {{"bev_dcn", run_dcn}, {"bev_network", run_network}, {"bevheight", run_bevheight}};

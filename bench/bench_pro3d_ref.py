@@ -1,0 +1,109 @@
+#!/usr/bin/python3
+"""Preparation side of bench_pro3d (the Pro3D 3D branch, docs/pro3d.md).
+
+  bench_pro3d_ref.py prepare --dir D [--seed S] [--max-prompts 100]
+      random weights (seeded; reference/p3d_ref/pro3d_model.py Pro3D at the pro3d_r101 preset)
+      as the engine's weights file D/weights.safetensors (graph pro3d, config), one frame
+      D/inputs.safetensors (in/img, in/prior [1,3,H,W], in/cam_vec [1,27], in/geom_xyz
+      [D,fH,fW,3] of a DAIR-like camera, in/prompt_boxes [100,4] network px, in/prompt_classes
+      [100]) and D/flops.json: per-stage GFLOP of one pass, 2 per multiply-add of every Conv2d
+      (DCN included when it derives from it), ConvTranspose2d and Linear, counted by forward hooks
+      (bev.img_backbone, bev.img_neck, bev.height_net, pro3d.bev_encoder, bev.head).
+
+The reference package is found under $P3D_REF_ROOT/reference (default: this checkout)."""
+import argparse
+import json
+import os
+import sys
+
+ROOT = os.environ.get("P3D_REF_ROOT", os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.join(ROOT, "reference"))
+
+import torch  # noqa: E402
+import torch.nn as nn  # noqa: E402
+
+from p3d_ref import bev_model as bm  # noqa: E402
+from p3d_ref import pro3d_model as pm  # noqa: E402
+from p3d_ref import st  # noqa: E402
+from p3d_ref.graphs import bev as gbev  # noqa: E402
+
+DAIR_CAMERA = {"cam_height": 6.0, "cam_pitch_deg": 12.0, "cam_yaw_deg": 3.0, "focal": 2180.0, "orig_scale": 1.25}
+
+
+COUNT = [0.0]
+
+
+def _hook(mod, i, o):
+    if isinstance(mod, nn.ConvTranspose2d):
+        COUNT[0] += 2.0 * i[0].numel() * mod.out_channels // mod.groups * mod.kernel_size[0] * mod.kernel_size[1]
+    elif isinstance(mod, nn.Conv2d):
+        COUNT[0] += 2.0 * o.numel() * mod.in_channels // mod.groups * mod.kernel_size[0] * mod.kernel_size[1]
+    elif isinstance(mod, nn.Linear):
+        COUNT[0] += 2.0 * o.numel() * mod.in_features
+
+
+def gflop(fn):
+    COUNT[0] = 0.0
+    r = fn()
+    return r, COUNT[0] / 1e9
+
+
+def prepare(a):
+    os.makedirs(a.dir, exist_ok=True)
+    cfg = pm.make_config({"preset": "pro3d_r101"})
+    torch.manual_seed(a.seed)
+    model = pm.randomize_(pm.Pro3D(cfg), a.seed).eval()
+    hw = (cfg["final_h"], cfg["final_w"])
+    mats = gbev.synthetic_camera(DAIR_CAMERA, hw, 1)
+    cam = bm.camera_vector(mats)
+    bn = model.backbone.height_net.bn
+    bn.running_mean.copy_(cam[0])
+    bn.running_var.copy_((0.2 * cam[0].abs() + 0.5) ** 2)
+    st.save(os.path.join(a.dir, "weights.safetensors"), dict(model.state_dict()),
+            {"graph": "pro3d", "config": json.dumps(cfg, sort_keys=True)})
+    g = torch.Generator().manual_seed(a.seed + 1)
+    img = torch.randn(1, 3, *hw, generator=g)
+    prior = torch.randn(1, 3, *hw, generator=g)
+    k = a.max_prompts
+    x0 = torch.rand(k, generator=g) * 0.8 * hw[1]
+    y0 = torch.rand(k, generator=g) * 0.6 * hw[0] + 0.3 * hw[0]
+    boxes = torch.stack([x0, y0, x0 + 20 + torch.rand(k, generator=g) * 200,
+                         y0 + 20 + torch.rand(k, generator=g) * 150], 1)
+    classes = torch.randint(0, len(cfg["prompt_classes"]), (k,), generator=g).float()
+    for m in model.modules():
+        if isinstance(m, (nn.Conv2d, nn.Linear)):
+            m.register_forward_hook(_hook)
+    with torch.no_grad():
+        geom = bm.geometry(model.backbone.frustum, mats)
+        bb = model.backbone
+        x = torch.cat([img, prior], 1)
+        feats, f_bb = gflop(lambda: bb.img_backbone(x))
+        neck, f_neck = gflop(lambda: bb.img_neck(feats))
+        out, f_hn = gflop(lambda: bb.height_net(neck, cam))
+        bev = torch.randn(1, cfg["context_channels"], 256, 256, generator=g).abs()
+        enc, f_enc = gflop(lambda: model.head.bev_encoder(bev))
+        _, f_head = gflop(lambda: [t(model.head.shared_conv(enc)) for t in model.head.task_heads])
+    st.save(os.path.join(a.dir, "inputs.safetensors"),
+            {"in/img": img, "in/prior": prior, "in/cam_vec": cam, "in/geom_xyz": geom[0, 0].contiguous(),
+             "in/prompt_boxes": boxes, "in/prompt_classes": classes}, {"preset": "pro3d_r101"})
+    flops = {"bev.img_backbone": f_bb, "bev.img_neck": f_neck, "bev.height_net": f_hn, "pro3d.bev_encoder": f_enc,
+             "bev.head": f_head}
+    with open(os.path.join(a.dir, "flops.json"), "w") as f:
+        json.dump(flops, f)
+    print(json.dumps({"prepared": a.dir, "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
+                      "gflop": flops}))
+
+
+def main():
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers(dest="cmd", required=True)
+    q = sub.add_parser("prepare")
+    q.add_argument("--dir", required=True)
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--max-prompts", type=int, default=100)
+    a = p.parse_args()
+    prepare(a)
+
+
+if __name__ == "__main__":
+    main()
