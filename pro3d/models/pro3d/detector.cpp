@@ -1,0 +1,177 @@
+#include "pro3d/models/pro3d/detector.h"
+
+#include <algorithm>
+#include <chrono>
+
+#include "engine/check.h"
+#include "weights_io/weight_store.h"
+
+namespace p3d {
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+nlohmann::json meta_json(const TensorFile& f, const std::string& key) {
+    auto it = f.metadata().find(key);
+    if (it == f.metadata().end()) return nlohmann::json::object();
+    try {
+        return nlohmann::json::parse(it->second);
+    } catch (const nlohmann::json::parse_error&) {
+        throw_input(f.path(), ": metadata '", key, "' is not valid JSON");
+    }
+}
+
+// The DAIR (or Rope3D) KITTI map plus Pro3D's group and prompt class names.
+LabelExportConfig pro3d_export(CalibFormat fmt) {
+    LabelExportConfig c = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
+    for (const char* k : {"cyclist", "tricyclist", "motorcyclist", "barrowlist"}) c.class_map[k] = "Cyclist";
+    c.class_map["vehicle"] = "Car";
+    return c;
+}
+
+}  // namespace
+
+Pro3DDetector::Pro3DDetector(const std::string& path, CalibFormat fmt, bool exact, WinoWeights wino,
+                             const std::string& det2d)
+    : file_(TensorFile::open(path)), pre_(PreprocessConfig{}), decoder_(DecodeConfig{}) {
+    if (file_.meta("graph") != "pro3d")
+        throw_input(path, ": metadata graph is '", file_.meta("graph"), "', expected 'pro3d' (export.py --pro3d)");
+    ctx_.exact = exact;
+    {
+        WeightStore ws(file_);
+        ws.wino_weights = wino;
+        model_.load(ws);
+    }
+    const BevHeightConfig& bc = model_.config().bev;
+    PreprocessConfig pc = PreprocessConfig::from_json(meta_json(file_, "preprocess"), path + " (metadata 'preprocess')");
+    pc.final_h = bc.final_h;
+    pc.final_w = bc.final_w;
+    pc.validate(path);
+    pre_ = Preprocessor(pc);
+    decoder_ = BoxDecoder(bc.decode());
+    export_ = pro3d_export(fmt);
+    nlohmann::json ej = meta_json(file_, "label_export");
+    if (!ej.empty()) export_ = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
+    img_ = Tensor::empty({1, 3, pc.final_h, pc.final_w});
+    prior_ = Tensor::empty({1, 3, pc.final_h, pc.final_w});
+    if (!det2d.empty()) {
+        dino_.emplace(det2d, wino, exact);
+        const std::vector<std::string>& pcs = model_.config().prompt_classes;
+        int mapped = 0;
+        for (int c = 0; c < dino_->config().num_classes; ++c) {
+            auto it = std::find(pcs.begin(), pcs.end(), dino_->config().class_name(c));
+            dino_to_prompt_.push_back(it == pcs.end() ? -1 : (int)(it - pcs.begin()));
+            mapped += it != pcs.end();
+        }
+        if (mapped == 0)
+            throw_input(det2d, ": none of the 2D detector's classes is a prompt class of ", path);
+    }
+}
+
+void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraModel& cam,
+                        const std::vector<Prompt2D>* prompts, Pro3DFrameResult& out, const std::string& where) {
+    const Pro3DConfig& cfg = model_.config();
+    const PreprocessConfig& pc = pre_.config();
+    auto t0 = std::chrono::steady_clock::now();
+    if (cfg.use_prior && !prior)
+        throw_input(where, ": this model was trained with a scene prior; pass the camera's prior image (--prior)");
+    if (!cfg.use_prior && prior) throw_input(where, ": this model takes no scene prior");
+    if (prior && (prior->cols != bgr.cols || prior->rows != bgr.rows))
+        throw_input(where, ": scene prior is ", prior->cols, "x", prior->rows, ", the frame ", bgr.cols, "x", bgr.rows);
+    plan_.update(cam, pre_.aug(), cfg.bev.grid());
+    pre_.run(bgr, img_.data(), where);
+    if (prior) pre_.run(*prior, prior_.data(), where + " (scene prior)");
+    out.ms_preprocess = ms_since(t0);
+
+    // prompts in original-image pixels
+    t0 = std::chrono::steady_clock::now();
+    out.prompts.clear();
+    if (prompts) {
+        out.prompts = *prompts;
+        validate_prompts(out.prompts, where + " (prompts)", cfg.num_classes(), pc.src_w, pc.src_h);
+    } else {
+        if (!dino_) throw_input(where, ": a Pro3D model needs 2D prompts (--prompts) or a 2D detector (--detector2d)");
+        dino_->run(bgr, score_threshold_2d, dets_, where);
+        for (const dino::Detection2D& d : dets_) {
+            const int c = dino_to_prompt_[(size_t)d.class_id];
+            if (c < 0 || (int)out.prompts.size() == kMaxPrompts) continue;
+            out.prompts.push_back({d.x0, d.y0, d.x1, d.y1, c, d.score});
+        }
+        validate_prompts(out.prompts, where + " (2D detections)", cfg.num_classes(), pc.src_w, pc.src_h);
+    }
+    out.ms_detect2d = ms_since(t0);
+
+    // network-input pixels through the frame's ida (resize, then crop)
+    const int K = (int)out.prompts.size();
+    const ImageAug& aug = pre_.aug();
+    const std::vector<int> glabel = cfg.group_labels();
+    boxes_net_.resize((size_t)K * 4);
+    classes_.resize((size_t)K);
+    groups_.resize((size_t)K);
+    std::vector<float> orig((size_t)K * 4);
+    for (int k = 0; k < K; ++k) {
+        const Prompt2D& p = out.prompts[(size_t)k];
+        const float r = (float)aug.resize;
+        boxes_net_[(size_t)k * 4 + 0] = p.x0 * r - (float)aug.crop_x0;
+        boxes_net_[(size_t)k * 4 + 1] = p.y0 * r - (float)aug.crop_y0;
+        boxes_net_[(size_t)k * 4 + 2] = p.x1 * r - (float)aug.crop_x0;
+        boxes_net_[(size_t)k * 4 + 3] = p.y1 * r - (float)aug.crop_y0;
+        const float o[4] = {p.x0, p.y0, p.x1, p.y1};
+        std::copy(o, o + 4, orig.begin() + (size_t)k * 4);
+        classes_[(size_t)k] = p.class_id;
+        groups_[(size_t)k] = glabel[(size_t)p.class_id];
+    }
+
+    t0 = std::chrono::steady_clock::now();
+    Tensor img = model_.image_input(img_, prior ? &prior_ : nullptr, ctx_);
+    out.boxes.clear();
+    out.exported.clear();
+    out.prompt_of.clear();
+    out.iou_2d.clear();
+    out.unsupported.clear();
+    out.unlifted.clear();
+    std::vector<int> box_prompt;  // per_prompt: the prompt each exported box came from
+    if (K > 0 && cfg.fusion_mode == "per_prompt") {
+        model_.forward_per_prompt(img, plan_.cam_vec, plan_.plan, boxes_net_.data(), classes_.data(), K, ctx_,
+                                  decoder_, kept_);
+        out.ms_network = ms_since(t0);
+        t0 = std::chrono::steady_clock::now();
+        for (const Pro3DPromptBox& kb : kept_) {
+            out.boxes.push_back(kb.box);
+            one_.assign(1, kb.box);
+            one_exp_ = export_boxes(one_, decoder_.config().class_names, cam, export_);
+            if (one_exp_.empty()) continue;
+            out.exported.push_back(one_exp_[0]);
+            box_prompt.push_back(kb.prompt);
+        }
+    } else if (K > 0) {
+        model_.forward(img, plan_.cam_vec, plan_.plan, boxes_net_.data(), classes_.data(), K, ctx_, heads_);
+        out.ms_network = ms_since(t0);
+        t0 = std::chrono::steady_clock::now();
+        decoder_.decode(heads_.tasks, 0, out.boxes);
+        out.exported = export_boxes(out.boxes, decoder_.config().class_names, cam, export_);
+    }
+    // the 2D <-> 3D link on the exported boxes
+    one_.clear();
+    for (const ExportedBox& e : out.exported) one_.push_back(e.ego);
+    link_prompts(one_, orig.data(), groups_.data(), K, cam.K, cam.lidar2cam, pc.src_w, pc.src_h, cfg.link_iou,
+                 box_prompt.empty() ? nullptr : box_prompt.data(), link_);
+    for (size_t i = 0; i < out.exported.size(); ++i) {
+        const int p = box_prompt.empty() ? link_.assign[i] : box_prompt[i];
+        out.prompt_of.push_back(p);
+        out.unsupported.push_back(link_.assign[i] < 0 ? 1 : 0);
+        out.iou_2d.push_back(link_.iou_2d[i]);
+        if (p >= 0) {  // the linked prompt's (finer) class names the KITTI type where the map has it
+            auto it = export_.class_map.find(cfg.prompt_classes[(size_t)out.prompts[(size_t)p].class_id]);
+            if (it != export_.class_map.end()) out.exported[i].type = it->second;
+        }
+    }
+    for (int k = 0; k < K; ++k)
+        if (link_.unlifted[(size_t)k]) out.unlifted.push_back(k);
+    out.ms_decode = ms_since(t0);
+}
+
+}  // namespace p3d
