@@ -134,7 +134,7 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
     out.unsupported.clear();
     out.unlifted.clear();
     std::vector<int> box_prompt;  // per_prompt: the prompt each exported box came from
-    if (K > 0 && cfg.fusion_mode == "per_prompt") {
+    if (K > 0 && cfg.fusion_mode == FusionMode::per_prompt) {
         model_.forward_per_prompt(img, plan_.cam_vec, plan_.plan, boxes_net_.data(), classes_.data(), K, ctx_,
                                   decoder_, kept_);
         out.ms_network = ms_since(t0);
