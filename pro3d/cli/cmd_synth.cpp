@@ -1,4 +1,4 @@
-// pro3d synth --out DIR --cameras K --frames N --seed S [--size WxH] [--night F]
+// pro3d synth --out DIR --cameras K --frames N --seed S [--size WxH] [--night F] [--drift-deg D] [--static-bg]
 // SynRoad: synthetic roadside frames in the DAIR-V2X-I layout (docs/synroad.md).
 #include <cstdio>
 #include <string>
@@ -22,6 +22,10 @@ void add_synth_cmd(CLI::App& app) {
     sub->add_option("--size", size, "image size WxH (intrinsics scale with it)");
     sub->add_option("--night", opt.night, "fraction of night frames in [0, 1] (default 0.25)");
     sub->add_option("--val", opt.val, "fraction of frames in the val split (default 0.3)");
+    sub->add_option("--drift-deg", opt.drift_deg,
+                    "drift tests: frames i >= N/2 from their camera tilted by D degrees (true calib written)");
+    sub->add_flag("--static-bg", opt.static_bg,
+                  "also write background/camKK_{day,night}_static.png (empty scene + parked vehicles)");
     sub->add_flag("-q,--quiet", quiet, "no progress bar");
     add_threads_option(sub, threads);
     sub->callback([] {

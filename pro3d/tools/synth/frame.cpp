@@ -88,13 +88,17 @@ ObjectStats silhouette_stats(const CameraScene& S, const DynObject& o, FrameBuff
 }
 
 FrameRender render_frame(const CameraScene& S, uint64_t frame_seed, bool night, FrameBuffers& fb) {
+    Rng rng(frame_seed);
+    return render_objects(S, sample_objects(S, rng), night, fb);
+}
+
+FrameRender render_objects(const CameraScene& S, std::vector<DynObject> objects, bool night, FrameBuffers& fb) {
     const SynCam& cam = S.cam;
     const int W = cam.W, H = cam.H;
     const size_t npx = (size_t)W * H;
     FrameRender fr;
     fr.night = night;
-    Rng rng(frame_seed);
-    fr.objects = sample_objects(S, rng);
+    fr.objects = std::move(objects);
     const Lighting& L = night ? S.night : S.day;
     fb.bgr.resize(npx * 3);
     fb.depth.resize(npx);

@@ -47,6 +47,9 @@ int truncation_state(const ObjectStats& s);
 
 // Renders the clean frame (no sensor effects) into fb.bgr / fb.id and measures the objects.
 FrameRender render_frame(const CameraScene& S, uint64_t frame_seed, bool night, FrameBuffers& fb);
+// The same for a given object list (render_frame = sample_objects + this). With
+// parked_objects(S) it renders the camera's static scene: background plus parked vehicles.
+FrameRender render_objects(const CameraScene& S, std::vector<DynObject> objects, bool night, FrameBuffers& fb);
 // Counts the silhouette of object `k` of `r` rendered alone (for tests and measurement).
 ObjectStats silhouette_stats(const CameraScene& S, const DynObject& o, FrameBuffers& fb);
 // Blur, sensor noise (stronger at night); deterministic in `seed`.

@@ -208,10 +208,9 @@ double wrap(double a) {
 
 }  // namespace
 
-std::vector<DynObject> sample_objects(const CameraScene& S, Rng& rng) {
-    const RoadLayout& R = S.road;
+std::vector<DynObject> parked_objects(const CameraScene& S) {
     std::vector<DynObject> out;
-    for (const CameraScene::Parked& p : S.parked) {  // first, so moving objects avoid them
+    for (const CameraScene::Parked& p : S.parked) {
         DynObject o;
         o.type = p.type;
         o.x = p.x, o.y = p.y, o.yaw = p.yaw, o.l = p.l, o.w = p.w, o.h = p.h;
@@ -219,6 +218,12 @@ std::vector<DynObject> sample_objects(const CameraScene& S, Rng& rng) {
         build_mesh(o, prng);
         out.push_back(std::move(o));
     }
+    return out;
+}
+
+std::vector<DynObject> sample_objects(const CameraScene& S, Rng& rng) {
+    const RoadLayout& R = S.road;
+    std::vector<DynObject> out = parked_objects(S);  // first, so moving objects avoid them
     const double x_lo = S.cam.pos.x - 5, x_hi = S.cam.pos.x + 130;
     int n_veh = 3 + rng.below(16), n_cyc = rng.below(6), n_ped = 1 + rng.below(10);
     static const char* veh_t[] = {"Car", "Van", "Truck", "Bus"};

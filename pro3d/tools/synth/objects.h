@@ -25,7 +25,9 @@ struct DynObject {
 std::array<V3, 8> box_corners(const DynObject& o);
 // Builds o.mesh from type, size and pose (colours drawn from `rng`).
 void build_mesh(DynObject& o, Rng& rng);
-// Samples the objects of one frame.
+// The camera's parked vehicles (the same in every frame).
+std::vector<DynObject> parked_objects(const CameraScene& S);
+// Samples the objects of one frame (the parked vehicles first).
 std::vector<DynObject> sample_objects(const CameraScene& S, Rng& rng);
 
 }  // namespace p3d::synth

@@ -333,6 +333,113 @@ struct Builder {
 
 }  // namespace
 
+void render_background(CameraScene& S, uint64_t seed) {
+    const SynCam& c = S.cam;
+    const RoadLayout& R = S.road;
+    const int W = c.W, H = c.H;
+    const int index = S.index;
+    // Background: ground and sky per pixel (2x2 supersampled), then the clutter z-buffered.
+    const size_t npx = (size_t)W * H;
+    S.bg_day.assign(npx * 3, 0);
+    S.bg_night.assign(npx * 3, 0);
+    S.bg_ground.assign(npx, 0);
+    S.bg_depth.assign(npx, std::numeric_limits<float>::infinity());
+    const uint64_t gseed = seed * 31 + (uint64_t)index;
+    parallel_for(H, [&](int64_t py) {
+        for (int px = 0; px < W; ++px) {
+            float acc_d[3] = {0, 0, 0}, acc_n[3] = {0, 0, 0};
+            for (int s = 0; s < 4; ++s) {
+                double sx = px + 0.25 + 0.5 * (s & 1), sy2 = py + 0.25 + 0.5 * (s >> 1);
+                V3 d = c.ray(sx, sy2);
+                float cd[3], cn[3];
+                double tg = d.z < -1e-6 ? -c.pos.z / d.z : -1;
+                if (tg > 0 && tg * norm(d) < 3000) {
+                    V3 g = c.pos + d * tg;
+                    float alb[3];
+                    ground_albedo(R, g.x, g.y, gseed, alb);
+                    bool shadow = false;
+                    for (size_t k = 0; k < S.shadow_hulls.size() && !shadow; ++k) {
+                        const auto& b = S.hull_bounds[k];
+                        if (g.x < b[0] || g.x > b[2] || g.y < b[1] || g.y > b[3]) continue;
+                        shadow = in_hull(S.shadow_hulls[k], g.x, g.y);
+                    }
+                    double dist = tg * norm(d);
+                    float hd = (float)(1.0 - std::exp(-dist / 550.0)), hn = (float)(1.0 - std::exp(-dist / 250.0));
+                    float lit = (float)S.day.sun.z * (shadow ? 0.0f : 1.0f);
+                    float kn[3] = {S.night.ambient[0], S.night.ambient[1], S.night.ambient[2]};
+                    for (const Light& l : S.lamps) {
+                        V3 dl = l.pos - g;
+                        double dd = norm(dl);
+                        double f = (dl.z / dd) / (1.0 + dd * dd / (l.radius * l.radius));
+                        for (int i = 0; i < 3; ++i) kn[i] += (float)(1.1 * f) * l.rgb[i] / 255.0f;
+                    }
+                    for (int i = 0; i < 3; ++i) {
+                        float kd = S.day.ambient[i] + S.day.sun_rgb[i] * lit;
+                        cd[i] = alb[i] * kd * (1 - hd) + S.day.haze[i] * hd;
+                        cn[i] = alb[i] * kn[i] * (1 - hn) + S.night.haze[i] * hn;
+                    }
+                } else {
+                    V3 dn = normalized(d);
+                    sky_rgb(dn, false, gseed, cd);
+                    sky_rgb(dn, true, gseed, cn);
+                }
+                for (int i = 0; i < 3; ++i) acc_d[i] += cd[i], acc_n[i] += cn[i];
+            }
+            size_t o = (size_t)py * W + px;
+            for (int i = 0; i < 3; ++i) {
+                S.bg_day[o * 3 + 2 - i] = clamp8(acc_d[i] * 0.25f);
+                S.bg_night[o * 3 + 2 - i] = clamp8(acc_n[i] * 0.25f);
+            }
+            V3 d = c.ray(px + 0.5, py + 0.5);
+            if (d.z < -1e-6) {
+                double tg = -c.pos.z / d.z;
+                V3 g = c.pos + d * tg;
+                double z = c.to_cam(g).z;
+                if (z < 3000) {
+                    S.bg_depth[o] = (float)z;
+                    S.bg_ground[o] = 1;
+                }
+            }
+        }
+    });
+    for (const Tri& t : S.statics) {
+        V3 pc[3] = {c.to_cam(t.p[0]), c.to_cam(t.p[1]), c.to_cam(t.p[2])};
+        SV sv[2][3];
+        int n = clip_project(c, pc, t.u, t.v, sv);
+        if (!n) continue;
+        float bd[3], bn[3];
+        shade_base(t, S.day, c, bd);
+        shade_base(t, S.night, c, bn);
+        for (int k = 0; k < n; ++k)
+            raster_tri(sv[k][0], sv[k][1], sv[k][2], 0, 0, W, H, [&](int px, int py, float z, float u, float v) {
+                size_t o = (size_t)py * W + px;
+                if (!(z < S.bg_depth[o])) return;
+                S.bg_depth[o] = z;
+                S.bg_ground[o] = 0;
+                shade_pixel(t, bd, u, v, false, &S.bg_day[o * 3]);
+                shade_pixel(t, bn, u, v, true, &S.bg_night[o * 3]);
+            });
+    }
+}
+
+CameraScene drifted_scene(const CameraScene& base, uint64_t seed, double tilt_deg) {
+    CameraScene S = base;  // lights keep pointing at the same lamp list (scene.h)
+    SynCam& c = S.cam;
+    // R' = Rx(tilt) R: the camera turns about its own x axis (positive = looks further down).
+    const double a = tilt_deg * kDeg, ca = std::cos(a), sa = std::sin(a);
+    double Rn[9];
+    for (int j = 0; j < 3; ++j) {
+        Rn[j] = c.R[j];
+        Rn[3 + j] = ca * c.R[3 + j] - sa * c.R[6 + j];
+        Rn[6 + j] = sa * c.R[3 + j] + ca * c.R[6 + j];
+    }
+    for (int i = 0; i < 9; ++i) c.R[i] = Rn[i];
+    for (int i = 0; i < 3; ++i) c.t[i] = -(c.R[3 * i] * c.pos.x + c.R[3 * i + 1] * c.pos.y + c.R[3 * i + 2] * c.pos.z);
+    S.pitch = base.pitch + a;
+    render_background(S, seed);
+    return S;
+}
+
 CameraScene make_camera_scene(uint64_t seed, int index, int W, int H) {
     CameraScene S;
     S.index = index;
@@ -460,88 +567,7 @@ CameraScene make_camera_scene(uint64_t seed, int index, int W, int H) {
     S.day.lights = &S.lamps;
     S.night.lights = &S.lamps;
 
-    // Background: ground and sky per pixel (2x2 supersampled), then the clutter z-buffered.
-    const size_t npx = (size_t)W * H;
-    S.bg_day.assign(npx * 3, 0);
-    S.bg_night.assign(npx * 3, 0);
-    S.bg_ground.assign(npx, 0);
-    S.bg_depth.assign(npx, std::numeric_limits<float>::infinity());
-    const uint64_t gseed = seed * 31 + (uint64_t)index;
-    parallel_for(H, [&](int64_t py) {
-        for (int px = 0; px < W; ++px) {
-            float acc_d[3] = {0, 0, 0}, acc_n[3] = {0, 0, 0};
-            for (int s = 0; s < 4; ++s) {
-                double sx = px + 0.25 + 0.5 * (s & 1), sy2 = py + 0.25 + 0.5 * (s >> 1);
-                V3 d = c.ray(sx, sy2);
-                float cd[3], cn[3];
-                double tg = d.z < -1e-6 ? -c.pos.z / d.z : -1;
-                if (tg > 0 && tg * norm(d) < 3000) {
-                    V3 g = c.pos + d * tg;
-                    float alb[3];
-                    ground_albedo(R, g.x, g.y, gseed, alb);
-                    bool shadow = false;
-                    for (size_t k = 0; k < S.shadow_hulls.size() && !shadow; ++k) {
-                        const auto& b = S.hull_bounds[k];
-                        if (g.x < b[0] || g.x > b[2] || g.y < b[1] || g.y > b[3]) continue;
-                        shadow = in_hull(S.shadow_hulls[k], g.x, g.y);
-                    }
-                    double dist = tg * norm(d);
-                    float hd = (float)(1.0 - std::exp(-dist / 550.0)), hn = (float)(1.0 - std::exp(-dist / 250.0));
-                    float lit = (float)S.day.sun.z * (shadow ? 0.0f : 1.0f);
-                    float kn[3] = {S.night.ambient[0], S.night.ambient[1], S.night.ambient[2]};
-                    for (const Light& l : S.lamps) {
-                        V3 dl = l.pos - g;
-                        double dd = norm(dl);
-                        double f = (dl.z / dd) / (1.0 + dd * dd / (l.radius * l.radius));
-                        for (int i = 0; i < 3; ++i) kn[i] += (float)(1.1 * f) * l.rgb[i] / 255.0f;
-                    }
-                    for (int i = 0; i < 3; ++i) {
-                        float kd = S.day.ambient[i] + S.day.sun_rgb[i] * lit;
-                        cd[i] = alb[i] * kd * (1 - hd) + S.day.haze[i] * hd;
-                        cn[i] = alb[i] * kn[i] * (1 - hn) + S.night.haze[i] * hn;
-                    }
-                } else {
-                    V3 dn = normalized(d);
-                    sky_rgb(dn, false, gseed, cd);
-                    sky_rgb(dn, true, gseed, cn);
-                }
-                for (int i = 0; i < 3; ++i) acc_d[i] += cd[i], acc_n[i] += cn[i];
-            }
-            size_t o = (size_t)py * W + px;
-            for (int i = 0; i < 3; ++i) {
-                S.bg_day[o * 3 + 2 - i] = clamp8(acc_d[i] * 0.25f);
-                S.bg_night[o * 3 + 2 - i] = clamp8(acc_n[i] * 0.25f);
-            }
-            V3 d = c.ray(px + 0.5, py + 0.5);
-            if (d.z < -1e-6) {
-                double tg = -c.pos.z / d.z;
-                V3 g = c.pos + d * tg;
-                double z = c.to_cam(g).z;
-                if (z < 3000) {
-                    S.bg_depth[o] = (float)z;
-                    S.bg_ground[o] = 1;
-                }
-            }
-        }
-    });
-    for (const Tri& t : S.statics) {
-        V3 pc[3] = {c.to_cam(t.p[0]), c.to_cam(t.p[1]), c.to_cam(t.p[2])};
-        SV sv[2][3];
-        int n = clip_project(c, pc, t.u, t.v, sv);
-        if (!n) continue;
-        float bd[3], bn[3];
-        shade_base(t, S.day, c, bd);
-        shade_base(t, S.night, c, bn);
-        for (int k = 0; k < n; ++k)
-            raster_tri(sv[k][0], sv[k][1], sv[k][2], 0, 0, W, H, [&](int px, int py, float z, float u, float v) {
-                size_t o = (size_t)py * W + px;
-                if (!(z < S.bg_depth[o])) return;
-                S.bg_depth[o] = z;
-                S.bg_ground[o] = 0;
-                shade_pixel(t, bd, u, v, false, &S.bg_day[o * 3]);
-                shade_pixel(t, bn, u, v, true, &S.bg_night[o * 3]);
-            });
-    }
+    render_background(S, seed);
     return S;
 }
 

@@ -79,6 +79,11 @@ struct CameraScene {
 // Builds camera `index` of a dataset seeded with `seed` at image size W x H and renders its
 // background. Deterministic.
 CameraScene make_camera_scene(uint64_t seed, int index, int W, int H);
+// (Re)renders S's background buffers (bg_day, bg_night, bg_ground, bg_depth) from S.cam.
+void render_background(CameraScene& S, uint64_t seed);
+// The same scene seen by a camera turned by `tilt_deg` about its own x axis (positive = looks
+// further down; mast sag, wind, a knock), its background re-rendered: for drift tests.
+CameraScene drifted_scene(const CameraScene& base, uint64_t seed, double tilt_deg);
 
 // Colour of a lit triangle before texture (per triangle: centroid lighting + distance haze).
 void shade_base(const Tri& t, const Lighting& L, const SynCam& cam, float out[3]);

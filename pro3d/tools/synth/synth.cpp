@@ -105,6 +105,7 @@ SynthSummary run_synth(const SynthOptions& opt) {
     if (opt.width < 64 || opt.height < 64 || opt.width > 8192 || opt.height > 8192)
         throw_input("--size: width and height must be in 64..8192 (got ", opt.width, "x", opt.height, ")");
     if (!(opt.night >= 0 && opt.night <= 1)) throw_input("--night: must be a fraction in [0, 1]");
+    if (!(std::fabs(opt.drift_deg) <= 10)) throw_input("--drift-deg: must be in [-10, 10] degrees");
     auto t0 = std::chrono::steady_clock::now();
     const fs::path out(opt.out);
     const fs::path kt = out / "kitti" / "training";
@@ -146,6 +147,26 @@ SynthSummary run_synth(const SynthOptions& opt) {
         cams.push_back(jc);
     }
     write_text_file((out / "background" / "cameras.json").string(), cams.dump(2) + "\n");
+    if (opt.static_bg) {
+        FrameBuffers fb;
+        for (const CameraScene& S : scenes)
+            for (bool night : {false, true}) {
+                render_objects(S, parked_objects(S), night, fb);
+                cv::Mat img(opt.height, opt.width, CV_8UC3, fb.bgr.data());
+                std::vector<uchar> buf;
+                cv::imencode(".png", img, buf);
+                write_bytes(out / "background" / ("cam" + id6(S.index).substr(4) + (night ? "_night" : "_day") + "_static.png"),
+                            buf);
+            }
+    }
+    std::vector<CameraScene> drifted;
+    std::vector<CamFiles> drifted_files;
+    if (opt.drift_deg != 0)
+        for (const CameraScene& S : scenes) {
+            drifted.push_back(drifted_scene(S, opt.seed, opt.drift_deg));
+            drifted_files.push_back(camera_files(drifted.back()));
+        }
+    auto is_drifted = [&](int i) { return opt.drift_deg != 0 && i >= opt.frames / 2; };
 
     const int nt = num_threads();
     std::vector<FrameBuffers> fbs(nt);
@@ -161,8 +182,8 @@ SynthSummary run_synth(const SynthOptions& opt) {
         parallel_for_dynamic(b1 - b0, [&](int64_t j) {
           try {
             const int i = b0 + (int)j;
-            const CameraScene& S = scenes[i % opt.cameras];
-            const CamFiles& cf = files[i % opt.cameras];
+            const CameraScene& S = is_drifted(i) ? drifted[i % opt.cameras] : scenes[i % opt.cameras];
+            const CamFiles& cf = is_drifted(i) ? drifted_files[i % opt.cameras] : files[i % opt.cameras];
             FrameBuffers& fb = fbs[thread_index()];
             Rng frng(splitmix64(opt.seed * 0x9E3779B97F4A7C15ull + (uint64_t)i * 0x2545F4914F6CDD1Dull + 1));
             const bool night = frng.uniform() < opt.night;
@@ -221,6 +242,7 @@ SynthSummary run_synth(const SynthOptions& opt) {
         e["label_lidar_std_path"] = "label/virtuallidar/" + id + ".json";
         e["camera_id"] = i % opt.cameras;
         e["night"] = (bool)is_night[i];
+        if (opt.drift_deg != 0) e["drift_deg"] = is_drifted(i) ? opt.drift_deg : 0.0;
         info.push_back(e);
         sum.objects += n_objects[i];
     }

@@ -14,6 +14,13 @@ struct SynthOptions {
     double night = 0.25;   // fraction of night frames
     double val = 0.3;      // fraction of frames in the val split
     bool progress = true;  // progress bar on stderr
+    // Drift tests: frames i >= frames / 2 are rendered by their camera tilted by drift_deg about
+    // its x axis (drifted_scene in pro3d/tools/synth/scene.h), with that camera's true calibration;
+    // data_info.json gets "drift_deg" per frame. 0 = off (no change to any output).
+    double drift_deg = 0;
+    // Also write background/camKK_{day,night}_static.png: the empty background plus the parked
+    // vehicles (and their day shadows), no sensor effects: what a perfect scene prior shows.
+    bool static_bg = false;
 };
 
 struct SynthSummary {
