@@ -34,11 +34,17 @@ o=$("$CLI" prior --frames "$T/s/image" --method median --max-frames 1 --out "$T/
 p1=$(echo "$o" | psnr_of); above "$p" "${p1:-99}" || fail "20 frames (${p} dB) not better than 1 (${p1:-?} dB)"
 ls "$T"/*.tmp >/dev/null 2>&1 && fail "temporary output left behind"
 
-"$CLI" synth --out "$T/n" --cameras 1 --frames 8 --seed 12 --size 320x180 --night 0.5 -q >/dev/null || fail "synth night"
-o=$("$CLI" prior --frames "$T/n/image" --method median --split day-night --out "$T/dn.png" 2>&1) || fail "split: $o"
+# Day/night: camera 1 of seed 5 (night frames mean luma 27-32, day 74-88; docs/pro3d.md): the
+# split must agree with SynRoad's own night flags.
+"$CLI" synth --out "$T/n" --cameras 2 --frames 16 --seed 5 --size 320x180 --night 0.5 -q >/dev/null || fail "synth night"
+mkdir -p "$T/cam1"; want=0
+for i in 01 03 05 07 09 11 13 15; do
+  cp "$T/n/image/0000$i.jpg" "$T/cam1/"
+  sed -n "$((10#$i + 1))p" <(grep -o '"night":[a-z]*' "$T/n/data_info.json") | grep -q true && want=$((want + 1))
+done
+o=$("$CLI" prior --frames "$T/cam1" --method median --split day-night --out "$T/dn.png" 2>&1) || fail "split: $o"
 [ -f "$T/dn_day.png" ] && [ -f "$T/dn_night.png" ] || fail "split did not write dn_day.png and dn_night.png"
-want=$(grep -o '"night": *true' "$T/n/data_info.json" | wc -l)
-echo "$o" | grep -q "day, $want night" || fail "split night count != data_info ($want): $o"
+[ "$want" -gt 0 ] && echo "$o" | grep -q "($((8 - want)) day, $want night)" || fail "split != data_info ($want night): $o"
 
 # Bad inputs: exit 2, exactly one line on stderr, naming the offending file.
 bad() {  # name, expected substring, args...
@@ -53,13 +59,14 @@ mkdir -p "$T/empty" "$T/junk" "$T/sizes" "$T/bx"
 cp "$T/s/image/000000.jpg" "$T/junk/a.jpg"; echo "not an image" > "$T/junk/b.jpg"
 cp "$T/s/image/000000.jpg" "$T/sizes/a.jpg"; cp "$T/n/image/000000.jpg" "$T/sizes/b.jpg"
 cp "$T/s/label/camera/000000.json" "$T/bx/000000.json"; echo '{"detections": [{"box": [1, 2]}]}' > "$T/bx/000001.json"
+mkdir -p "$T/bx0"; cp "$T/s/label/camera/000000.json" "$T/bx0/"
 bad "empty folder" "$T/empty: no image files" --frames "$T/empty" --method median --out "$T/x.png"
 bad "missing folder" "$T/nope: not a folder" --frames "$T/nope" --method median --out "$T/x.png"
 bad "unreadable image" "$T/junk/b.jpg: cannot decode" --frames "$T/junk" --method median --out "$T/x.png"
 bad "frame sizes" "$T/sizes/b.jpg: frame is 320x180, the first frame was 480x270" \
   --frames "$T/sizes" --method median --out "$T/x.png"
 bad "bad box file" "$T/bx/000001.json: detections[0].box" --frames "$T/s/image" --boxes "$T/bx" --out "$T/x.png"
-bad "missing box file" "$T/bx/000002.json: no box file" --frames "$T/s/image" --boxes "$T/bx" --max-frames 3 --out "$T/x.png"
+bad "missing box file" "$T/bx0/000001.json: no box file" --frames "$T/s/image" --boxes "$T/bx0" --out "$T/x.png"
 bad "unknown method" "--method 'mean': unknown method" --frames "$T/s/image" --method mean --out "$T/x.png"
 bad "no boxes" "give exactly one of --detector W and --boxes DIR" --frames "$T/s/image" --out "$T/x.png"
 bad "bad detector" "$T/s/image/000000.jpg" --frames "$T/s/image" --detector "$T/s/image/000000.jpg" --out "$T/x.png"

@@ -6,6 +6,9 @@
 #include <cstdio>
 #include <filesystem>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -25,6 +28,27 @@ bool is_image_ext(std::string e) {
         if (e == k) return true;
     return false;
 }
+
+// FFmpeg (behind cv::VideoCapture) logs its own lines on stderr for broken files; while a video
+// is opened or read, fd 2 points to /dev/null so a bad input still gives exactly one error line.
+struct QuietStderr {
+    int saved = -1;
+    QuietStderr() {
+        std::fflush(stderr);
+        saved = dup(2);
+        int null = open("/dev/null", O_WRONLY);
+        if (null >= 0) {
+            dup2(null, 2);
+            close(null);
+        }
+    }
+    ~QuietStderr() {
+        if (saved >= 0) {
+            dup2(saved, 2);
+            close(saved);
+        }
+    }
+};
 
 cv::Mat decode(const std::string& path) {
     std::string bytes = read_text_file(path);
@@ -99,7 +123,10 @@ FrameSource FrameSource::video(const std::string& path, int max_frames) {
     if (!fs::is_regular_file(path, ec)) throw_input(path, ": no such video file");
     FrameSource s;
     s.video_path_ = path;
-    s.cap_ = std::make_shared<cv::VideoCapture>(path);
+    {
+        QuietStderr quiet;
+        s.cap_ = std::make_shared<cv::VideoCapture>(path);
+    }
     if (!s.cap_->isOpened()) throw_input(path, ": cannot open the video");
     double n = s.cap_->get(cv::CAP_PROP_FRAME_COUNT);
     s.total_ = n > 0 ? (long)n : -1;
@@ -114,7 +141,12 @@ bool FrameSource::next_batch(int n, std::vector<cv::Mat>& out, std::vector<std::
     if (cap_) {
         for (int i = 0; i < n && (max_frames_ < 0 || read_ < max_frames_); ++i) {
             cv::Mat f;
-            if (!cap_->read(f) || f.empty()) break;
+            bool ok;
+            {
+                QuietStderr quiet;
+                ok = cap_->read(f);
+            }
+            if (!ok || f.empty()) break;
             if (f.type() != CV_8UC3) throw_input(video_path_, ": frame ", read_, " is not 8-bit 3-channel");
             char b[32];
             std::snprintf(b, sizeof b, "%06ld", read_);
