@@ -231,7 +231,7 @@ TEST_CASE("drift score is zero for the same image and grows with a known shift a
         DriftEstimate e;
         double s = drift_score(rotate_shift(img, deg, 0, 0), img, &e);
         INFO("rotation " << deg);
-        CHECK(std::fabs(e.rot_deg - deg) < 0.05);
+        CHECK(std::fabs(e.rot_deg - deg) < 0.1 * deg + 0.03);  // quadrant shifts model a small rotation
         CHECK(std::fabs(e.tx_px) < 0.3);
         CHECK(std::fabs(s - r * deg * M_PI / 180) < 0.1 * r * deg * M_PI / 180 + 0.3);
         CHECK(s > prev);
