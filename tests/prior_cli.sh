@@ -15,17 +15,20 @@ fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
 REF="$T/s/background/cam00_day_static.png"
 [ -f "$REF" ] || fail "synth --static-bg wrote no $REF"
 
-# PSNR floors (docs/pro3d.md "Scene prior"): 20 noisy JPEG frames of this scene give ~33 dB
-# (median) and ~35 dB (mask-mean); one frame alone gives ~29 dB and an object-filled frame less,
-# so 31 dB fails a prior that does not remove the objects or average the noise.
+# PSNR floor 30 dB (docs/pro3d.md "Scene prior"): on these 20 noisy JPEG frames the median gives
+# 31.6 dB and mask-mean 32.0 dB, while one frame alone gives 23.8 dB and the plain mean with no
+# masking (empty box files) 27.5 dB: a prior that does not remove the objects fails (checked below).
 psnr_of() { sed -n 's/.*PSNR \([0-9.]*\) dB.*/\1/p'; }
 above() { awk -v a="$1" -v b="$2" 'BEGIN { exit !(a > b) }'; }
 o=$("$CLI" prior --frames "$T/s/image" --method median --out "$T/med.png" --psnr-ref "$REF" --threads 1 2>&1) \
   || fail "median: $o"
-p=$(echo "$o" | psnr_of); above "${p:-0}" 31 || fail "median PSNR ${p:-?} <= 31 dB: $o"
+p=$(echo "$o" | psnr_of); above "${p:-0}" 30 || fail "median PSNR ${p:-?} <= 30 dB: $o"
 o=$("$CLI" prior --frames "$T/s/image" --boxes "$T/s/label/camera" --out "$T/mm.png" --psnr-ref "$REF" --threads 2 2>&1) \
   || fail "mask-mean: $o"
-p=$(echo "$o" | psnr_of); above "${p:-0}" 31 || fail "mask-mean PSNR ${p:-?} <= 31 dB: $o"
+p=$(echo "$o" | psnr_of); above "${p:-0}" 30 || fail "mask-mean PSNR ${p:-?} <= 30 dB: $o"
+mkdir -p "$T/nobox"; for f in "$T"/s/image/*.jpg; do b=$(basename "$f" .jpg); echo '{"detections": []}' > "$T/nobox/$b.json"; done
+o=$("$CLI" prior --frames "$T/s/image" --boxes "$T/nobox" --out "$T/plain.png" --psnr-ref "$REF" 2>&1) || fail "plain mean: $o"
+p0=$(echo "$o" | psnr_of); above 30 "${p0:-99}" || fail "the unmasked mean passes the floor (${p0:-?} dB): the floor proves nothing"
 "$CLI" prior --frames "$T/s/image" --boxes "$T/s/label/camera" --out "$T/mm1.png" --threads 1 >/dev/null 2>&1 \
   && cmp -s "$T/mm.png" "$T/mm1.png" || fail "mask-mean differs between 1 and 2 threads"
 "$CLI" prior --frames "$T/s/image" --boxes "$T/s/kitti/training/label_2" --out "$T/mmk.png" >/dev/null 2>&1 \
