@@ -21,7 +21,7 @@ check "top help" 0 "$cli" --help
 check "no subcommand" 2 "$cli"
 check "unknown subcommand" 2 "$cli" frobnicate
 check "unknown top flag" 2 "$cli" --frobnicate
-for sub in golden inspect detect2d detect draw synth eval; do
+for sub in golden inspect detect2d detect draw synth eval prior; do
   "$cli" --help | grep -q "^  $sub " || { echo "FAIL: '$sub' missing from top-level help"; fail=$((fail+1)); }
   check "$sub --help" 0 "$cli" "$sub" --help
   check "$sub unknown flag" 2 "$cli" "$sub" --no-such-flag

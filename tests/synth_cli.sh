@@ -24,6 +24,19 @@ done
 grep -q '^Tr_velo_to_cam:' "$T/a/kitti/training/calib/000000.txt" || fail "kitti calib"
 [ "$(wc -l < "$T/a/kitti/ImageSets/trainval.txt")" -eq 5 ] || fail "ImageSets"
 
+# --static-bg and --drift-deg add outputs without touching the existing ones: frames before N/2 keep
+# their bytes, later frames come from the tilted camera; the static backgrounds are written.
+"$CLI" synth --out "$T/e" --cameras 2 --frames 5 --seed 42 --size 320x180 --night 0.4 --static-bg --drift-deg 1 -q >/dev/null \
+  || fail "synth --static-bg --drift-deg"
+for i in 0 1; do cmp -s "$T/a/image/00000$i.jpg" "$T/e/image/00000$i.jpg" || fail "drift: frame $i changed"; done
+for i in 2 3 4; do cmp -s "$T/a/image/00000$i.jpg" "$T/e/image/00000$i.jpg" && fail "drift: frame $i not drifted"; done
+cmp -s "$T/a/calib/virtuallidar_to_camera/000004.json" "$T/e/calib/virtuallidar_to_camera/000004.json" && fail "drift: calib not updated"
+grep -q '"drift_deg":1.0' "$T/e/data_info.json" || fail "drift: no drift_deg in data_info"
+for f in cam00_day_static.png cam01_night_static.png; do [ -f "$T/e/background/$f" ] || fail "missing background/$f"; done
+cmp -s "$T/a/background/cam00_day.png" "$T/e/background/cam00_day.png" || fail "--static-bg changed cam00_day.png"
+o=$("$CLI" synth --out "$T/d" --cameras 1 --frames 1 --seed 1 --drift-deg 20 2>&1); rc=$?
+[ $rc -eq 2 ] && echo "$o" | grep -q -- "--drift-deg: must be in" || fail "bad --drift-deg ($rc): $o"
+
 out=$("$CLI" eval --gt "$T/a" --pred "$T/a/kitti/training/label_2" -q 2>&1) || fail "eval gt vs gt: $out"
 echo "$out" | grep -q 'GT: dair' || fail "eval kind"
 
