@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
@@ -246,4 +247,40 @@ TEST_CASE("drift score is zero for the same image and grows with a known shift a
     // Deterministic: the same inputs give the same bits.
     cv::Mat moved = rotate_shift(img, 0.7, 1.5, 0.5);
     CHECK(drift_score(moved, img) == drift_score(moved, img));
+}
+
+TEST_CASE("a video is read frame by frame (OpenCV videoio, MJPG in AVI)", "[prior]") {
+    fs::path d = temp_dir("video");
+    const cv::Mat bg = scene(64, 48);
+    const std::string path = (d / "v.avi").string();
+    {
+        cv::VideoWriter vw(path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, bg.size());
+        REQUIRE(vw.isOpened());
+        vw.set(cv::VIDEOWRITER_PROP_QUALITY, 100);
+        for (int k = 0; k < 7; ++k) {
+            cv::Mat f = bg.clone();
+            if (k < 3) f(cv::Rect(8 * k, 10, 12, 12)).setTo(cv::Scalar(255, 255, 255));  // transient object
+            vw.write(f);
+        }
+    }
+    PriorOptions o;
+    o.video = path;
+    o.method = "median";
+    o.out = (d / "p.png").string();
+    o.progress = false;
+    PriorSummary s = run_prior(o);
+    CHECK(s.frames == 7);
+    // MJPG is lossy: the prior must be as close to the scene as a decoded object-free frame is
+    // (within 1 dB), which a prior still showing the object (3 of 7 frames) is not.
+    cv::VideoCapture cap(path);
+    cv::Mat f;
+    for (int k = 0; k < 6; ++k) cap.read(f);
+    const double clean = psnr(f, bg);
+    const cv::Mat p = cv::imread(o.out);
+    CHECK(psnr(p, bg) > clean - 1);
+    cv::Mat with_obj = bg.clone();
+    with_obj(cv::Rect(8, 10, 12, 12)).setTo(cv::Scalar(255, 255, 255));
+    CHECK(psnr(with_obj, bg) < clean - 1);
+    o.max_frames = 2;
+    CHECK(run_prior(o).frames == 2);
 }
