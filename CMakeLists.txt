@@ -33,7 +33,7 @@ message(STATUS "pro3d: P3D_ARCH=${P3D_ARCH} (${P3D_ARCH_FLAGS})")
 
 find_package(OpenMP REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs video videoio)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(CLI11 REQUIRED)
 
 # Flags shared by every target of the project. No -ffast-math: goldens need IEEE semantics

@@ -29,7 +29,7 @@ file(WRITE ${CMAKE_BINARY_DIR}/Pro3DConfig.cmake.in [=[
 @PACKAGE_INIT@
 include(CMakeFindDependencyMacro)
 find_dependency(OpenMP)
-find_dependency(OpenCV 4 COMPONENTS core imgproc imgcodecs video videoio)
+find_dependency(OpenCV 4 COMPONENTS core imgproc imgcodecs)
 if(NOT TARGET Pro3D::pro3d)
   add_library(Pro3D::pro3d STATIC IMPORTED)
   set_target_properties(Pro3D::pro3d PROPERTIES
