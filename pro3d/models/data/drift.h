@@ -36,7 +36,9 @@ struct DriftEstimate {
 // Drift of `frame_bgr` relative to `prior_bgr` (8-bit BGR or gray, same size, >= 64x32;
 // ShapeError otherwise): the largest displacement, in full-resolution pixels of frame_bgr, that the
 // estimated rotation + translation gives any of the image's four corners. 0 = same pose; +inf when
-// the alignment fails. Details in *est when non-null.
+// the alignment fails. Details in *est when non-null. Use the prior of the frame's lighting (day or
+// night): across lighting the score is unreliable; treat +inf or est->response < 0.2 as "not
+// checked" (docs/pro3d.md "Scene prior").
 double drift_score(const cv::Mat& frame_bgr, const cv::Mat& prior_bgr, DriftEstimate* est = nullptr,
                    const DriftOptions& opt = {});
 
