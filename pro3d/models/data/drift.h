@@ -15,8 +15,8 @@ namespace p3d {
 
 // Frames whose drift_score exceeds this many full-resolution pixels deserve a warning. At the
 // scale of a 1920-px roadside camera (fx ~ 2150 px) 2 px is a rotation of ~0.05 deg; on SynRoad
-// the score of unperturbed frames stays below ~0.7 px at 960 px and a 0.5 deg tilt scores ~9 px
-// (docs/pro3d.md "Scene prior").
+// unperturbed frames score below 0.5 px and a 0.1 deg tilt about 2 px at 960 px, 3.7-5.6 px at
+// 1920 px (docs/pro3d.md "Scene prior").
 constexpr double kDriftWarnPx = 2.0;
 
 struct DriftOptions {
