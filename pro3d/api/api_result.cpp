@@ -1,4 +1,6 @@
 // Frame pixels in, result structs and their text forms out.
+#include <cmath>
+
 #include <opencv2/imgproc.hpp>
 
 #include <nlohmann/json.hpp>
@@ -84,6 +86,9 @@ std::string Result::json(const std::vector<std::pair<std::string, std::string>>&
             objs[i]["unsupported"] = b.unsupported;
         }
         j["unlifted"] = unlifted;
+        if (drift_px >= 0)  // +inf (alignment failed) is written as null
+            j["drift"] = {{"score_px", std::isfinite(drift_px) ? nlohmann::json(drift_px) : nlohmann::json()},
+                          {"warning", drift_warning}};
     }
     for (const auto& [k, v] : extra) j[k] = v;
     j["num_decoded"] = num_decoded;

@@ -185,6 +185,8 @@ void Detector::run(const Frame& frame, Result& out) {
         out.timing = Timing{};
         out.prompted = false;
         out.num_decoded = 0;
+        out.drift_px = -1;
+        out.drift_warning = false;
         if (m.bev) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             if (frame.prompts) p3d::throw_input(frame.name, ": a BEVHeight model takes no prompts");
@@ -226,6 +228,8 @@ void Detector::run(const Frame& frame, Result& out) {
             }
             for (const p3d::Prompt2D& p : r.prompts) out.detections2d.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
             out.unlifted = r.unlifted;
+            out.drift_px = r.drift_px;
+            out.drift_warning = r.drift_warning;
             out.timing.preprocess_ms = r.ms_preprocess;
             out.timing.detect2d_ms = r.ms_detect2d;
             out.timing.network_ms = r.ms_network;

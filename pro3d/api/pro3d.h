@@ -126,6 +126,11 @@ struct Result {
     std::vector<int> unlifted;            // Pro3D: prompts that produced no 3D box
     int num_decoded = 0;                  // 3D boxes before the score cut
     bool prompted = false;                // a Pro3D result: boxes carry their prompt link
+    // Pro3D with a prior: camera drift against it in full-resolution pixels (-1: not measured,
+    // +inf: alignment failed); drift_warning when it exceeds 2 px with a reliable alignment
+    // (docs/pro3d.md "Scene prior"): the prior and the calibration may no longer hold.
+    double drift_px = -1;
+    bool drift_warning = false;
     Timing timing;
     std::string kitti_labels() const;     // one KITTI line per 3D box (BEVHeight's result2kitti)
     // The JSON `pro3d detect` writes (docs/bevheight-io.md); `extra` string fields are added

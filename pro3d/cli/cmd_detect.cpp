@@ -157,6 +157,9 @@ void add_detect_cmd(CLI::App& app) {
                 fr.prompts = &frame_prompts;
             }
             det.run(fr, r);
+            if (r.drift_warning)
+                std::fprintf(stderr, "pro3d detect: warning: %s: camera moved %.1f px from its scene prior; the prior and the calibration may no longer hold\n",
+                             frames[i].image.c_str(), r.drift_px);
             const std::string stem = fs::path(frames[i].image).stem().string();
             write_file((fs::path(out) / (stem + ".txt")).string(), r.kitti_labels());
             std::vector<std::pair<std::string, std::string>> extra = {{"image", frames[i].image},

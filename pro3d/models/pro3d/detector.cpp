@@ -4,6 +4,7 @@
 #include <chrono>
 
 #include "engine/check.h"
+#include "pro3d/models/data/drift.h"
 #include "weights_io/weight_store.h"
 
 namespace p3d {
@@ -85,6 +86,16 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
     pre_.run(bgr, img_.data(), where);
     if (prior) pre_.run(*prior, prior_.data(), where + " (scene prior)");
     out.ms_preprocess = ms_since(t0);
+    // A bumped camera invalidates both the prior and the calibration: score every frame.
+    out.drift_px = -1, out.drift_response = 0, out.drift_warning = false;
+    if (prior && bgr.cols >= 64 && bgr.rows >= 32) {
+        t0 = std::chrono::steady_clock::now();
+        DriftEstimate est;
+        out.drift_px = drift_score(bgr, *prior, &est);
+        out.drift_response = est.response;
+        out.drift_warning = est.ok && est.response >= 0.2 && out.drift_px > kDriftWarnPx;
+        out.ms_drift = ms_since(t0);
+    }
 
     // prompts in original-image pixels
     t0 = std::chrono::steady_clock::now();

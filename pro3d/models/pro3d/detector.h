@@ -36,7 +36,11 @@ struct Pro3DFrameResult {
     std::vector<double> iou_2d;         // [exported] IoU of its projection with that prompt
     std::vector<uint8_t> unsupported;   // [exported] 1 = its projection matches no prompt
     std::vector<int> unlifted;          // prompts with no exported box
-    double ms_preprocess = 0, ms_detect2d = 0, ms_network = 0, ms_decode = 0;
+    // Camera drift against the prior (pro3d/models/data/drift.h), measured when a prior is given:
+    // score in full-resolution pixels (+inf: alignment failed), response 0..1 (low: unreliable).
+    double drift_px = -1, drift_response = 0;
+    bool drift_warning = false;         // score > kDriftWarnPx with a reliable response
+    double ms_preprocess = 0, ms_detect2d = 0, ms_network = 0, ms_decode = 0, ms_drift = 0;
 };
 
 class Pro3DDetector {
