@@ -8,16 +8,13 @@
 
 #include <nlohmann/json.hpp>
 
+#include "golden_test_util.h"
 #include "pro3d/tools/golden/golden.h"
 
 using namespace p3d;
+using namespace p3d::testing;
 
 namespace {
-
-std::string source_dir() {
-    const char* s = std::getenv("P3D_SOURCE_DIR");
-    return s ? s : ".";
-}
 
 std::vector<std::string> bev_goldens() {
     std::ifstream f(source_dir() + "/tests/golden/manifest.json");
@@ -31,18 +28,6 @@ std::vector<std::string> bev_goldens() {
     return files;
 }
 
-std::string report(const GoldenReport& r) {
-    std::string s = r.file + " [" + r.graph + "]" + (r.error.empty() ? "" : " ERROR: " + r.error) + "\n";
-    for (const CompareResult& o : r.outputs) {
-        char line[256];
-        std::snprintf(line, sizeof line, "  %-24s max_abs %.3e max_rel %.3e nmse %.3e %s\n", o.name.c_str(), o.max_abs,
-                      o.max_rel, o.nmse, o.pass ? "PASS" : "FAIL");
-        s += line;
-        if (!o.pass) s += o.detail;
-    }
-    return s;
-}
-
 }  // namespace
 
 TEST_CASE("bundled bev goldens pass", "[golden]") {
@@ -51,7 +36,7 @@ TEST_CASE("bundled bev goldens pass", "[golden]") {
     for (bool exact : {false, true}) {
         for (const std::string& f : files) {
             GoldenReport r = run_golden(f, GoldenOptions{exact});
-            INFO((exact ? "--exact " : "") << report(r));
+            INFO((exact ? "--exact " : "") << golden_report(r));
             CHECK(r.error.empty());
             CHECK(r.pass);
             CHECK(r.outputs.size() >= 2);

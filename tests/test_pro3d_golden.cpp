@@ -10,30 +10,11 @@
 
 #include <nlohmann/json.hpp>
 
+#include "golden_test_util.h"
 #include "pro3d/tools/golden/golden.h"
 
 using namespace p3d;
-
-namespace {
-
-std::string source_dir() {
-    const char* s = std::getenv("P3D_SOURCE_DIR");
-    return s ? s : ".";
-}
-
-std::string report(const GoldenReport& r) {
-    std::string s = r.file + " [" + r.graph + "]" + (r.error.empty() ? "" : " ERROR: " + r.error) + "\n";
-    for (const CompareResult& o : r.outputs) {
-        char line[256];
-        std::snprintf(line, sizeof line, "  %-24s max_abs %.3e max_rel %.3e nmse %.3e %s\n", o.name.c_str(), o.max_abs,
-                      o.max_rel, o.nmse, o.pass ? "PASS" : "FAIL");
-        s += line;
-        if (!o.pass) s += o.detail;
-    }
-    return s;
-}
-
-}  // namespace
+using namespace p3d::testing;
 
 TEST_CASE("bundled pro3d goldens pass", "[golden][pro3d]") {
     std::ifstream f(source_dir() + "/tests/golden/manifest.json");
@@ -52,7 +33,7 @@ TEST_CASE("bundled pro3d goldens pass", "[golden][pro3d]") {
     for (bool exact : {false, true}) {
         for (const std::string& file : files) {
             GoldenReport r = run_golden(file, GoldenOptions{exact});
-            INFO((exact ? "--exact " : "") << report(r));
+            INFO((exact ? "--exact " : "") << golden_report(r));
             CHECK(r.error.empty());
             CHECK(r.pass);
             CHECK(r.outputs.size() >= 1);

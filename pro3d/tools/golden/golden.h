@@ -14,6 +14,7 @@
 
 #include "engine/ctx.h"
 #include "pro3d/models/bev/decode.h"
+#include "pro3d/models/bev/model.h"
 #include "pro3d/tools/golden/compare.h"
 #include "weights_io/weight_store.h"
 
@@ -45,6 +46,10 @@ std::vector<GoldenGraph> all_golden_graphs();
 
 // Decoded boxes as golden rows [M, 11]: x y z_bottom dx dy dz yaw vx vy score label.
 Tensor box_rows(const std::vector<Box3D>& boxes);
+// The 3D-side taps and head outputs under the reference's names, each prefixed: height_logits,
+// context, height_prob, bev, [trunk{s}, bev_neck when `trunk`], shared, task{t}.{reg,...,heatmap}.
+void put_bev_taps(std::map<std::string, Tensor>& out, const std::string& prefix, const BevHeightTaps& taps,
+                  const BevHeadOutputs& heads, bool trunk);
 
 struct GoldenReport {
     std::string file, graph;

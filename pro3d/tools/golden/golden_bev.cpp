@@ -58,23 +58,7 @@ std::map<std::string, Tensor> run_model(const BevHeightModel& model, GoldenCase&
     std::map<std::string, Tensor> out;
     for (int l = 0; l < 4; ++l) out[std::string("c").append(std::to_string(l + 2))] = taps.img_feats[l];
     out["img_neck"] = taps.img_neck;
-    out["height_logits"] = taps.height_logits;
-    out["context"] = taps.context;
-    out["height_prob"] = taps.height_prob;
-    out["bev"] = taps.bev;
-    for (size_t s = 0; s < taps.trunk.size(); ++s) out["trunk" + std::to_string(s)] = taps.trunk[s];
-    out["bev_neck"] = taps.bev_neck;
-    out["shared"] = taps.shared;
-    for (int t = 0; t < heads.num_tasks; ++t) {
-        const TaskHeadOutputs& o = heads.tasks[t];
-        const std::string p = "task" + std::to_string(t) + ".";
-        out[p + "reg"] = o.reg;
-        out[p + "height"] = o.height;
-        out[p + "dim"] = o.dim;
-        out[p + "rot"] = o.rot;
-        out[p + "vel"] = o.vel;
-        out[p + "heatmap"] = o.heatmap;
-    }
+    put_bev_taps(out, "", taps, heads, true);
     BoxDecoder dec(cfg.decode());
     std::vector<Box3D> boxes;
     for (int b = 0; b < (int)img.dim(0); ++b) {
@@ -108,6 +92,29 @@ std::map<std::string, Tensor> run_bevheight(GoldenCase& c, Ctx& ctx) {
 }
 
 }  // namespace
+
+void put_bev_taps(std::map<std::string, Tensor>& out, const std::string& p, const BevHeightTaps& taps,
+                  const BevHeadOutputs& heads, bool trunk) {
+    out[p + "height_logits"] = taps.height_logits;
+    out[p + "context"] = taps.context;
+    out[p + "height_prob"] = taps.height_prob;
+    out[p + "bev"] = taps.bev;
+    if (trunk) {
+        for (size_t s = 0; s < taps.trunk.size(); ++s) out[p + "trunk" + std::to_string(s)] = taps.trunk[s];
+        out[p + "bev_neck"] = taps.bev_neck;
+    }
+    out[p + "shared"] = taps.shared;
+    for (int t = 0; t < heads.num_tasks; ++t) {
+        const TaskHeadOutputs& o = heads.tasks[t];
+        const std::string q = p + "task" + std::to_string(t) + ".";
+        out[q + "reg"] = o.reg;
+        out[q + "height"] = o.height;
+        out[q + "dim"] = o.dim;
+        out[q + "rot"] = o.rot;
+        out[q + "vel"] = o.vel;
+        out[q + "heatmap"] = o.heatmap;
+    }
+}
 
 Tensor box_rows(const std::vector<Box3D>& boxes) {
     Tensor t = Tensor::empty({(int64_t)boxes.size(), 11});

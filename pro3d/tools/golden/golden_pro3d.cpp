@@ -120,27 +120,8 @@ std::map<std::string, Tensor> run_bev_encoder(GoldenCase& c, Ctx& ctx) {
 void put_pass(std::map<std::string, Tensor>& out, const std::string& p, const Pro3DTaps& t, const BevHeadOutputs& h,
               bool single_conv) {
     out[p + "fused"] = t.fused;
-    out[p + "height_logits"] = t.bev.height_logits;
-    out[p + "context"] = t.bev.context;
-    out[p + "height_prob"] = t.bev.height_prob;
-    out[p + "bev"] = t.bev.bev;
-    if (single_conv) {
-        out[p + "bev_enc"] = t.bev_enc;
-    } else {
-        for (size_t s = 0; s < t.bev.trunk.size(); ++s) out[p + "trunk" + std::to_string(s)] = t.bev.trunk[s];
-        out[p + "bev_neck"] = t.bev.bev_neck;
-    }
-    out[p + "shared"] = t.bev.shared;
-    for (int k = 0; k < h.num_tasks; ++k) {
-        const TaskHeadOutputs& o = h.tasks[k];
-        const std::string q = p + "task" + std::to_string(k) + ".";
-        out[q + "reg"] = o.reg;
-        out[q + "height"] = o.height;
-        out[q + "dim"] = o.dim;
-        out[q + "rot"] = o.rot;
-        out[q + "vel"] = o.vel;
-        out[q + "heatmap"] = o.heatmap;
-    }
+    if (single_conv) out[p + "bev_enc"] = t.bev_enc;
+    put_bev_taps(out, p, t.bev, h, !single_conv);
 }
 
 // Graph pro3d: model config = golden config minus the camera and graph keys, image size from in/img.
