@@ -99,7 +99,7 @@ int main(int argc, char** argv) {
     const char* src = std::getenv("P3D_SOURCE_DIR");
     const std::string root = src ? src : ".";
     set_num_threads(threads);
-    std::printf("bench_pro3d: pro3d_r101, %d threads, %d warm-up + %d reps, machine: %s\n", threads, warmup, reps,
+    std::printf("bench_pro3d: pro3d_r101, %d threads, %d warm-up + %d reps, %s\n", threads, warmup, reps,
                 bench::machine_line().c_str());
     const double peak = bench::measure_fma_peak_gflops(threads);
     std::printf("FMA peak (%d threads): %.1f GFLOP/s\n", threads, peak);
@@ -202,8 +202,11 @@ int main(int argc, char** argv) {
     // 2. fusion + 3D side over K
     auto side_ms = [&](const std::map<std::string, double>& m) {
         double s = 0;
-        for (const auto& [n, v] : m)
-            if (n != "bev.img_backbone" && n != "bev.img_neck" && n.rfind('.') == n.find('.')) s += v;  // top-level
+        for (const char* n : kStages) {  // the graph's stages (the profiler also holds per-conv sub-stages)
+            const std::string name = n;
+            auto it = m.find(name);
+            if (name != "bev.img_backbone" && name != "bev.img_neck" && it != m.end()) s += it->second;
+        }
         return s;
     };
     std::printf("\nfusion + 3D side (after the image encoder), ms\n%-6s %12s %12s %12s\n", "K", "joint", "per_prompt",
