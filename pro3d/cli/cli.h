@@ -18,5 +18,6 @@ void add_detect_cmd(CLI::App& app);
 void add_draw_cmd(CLI::App& app);
 void add_synth_cmd(CLI::App& app);
 void add_eval_cmd(CLI::App& app);
+void add_preproc_cmd(CLI::App& app);  // hidden: tests only
 
 }  // namespace p3d::cli

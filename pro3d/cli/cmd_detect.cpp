@@ -82,7 +82,7 @@ void add_detect_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("detect", "BEVHeight 3D detection: KITTI label + JSON per frame");
     static std::string weights, image, calib, list, format = "dair", out;
     static int threads = 0;
-    static bool exact = false, quiet = false;
+    static bool exact = false, quiet = false, exif_rotate = false;
     sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt")->required();
     sub->add_option("--image", image, "image file (the model's source size, 1920x1080 for DAIR/Rope3D)");
     sub->add_option("--calib", calib,
@@ -93,6 +93,7 @@ void add_detect_cmd(CLI::App& app) {
     add_threads_option(sub, threads);
     sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
     sub->add_flag("-q,--quiet", quiet, "no progress bar");
+    sub->add_flag("--exif-rotate", exif_rotate, "apply a JPEG's EXIF Orientation tag (default: pixels as stored, as PIL's Image.open)");
     sub->callback([] {
         apply_threads(threads);
         const CalibFormat fmt = parse_calib_format(format);
@@ -127,7 +128,7 @@ void add_detect_cmd(CLI::App& app) {
         pro3d::Result r;
         for (size_t i = 0; i < frames.size(); ++i) {
             auto t0 = std::chrono::steady_clock::now();
-            cv::Mat img = read_image_bgr(frames[i].image);
+            cv::Mat img = read_image_bgr(frames[i].image, exif_rotate);
             pro3d::Frame fr;
             fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
             fr.calib = &cams[i];

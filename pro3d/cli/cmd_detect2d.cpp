@@ -1,4 +1,5 @@
-// pro3d detect2d --weights W --image I [--threads N] [--score-thresh T] [--profile] --out dets.json
+// pro3d detect2d --weights W --image I [--threads N] [--score-thresh T] [--profile] [--exif-rotate]
+//                --out dets.json
 // Runs the DINO 2D detector (pro3d/dino) on one image and writes
 //   {"image": I, "width": w, "height": h, "detections": [{"box": [x0, y0, x1, y1], "class_id": c,
 //    "class_name": "...", "score": s}, ...]}
@@ -22,12 +23,13 @@ void add_detect2d_cmd(CLI::App& app) {
     static std::string weights, image, out;
     static int threads = 0;
     static double thresh = 0.0;
-    static bool profile = false;
+    static bool profile = false, exif_rotate = false;
     sub->add_option("--weights", weights, "DINO weights file (graph \"dino\")")->required();
     sub->add_option("--image", image, "input image (any format OpenCV decodes)")->required();
     sub->add_option("--out", out, "output JSON file")->required();
     sub->add_option("--score-thresh", thresh, "keep detections with score >= T (default 0)");
     sub->add_flag("--profile", profile, "print per-stage times to stderr");
+    sub->add_flag("--exif-rotate", exif_rotate, "apply a JPEG's EXIF Orientation tag (default: pixels as stored, as PIL's Image.open)");
     add_threads_option(sub, threads);
     sub->callback([] {
         apply_threads(threads);
@@ -39,7 +41,7 @@ void add_detect2d_cmd(CLI::App& app) {
         det.set_score_threshold_2d((float)thresh);  // the threshold as a float32 score
         det.set_profile(profile);
         const std::vector<std::string> names = det.class_names_2d();
-        cv::Mat img = dino::read_image_quiet(image);
+        cv::Mat img = dino::read_image_quiet(image, exif_rotate);
         pro3d::Frame fr;
         fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
         fr.name = image;

@@ -134,11 +134,13 @@ void add_draw_cmd(CLI::App& app) {
     sub->add_option("--pred", pred, "predictions: KITTI .txt or pro3d detect .json");
     sub->add_option("--bev-range", range, "BEV plot range: XMIN XMAX YMIN YMAX (ego metres)")->expected(4);
     sub->add_option("--out", out, "output image (.png / .jpg)")->required();
+    static bool exif_rotate = false;
+    sub->add_flag("--exif-rotate", exif_rotate, "apply a JPEG's EXIF Orientation tag (default: pixels as stored, as PIL's Image.open)");
     sub->callback([] {
         const CalibFormat fmt = parse_calib_format(format);
         if (!(range[1] > range[0]) || !(range[3] > range[2]))
             throw_input("--bev-range: need XMIN < XMAX and YMIN < YMAX");
-        cv::Mat img = read_image_bgr(image);
+        cv::Mat img = read_image_bgr(image, exif_rotate);
         CameraModel cam = load_camera(calib, fmt);
         cam.img_w = img.cols;
         cam.img_h = img.rows;

@@ -14,23 +14,29 @@ void add_golden_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("golden", "run golden files and compare with the PyTorch reference");
     static std::vector<std::string> files;
     static int threads = 0;
-    static bool exact = false, verbose = false;
+    static bool exact = false, verbose = false, no_tie_align = false;
     sub->add_option("files", files, "golden .safetensors files")->required();
     add_threads_option(sub, threads);
     sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
     sub->add_flag("-v,--verbose", verbose, "print the first mismatches of passing outputs too");
+    sub->add_flag("--no-tie-align", no_tie_align,
+                  "dino: compare the engine's own top-k order (no near-tie alignment, docs/dino.md)");
     sub->callback([] {
         apply_threads(threads);
         int passed = 0, failed = 0;
         for (const std::string& f : files) {
             GoldenReport r;
             try {
-                r = run_golden(f, GoldenOptions{exact});
+                GoldenOptions o;
+                o.exact = exact;
+                o.tie_align = !no_tie_align;
+                r = run_golden(f, o);
             } catch (const InputError&) {
                 throw;  // malformed/unknown file: one line, exit 2
             }
             std::printf("%s  [%s]\n", f.c_str(), r.graph.c_str());
             if (!r.error.empty()) std::printf("  ERROR: %s\n", r.error.c_str());
+            for (const std::string& n : r.notes) std::printf("  note: %s\n", n.c_str());
             for (const CompareResult& o : r.outputs) {
                 std::printf("  %-32s max_abs %.3e  max_rel %.3e  nmse %.3e  %s\n", o.name.c_str(), o.max_abs,
                             o.max_rel, o.nmse, o.pass ? "PASS" : "FAIL");

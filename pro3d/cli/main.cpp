@@ -32,6 +32,7 @@ int main(int argc, char** argv) {
     p3d::cli::add_draw_cmd(app);
     p3d::cli::add_synth_cmd(app);
     p3d::cli::add_eval_cmd(app);
+    p3d::cli::add_preproc_cmd(app);
     try {
         app.parse(argc, argv);
     } catch (const CLI::CallForHelp&) {

@@ -104,7 +104,7 @@ def preprocess_image(img_bgr, src_hw=(1080, 1920), final_hw=(864, 1536), bot_pct
                      interp="pil_bicubic"):
     """uint8 BGR image (cv2.imread) -> float32 [3, fH, fW]. Resize with PIL's default bicubic
     (BEVHeight's path, "pil_bicubic") or an OpenCV filter, crop with zero padding, normalisation
-    as mmcv.imnormalize: (x - mean) * (1 / std).
+    as mmcv.imnormalize: cv2.subtract(x, mean), cv2.multiply(., 1 / std) in float64 scalars.
     bgr_quirk: BEVHeight's to_rgb on an RGB array -> the network sees B, G, R."""
     assert img_bgr.dtype == np.uint8 and img_bgr.ndim == 3 and img_bgr.shape[2] == 3
     assert img_bgr.shape[:2] == tuple(src_hw), f"image {img_bgr.shape[:2]} != config {src_hw}"
@@ -128,9 +128,13 @@ def normalize_crop(img_bgr_resized, crop, final_hw, mean, std, bgr_quirk):
     x = out.astype(np.float32)
     if not bgr_quirk:
         x = x[..., ::-1]
-    m = np.asarray(mean, dtype=np.float32)
-    s_inv = (1.0 / np.asarray(std, dtype=np.float32).astype(np.float64)).astype(np.float32)
-    x = (x - m) * s_inv
+    # mmcv.imnormalize_ (float32 mean/std as BEVHeight's dataset holds them): cv2.subtract and
+    # cv2.multiply with float64 scalars, double arithmetic rounded to float32 after each step
+    m = np.float64(np.asarray(mean, dtype=np.float32).reshape(1, -1))
+    s_inv = 1 / np.float64(np.asarray(std, dtype=np.float32).reshape(1, -1))
+    x = np.ascontiguousarray(x)
+    cv2.subtract(x, m, x)
+    cv2.multiply(x, s_inv, x)
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
 
 

@@ -39,6 +39,7 @@ DEFAULT_CONFIG = {
     "return_interm_indices": [1, 2, 3], "gn_groups": 32, "pe_temperature": 20.0, "dn_labelbook_size": 91,
     "resize_short": 800, "resize_max": 1333,
     "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225],
+    "resize": "pil_bilinear",  # or "cv_linear" (cv2.resize INTER_LINEAR); see preprocess()
 }
 
 
@@ -50,6 +51,8 @@ def full_config(cfg):
         raise ValueError(f"unknown DINO config keys {sorted(unknown)}")
     if c["d_model"] % c["nheads"] or c["d_model"] % 2 or c["d_model"] % c["gn_groups"]:
         raise ValueError("d_model must be even and divisible by nheads and gn_groups")
+    if c["resize"] not in ("pil_bilinear", "cv_linear"):
+        raise ValueError("resize must be 'pil_bilinear' or 'cv_linear'")
     if c["num_levels"] < len(c["return_interm_indices"]):
         raise ValueError("num_levels must be >= len(return_interm_indices)")
     return c
@@ -152,14 +155,20 @@ def resize_hw(h, w, short, max_size):
 
 
 def preprocess(img_bgr, cfg):
-    """OpenCV preprocessing shared with the engine: BGR uint8 -> RGB, cv2.resize INTER_LINEAR to
-    resize_hw, (x/255 - mean)/std in float32. Returns (1, 3, oh, ow) tensor."""
+    """The engine's preprocessing (pro3d/models/dino/preprocess.cpp): BGR uint8 -> RGB, resize to
+    resize_hw with cfg["resize"]: "pil_bilinear" (default) = PIL Image.resize(BILINEAR), what
+    DINO's transforms do (torchvision F.resize on a PIL image), or "cv_linear" = cv2.resize
+    INTER_LINEAR; then (x/255 - mean)/std in float32. Returns (1, 3, oh, ow) tensor."""
     cfg = full_config(cfg)
     h, w = img_bgr.shape[:2]
     oh, ow = resize_hw(h, w, cfg["resize_short"], cfg["resize_max"])
     rgb = cv2.cvtColor(img_bgr, cv2.COLOR_BGR2RGB)
     if (oh, ow) != (h, w):
-        rgb = cv2.resize(rgb, (ow, oh), interpolation=cv2.INTER_LINEAR)
+        if cfg["resize"] == "cv_linear":
+            rgb = cv2.resize(rgb, (ow, oh), interpolation=cv2.INTER_LINEAR)
+        else:
+            from PIL import Image
+            rgb = np.asarray(Image.fromarray(rgb).resize((ow, oh), Image.BILINEAR))
     x = rgb.astype(np.float32) / np.float32(255.0)
     x = (x - np.array(cfg["mean"], np.float32)) / np.array(cfg["std"], np.float32)
     return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))[None]

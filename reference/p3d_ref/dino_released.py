@@ -142,7 +142,7 @@ def released_state_dict(cfg, seed):
     return sd
 
 
-def ref_detect(pth, image, overrides, out_json, thresh_json=None):
+def ref_detect(pth, image, overrides, out_json, thresh_json=None, exif_rotate=False):
     """The reference's detect2d: same config inference as export, strict load, OpenCV
     preprocessing, DINO forward, PostProcess at the original size; writes the CLI's JSON.
     thresh_json: also write the detections with score >= the median score there, and print
@@ -156,7 +156,8 @@ def ref_detect(pth, image, overrides, out_json, thresh_json=None):
     cfg.update(overrides)
     model = D.DINO(cfg).eval()
     model.load_state_dict(sd, strict=True)
-    img = cv2.imread(image, cv2.IMREAD_COLOR)
+    # pixels as stored (PIL's Image.open ignores EXIF Orientation), as the engine by default
+    img = cv2.imread(image, cv2.IMREAD_COLOR if exif_rotate else cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     torch.set_num_threads(1)
     with torch.no_grad():
         x = D.preprocess(img, model.cfg)
@@ -229,6 +230,7 @@ def main():
     r.add_argument("--config", default="{}")
     r.add_argument("--thresh-out", help="also write the detections above the median score here")
     r.add_argument("--out", required=True)
+    r.add_argument("--exif-rotate", action="store_true", help="apply a JPEG's EXIF Orientation tag")
     c = sub.add_parser("compare")
     c.add_argument("ref")
     c.add_argument("eng")
@@ -242,7 +244,7 @@ def main():
         if a.raw_out:
             torch.save(sd, a.raw_out)
     elif a.cmd == "detect":
-        ref_detect(a.pth, a.image, json.loads(a.config), a.out, a.thresh_out)
+        ref_detect(a.pth, a.image, json.loads(a.config), a.out, a.thresh_out, a.exif_rotate)
     else:
         errs = compare(a.ref, a.eng, a.box_tol, a.score_tol)
         for e in errs[:10]:

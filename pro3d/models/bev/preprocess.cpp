@@ -78,13 +78,13 @@ ImageAug test_time_aug(const PreprocessConfig& c) {
     return a;
 }
 
-cv::Mat read_image_bgr(const std::string& path) {
+cv::Mat read_image_bgr(const std::string& path, bool exif_rotate) {
     std::error_code ec;
     if (!std::filesystem::exists(path, ec)) throw_input(path, ": image file not found");
     if (std::filesystem::is_directory(path, ec)) throw_input(path, ": is a directory, expected an image");
     cv::Mat m;
     try {
-        m = cv::imread(path, cv::IMREAD_COLOR);
+        m = cv::imread(path, exif_rotate ? cv::IMREAD_COLOR : cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
     } catch (const cv::Exception&) {
         m.release();
     }
@@ -107,10 +107,13 @@ void Preprocessor::run(const cv::Mat& bgr, float* out, const std::string& where)
     if (pil_) pil_->run(bgr, resized_);
     else cv::resize(bgr, resized_, cv::Size(aug_.resize_w, aug_.resize_h), 0, 0, interp_code(cfg_.interp));
     const int fH = cfg_.final_h, fW = cfg_.final_w, x0 = aug_.crop_x0, y0 = aug_.crop_y0;
-    float m[3], s[3];
+    // mmcv imnormalize: mean = float64(mean), stdinv = 1 / float64(std) (mean/std are float32 in
+    // BEVHeight's dataset); cv2.subtract / cv2.multiply of the float32 image by these float64
+    // scalars compute in double and round to float32 after each step (tests/bev_normalize.sh).
+    double m[3], s[3];
     for (int c = 0; c < 3; ++c) {
-        m[c] = cfg_.mean[c];
-        s[c] = (float)(1.0 / (double)cfg_.std[c]);  // mmcv: stdinv = 1 / float64(std)
+        m[c] = (double)cfg_.mean[c];
+        s[c] = 1.0 / (double)cfg_.std[c];
     }
     const int64_t plane = (int64_t)fH * fW;
     // rows in parallel (each output row written by one thread: deterministic)
@@ -126,7 +129,7 @@ void Preprocessor::run(const cv::Mat& bgr, float* out, const std::string& where)
                 // quirk: network channel c = BGR channel c; otherwise RGB order
                 const int sc = cfg_.bgr_quirk ? c : 2 - c;
                 const float v = in ? (float)src[sx * 3 + sc] : 0.f;
-                o[c][x] = (v - m[c]) * s[c];
+                o[c][x] = bev_normalize(v, m[c], s[c]);
             }
         }
     });

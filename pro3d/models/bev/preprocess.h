@@ -5,7 +5,7 @@
 // Channel order: with bgr_quirk (ON for released checkpoints) the network sees (B, G, R) with
 // channel 0 normalised by mean[0]/std[0] (mmcv imnormalize(to_rgb=True) applied to an RGB array);
 // without it, (R, G, B). Resize: "pil_bicubic" (default) reproduces PIL's Image.resize bit for bit
-// (pro3d/models/bev/pil_resize.h), i.e. BEVHeight's own pipeline; the OpenCV filters are faster
+// (pro3d/models/data/pil_resize.h), i.e. BEVHeight's own pipeline; the OpenCV filters are faster
 // alternatives (docs/bevheight-io.md measures how far they are from PIL).
 #include <array>
 #include <memory>
@@ -14,7 +14,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
-#include "pro3d/models/bev/pil_resize.h"
+#include "pro3d/models/data/pil_resize.h"
 #include "pro3d/models/data/camera.h"
 
 namespace p3d {
@@ -34,6 +34,14 @@ struct PreprocessConfig {
     void validate(const std::string& where) const;
 };
 
+// One value of mmcv's imnormalize: cv2.subtract then cv2.multiply with float64 scalars, each
+// computed in double and rounded to float32 (as OpenCV does for a float32 array and a float64
+// scalar). mean = float64(mean_f32), stdinv = 1 / float64(std_f32).
+inline float bev_normalize(float v, double mean, double stdinv) {
+    const float d = (float)((double)v - mean);
+    return (float)((double)d * stdinv);
+}
+
 // The test-time image augmentation (no flip, no rotation).
 struct ImageAug {
     double resize = 1;
@@ -43,8 +51,10 @@ struct ImageAug {
 };
 ImageAug test_time_aug(const PreprocessConfig& cfg);
 
-// Reads an image file as 8-bit BGR; InputError if missing or undecodable.
-cv::Mat read_image_bgr(const std::string& path);
+// Reads an image file as 8-bit BGR; InputError if missing or undecodable. exif_rotate: apply a
+// JPEG's EXIF Orientation tag (cv::imread's default); false (default) = pixels as stored, as
+// PIL's Image.open(...).convert("RGB") in BEVHeight's pipeline.
+cv::Mat read_image_bgr(const std::string& path, bool exif_rotate = false);
 
 // Keeps its intermediate images, so after the first frame it does not allocate.
 class Preprocessor {

@@ -68,6 +68,12 @@ DinoConfig DinoConfig::from_json(const nlohmann::json& j, const std::string& src
     c.resize_max = get_int(j, "resize_max", src, -1, 1 << 15);
     c.mean = get_rgb(j, "mean", src, false);
     c.std = get_rgb(j, "std", src, true);
+    if (j.contains("resize")) {
+        const nlohmann::json& r = j["resize"];
+        if (!r.is_string() || (r.get<std::string>() != "pil_bilinear" && r.get<std::string>() != "cv_linear"))
+            throw_input(src, ": DINO config: 'resize' must be \"pil_bilinear\" or \"cv_linear\"");
+        c.resize = r.get<std::string>();
+    }
     const nlohmann::json& ri = need(j, "return_interm_indices", src);
     if (!ri.is_array() || ri.empty() || ri.size() > 4)
         throw_input(src, ": DINO config: 'return_interm_indices' must be a list of 1..4 stage indices");

@@ -1,7 +1,8 @@
 #pragma once
 // DINO detector configuration: the JSON in a weights file's "config" metadata, written by
 // reference/export.py --dino (keys = reference/p3d_ref/dino.py DEFAULT_CONFIG). Every key is
-// required except class_names; every value is range-checked (InputError naming the source).
+// required except class_names and resize; every value is range-checked (InputError naming the
+// source).
 #include <array>
 #include <string>
 #include <vector>
@@ -20,6 +21,10 @@ struct DinoConfig {
     int dn_labelbook_size = 91;  // label_enc rows - 1 (DN only, unused at inference)
     int resize_short = 800, resize_max = 1333;  // resize_max <= 0: no cap
     std::array<float, 3> mean{0.485f, 0.456f, 0.406f}, std{0.229f, 0.224f, 0.225f};  // RGB
+    // Resize filter: "pil_bilinear" (default; Pillow's antialiased bilinear, as DINO's own
+    // transforms: torchvision F.resize on a PIL image) or "cv_linear" (cv::resize INTER_LINEAR).
+    // Optional key (files exported before it existed get the default).
+    std::string resize = "pil_bilinear";
     std::vector<std::string> class_names;  // empty or num_classes entries
 
     // Parses and validates; `source` names the file in error messages.

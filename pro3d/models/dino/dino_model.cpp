@@ -132,7 +132,7 @@ void DinoModel::load(WeightStore& ws, const DinoConfig& c) {
     if (ws.has("label_enc.weight")) ws.get("label_enc.weight", {c.dn_labelbook_size + 1, d});
 }
 
-DinoOutput DinoModel::forward(const Tensor& x, Ctx& ctx, DinoTaps* taps) const {
+DinoOutput DinoModel::forward(const Tensor& x, Ctx& ctx, DinoTaps* taps, const TopkHook* topk_hook) const {
     P3D_CHECK(x.ndim() == 4 && x.dim(0) == 1 && x.dim(1) == 3, "DINO expects one image [1, 3, H, W], got ",
               x.shape().to_string());
     const int64_t d = cfg.d_model, L = cfg.num_levels;
@@ -186,7 +186,7 @@ DinoOutput DinoModel::forward(const Tensor& x, Ctx& ctx, DinoTaps* taps) const {
     }
     Tensor memory = encoder(src, pos, lv, ctx);
     if (taps) (*taps)["memory"] = memory;
-    Tensor ref_unsig = select_queries(memory, lv, ctx, taps);
+    Tensor ref_unsig = select_queries(memory, lv, ctx, taps, topk_hook);
     return decoder(memory, ref_unsig, lv, ctx, taps);
 }
 

@@ -9,6 +9,7 @@
 //   enc_output + LN, enc heads, top-k over the max class logit) -> decoder (query pos from the
 //   box sine, SA, deformable CA, FFN, iterative refinement, eps 1e-3) -> shared class / bbox heads.
 // One image per call, no padding (mask all false, valid ratios 1): docs/dino.md [U] decisions.
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -75,15 +76,22 @@ struct DinoModel {
     // Reads every tensor (shapes checked), accepts the duplicated shared heads (checked equal),
     // skips label_enc.weight (DN only). Call ws.check_all_used() afterwards.
     void load(WeightStore& ws, const DinoConfig& c);
-    // x [1, 3, H, W] normalised image. taps: optional stage outputs.
-    DinoOutput forward(const Tensor& x, Ctx& ctx, DinoTaps* taps = nullptr) const;
+    // Called by the two-stage query selection with the encoder scores [N] (max class logit per
+    // token) and the engine's top-k idx [Q] (descending score, ties to the lower index); it may
+    // rewrite idx. Only the golden runner uses it (pro3d/tools/golden/golden_dino.cpp: aligns the
+    // engine's order with the reference's where they differ only by near-ties, docs/dino.md).
+    using TopkHook = std::function<void(int64_t N, const float* score, int64_t Q, int32_t* idx)>;
+    // x [1, 3, H, W] normalised image. taps: optional stage outputs (+ "topk_idx" [1, Q], the
+    // selection used, as float). topk_hook: see TopkHook.
+    DinoOutput forward(const Tensor& x, Ctx& ctx, DinoTaps* taps = nullptr, const TopkHook* topk_hook = nullptr) const;
     // Detections [num_select, 6] (x0, y0, x1, y1, score, label) in pixels of an image of
     // orig_h x orig_w (the boxes are relative, so the original image size is the one to use).
     Tensor post_process(const DinoOutput& out, float orig_h, float orig_w, Ctx& ctx) const;
 
   private:
     Tensor encoder(const Tensor& src, const Tensor& pos, const MsdaLevels& lv, Ctx& ctx) const;
-    Tensor select_queries(const Tensor& memory, const MsdaLevels& lv, Ctx& ctx, DinoTaps* taps) const;
+    Tensor select_queries(const Tensor& memory, const MsdaLevels& lv, Ctx& ctx, DinoTaps* taps,
+                          const TopkHook* topk_hook) const;
     DinoOutput decoder(const Tensor& memory, const Tensor& ref_unsig, const MsdaLevels& lv, Ctx& ctx,
                        DinoTaps* taps) const;
 };

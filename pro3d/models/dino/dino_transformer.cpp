@@ -68,7 +68,8 @@ Tensor DinoModel::encoder(const Tensor& src_in, const Tensor& pos, const MsdaLev
     return src;
 }
 
-Tensor DinoModel::select_queries(const Tensor& memory, const MsdaLevels& lv, Ctx& ctx, DinoTaps* taps) const {
+Tensor DinoModel::select_queries(const Tensor& memory, const MsdaLevels& lv, Ctx& ctx, DinoTaps* taps,
+                                 const TopkHook* topk_hook) const {
     auto t = ctx.prof.scope("dino.query_select");
     const int64_t N = lv.tokens(), d = cfg.d_model, Q = cfg.num_queries, C = cfg.num_classes;
     Tensor prop = ctx.arena.alloc({N, 4});
@@ -96,6 +97,11 @@ Tensor DinoModel::select_queries(const Tensor& memory, const MsdaLevels& lv, Ctx
     Tensor idx_buf = ctx.arena.alloc({Q}), scratch = ctx.arena.alloc({N});
     int32_t* idx = reinterpret_cast<int32_t*>(idx_buf.data());
     topk_desc_f32(N, score.data(), Q, idx, reinterpret_cast<int32_t*>(scratch.data()));
+    if (topk_hook) {
+        (*topk_hook)(N, score.data(), Q, idx);
+        for (int64_t q = 0; q < Q; ++q)
+            P3D_CHECK(idx[q] >= 0 && idx[q] < N, "top-k hook: index ", idx[q], " outside [0, ", N, ")");
+    }
     // The bbox head runs on the Q selected rows only (row-wise identical to running it on all N).
     Tensor sel = ctx.arena.alloc({1, Q, d});
     for (int64_t q = 0; q < Q; ++q)
@@ -107,6 +113,9 @@ Tensor DinoModel::select_queries(const Tensor& memory, const MsdaLevels& lv, Ctx
             ref_unsig.data()[q * 4 + c] = delta.data()[q * 4 + c] + prop.data()[(int64_t)idx[q] * 4 + c];
     if (taps) {
         (*taps)["enc_class_max"] = score;
+        Tensor ti = ctx.arena.alloc({1, Q});
+        for (int64_t q = 0; q < Q; ++q) ti.data()[q] = (float)idx[q];
+        (*taps)["topk_idx"] = ti;
         (*taps)["query_ref_unsig"] = ref_unsig;
     }
     return ref_unsig;

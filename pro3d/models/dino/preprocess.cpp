@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include "engine/check.h"
+#include "pro3d/models/data/pil_resize.h"
 
 namespace p3d::dino {
 
@@ -18,14 +19,14 @@ namespace {
 
 // cv::imread with the codec libraries' own stderr chatter (libpng "Read Error", libjpeg warnings)
 // silenced, so a bad image gives exactly our one-line error.
-cv::Mat imread_quiet(const std::string& path) {
+cv::Mat imread_quiet(const std::string& path, bool exif_rotate) {
     std::fflush(stderr);
     const int saved = ::dup(2);
     const int null_fd = ::open("/dev/null", O_WRONLY);
     if (saved >= 0 && null_fd >= 0) ::dup2(null_fd, 2);
     cv::Mat img;
     try {
-        img = cv::imread(path, cv::IMREAD_COLOR);
+        img = cv::imread(path, exif_rotate ? cv::IMREAD_COLOR : cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
     } catch (const cv::Exception&) {
         img = cv::Mat();
     }
@@ -55,18 +56,18 @@ void dino_resize_hw(int h, int w, int size, int max_size, int& oh, int& ow) {
     }
 }
 
-cv::Mat read_image_quiet(const std::string& path) {
+cv::Mat read_image_quiet(const std::string& path, bool exif_rotate) {
     {
         std::ifstream f(path, std::ios::binary);
         if (!f) throw_input(path, ": cannot open the image file");
     }
-    cv::Mat img = imread_quiet(path);
+    cv::Mat img = imread_quiet(path, exif_rotate);
     if (img.empty()) throw_input(path, ": not a readable image (OpenCV could not decode it)");
     return img;
 }
 
-DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& ctx) {
-    return preprocess_dino(read_image_quiet(path), cfg, ctx, path);
+DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& ctx, bool exif_rotate) {
+    return preprocess_dino(read_image_quiet(path, exif_rotate), cfg, ctx, path);
 }
 
 DinoImage preprocess_dino(const cv::Mat& img, const DinoConfig& cfg, Ctx& ctx, const std::string& path) {
@@ -82,7 +83,8 @@ DinoImage preprocess_dino(const cv::Mat& img, const DinoConfig& cfg, Ctx& ctx, c
     cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
     if (oh != img.rows || ow != img.cols) {
         cv::Mat r;
-        cv::resize(rgb, r, cv::Size(ow, oh), 0, 0, cv::INTER_LINEAR);
+        if (cfg.resize == "cv_linear") cv::resize(rgb, r, cv::Size(ow, oh), 0, 0, cv::INTER_LINEAR);
+        else r = pil_resize(rgb, ow, oh, PilFilter::Bilinear);
         rgb = r;
     }
     out.x = ctx.arena.alloc({1, 3, oh, ow});

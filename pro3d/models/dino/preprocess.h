@@ -1,7 +1,9 @@
 #pragma once
-// DINO image preprocessing (shared with reference/p3d_ref/dino.py preprocess()):
-// decode with OpenCV (BGR uint8) -> RGB -> cv2::resize INTER_LINEAR to dino_resize_hw() ->
-// (x / 255 - mean) / std in float32 -> [1, 3, oh, ow].
+// DINO image preprocessing (the same as reference/p3d_ref/dino.py preprocess()):
+// decode with OpenCV (BGR uint8, pixels as stored: EXIF orientation ignored unless asked for, as
+// PIL's Image.open) -> RGB -> resize to dino_resize_hw() with cfg.resize ("pil_bilinear":
+// Pillow-exact antialiased bilinear, pro3d/models/data/pil_resize.h; "cv_linear": cv::resize
+// INTER_LINEAR) -> (x / 255 - mean) / std in float32 -> [1, 3, oh, ow].
 #include <string>
 
 #include <opencv2/core.hpp>
@@ -20,12 +22,12 @@ struct DinoImage {
     int orig_h = 0, orig_w = 0;
 };
 
-// Reads and decodes `path`; throws InputError naming the file if it is missing, not an image,
-// or not 3/4-channel 8-bit (grayscale images are expanded to 3 channels).
-// Decodes an image file to 8-bit BGR with the codecs' stderr chatter silenced; InputError naming
-// the file if it is missing or undecodable.
-cv::Mat read_image_quiet(const std::string& path);
-DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& ctx);
+// Decodes an image file to 8-bit BGR (grayscale expanded to 3 channels) with the codecs' stderr
+// chatter silenced; InputError naming the file if it is missing or undecodable. exif_rotate:
+// apply a JPEG's EXIF Orientation tag (cv::imread's default); false (default) = pixels as stored,
+// as PIL's Image.open(...).convert("RGB") in DINO's and BEVHeight's pipelines.
+cv::Mat read_image_quiet(const std::string& path, bool exif_rotate = false);
+DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& ctx, bool exif_rotate = false);
 // The same from decoded 8-bit BGR pixels; `where` names the image in errors.
 DinoImage preprocess_dino(const cv::Mat& bgr, const DinoConfig& cfg, Ctx& ctx, const std::string& where);
 

@@ -36,6 +36,7 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
         throw_input(path, ": metadata 'config' is not valid JSON");
     }
     GoldenCase c{f, ws, cfg, {}};
+    c.tie_align = opt.tie_align;
     std::map<std::string, const TensorInfo*> expected;
     for (const TensorInfo& t : f.tensors()) {
         if (t.name.rfind("in/", 0) == 0) {
@@ -62,6 +63,7 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
     std::map<std::string, Tensor> got;
     try {
         got = fn(c, ctx);
+        rep.notes = c.notes;
         ws.check_all_used();
     } catch (const InputError&) {
         throw;

@@ -23,6 +23,8 @@ struct GoldenCase {
     WeightStore& ws;
     nlohmann::json config;
     std::map<std::string, Tensor> inputs;  // without the "in/" prefix
+    bool tie_align = true;                 // GoldenOptions::tie_align
+    std::vector<std::string> notes;        // runner remarks, copied to GoldenReport::notes
     const Tensor& input(const std::string& name) const;
 };
 
@@ -46,9 +48,13 @@ struct GoldenReport {
     std::vector<CompareResult> outputs;
     bool pass = false;
     std::string error;  // set when the golden could not be run at all
+    std::vector<std::string> notes;  // the runner's remarks (e.g. near-tie alignment, dino)
 };
 struct GoldenOptions {
     bool exact = false;
+    // dino: align the engine's top-k order with the reference's where they differ only by
+    // near-ties (pro3d/tools/golden/golden_dino.cpp); false = compare the engine's own selection.
+    bool tie_align = true;
 };
 // Throws InputError for a malformed or unknown file; comparison failures are in the report.
 GoldenReport run_golden(const std::string& path, const GoldenOptions& opt = {});

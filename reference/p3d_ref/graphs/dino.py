@@ -4,7 +4,11 @@
                 with per-stage outputs: backbone{l} (C3..), src{l} (after input_proj), memory,
                 enc_class_max, query_ref_unsig (selected boxes, unsigmoided; +inf at border
                 proposals), dec{l}_hs (normed), dec{l}_ref (refined boxes), pred_logits, pred_boxes,
-                dets ([K, 6] x0 y0 x1 y1 score label, pixels of in/orig_hw; compared as a set).
+                dets ([K, 6] x0 y0 x1 y1 score label, pixels of in/orig_hw; compared as a set),
+                topk_idx ([1, Q] the two-stage top-k selection, int64) and topk_scores (its
+                enc_class_max values): the engine accepts this selection where it differs from
+                its own only by near-ties (score gaps <= tie_tol, docs/dino.md) and runs its
+                decoder in this order (pro3d/tools/golden/golden_dino.cpp).
 The config is any DINO config (dino.DEFAULT_CONFIG keys); the defaults are a small model."""
 import torch
 
@@ -30,7 +34,8 @@ def run_dino(cfg, shape, seed):
     n, _, h, w = shape
     orig = torch.tensor([[round(h * orig_scale), round(w * orig_scale)]] * n, dtype=torch.int64)
     dets = D.post_process(logits, boxes, orig, model.cfg["num_select"])
-    out = {k: v for k, v in taps.items() if not k.endswith("_tgt") and k not in ("lvl_pos", "topk_idx")}
+    out = {k: v for k, v in taps.items() if not k.endswith("_tgt") and k != "lvl_pos"}
+    out["topk_scores"] = torch.gather(taps["enc_class_max"], 1, taps["topk_idx"])
     out["pred_logits"] = logits
     out["pred_boxes"] = boxes
     out["dets"] = torch.stack(dets)
@@ -48,7 +53,11 @@ TOL = {"atol": 1e-4, "rtol": 1e-4, "nmse": 1e-9,
            "enc_class_max": {"atol": 2e-4, "rtol": 2e-4},
            "query_ref_unsig": {"atol": 2e-4, "rtol": 2e-4},
            "pred_logits": {"atol": 2e-4, "rtol": 2e-4},
-           "dets": {"mode": "rows", "rtol": 0.0, "row_atol": [0.05, 0.05, 0.05, 0.05, 1e-4, 0.0], "nmse": 1e-8}}}
+           "dets": {"mode": "rows", "rtol": 0.0, "row_atol": [0.05, 0.05, 0.05, 0.05, 1e-4, 0.0], "nmse": 1e-8},
+           # exact after the near-tie alignment; tie_tol = 10x the measured engine/reference
+           # difference of enc_class_max (~1e-5)
+           "topk_idx": {"atol": 0.0, "rtol": 0.0, "nmse": 0.0, "tie_tol": 1e-4},
+           "topk_scores": {"atol": 2e-4, "rtol": 2e-4}}}
 for _l in range(16):
     TOL["outputs"][f"dec{_l}_hs"] = {"atol": 2e-4, "rtol": 2e-4}
     TOL["outputs"][f"dec{_l}_ref"] = {"atol": 2e-5, "rtol": 1e-4}

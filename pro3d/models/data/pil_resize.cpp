@@ -1,4 +1,4 @@
-#include "pro3d/models/bev/pil_resize.h"
+#include "pro3d/models/data/pil_resize.h"
 
 #include <cmath>
 
@@ -10,6 +10,12 @@ namespace p3d {
 namespace {
 
 constexpr int kPrecisionBits = 32 - 8 - 2;  // Pillow's PRECISION_BITS
+
+double bilinear(double x) {  // Pillow's bilinear_filter, support 1
+    if (x < 0.0) x = -x;
+    if (x < 1.0) return 1.0 - x;
+    return 0.0;
+}
 
 double bicubic(double x) {  // Pillow's bicubic_filter, a = -0.5, support 2
     const double a = -0.5;
@@ -26,12 +32,13 @@ inline uint8_t clip8(int v) {
 
 }  // namespace
 
-PilResizer::Axis PilResizer::coeffs(int in_size, int out_size) {
+PilResizer::Axis PilResizer::coeffs(int in_size, int out_size, PilFilter filter) {
     // precompute_coeffs + normalize_coeffs_8bpc (box = (0, in_size) as float)
     Axis a;
     const double scale = (double)((float)in_size - 0.f) / out_size;
     const double filterscale = scale < 1.0 ? 1.0 : scale;
-    const double support = 2.0 * filterscale;
+    double (*fn)(double) = filter == PilFilter::Bilinear ? bilinear : bicubic;
+    const double support = (filter == PilFilter::Bilinear ? 1.0 : 2.0) * filterscale;
     a.ksize = (int)std::ceil(support) * 2 + 1;
     a.bounds.resize(2 * (size_t)out_size);
     a.k.assign((size_t)out_size * a.ksize, 0);
@@ -46,7 +53,7 @@ PilResizer::Axis PilResizer::coeffs(int in_size, int out_size) {
         xmax -= xmin;
         double ww = 0.0;
         for (int x = 0; x < xmax; ++x) {
-            w[x] = bicubic((x + xmin - center + 0.5) * ss);
+            w[x] = fn((x + xmin - center + 0.5) * ss);
             ww += w[x];
         }
         for (int x = 0; x < xmax; ++x) {
@@ -60,11 +67,11 @@ PilResizer::Axis PilResizer::coeffs(int in_size, int out_size) {
     return a;
 }
 
-PilResizer::PilResizer(int in_w, int in_h, int out_w, int out_h)
+PilResizer::PilResizer(int in_w, int in_h, int out_w, int out_h, PilFilter filter)
     : in_w_(in_w), in_h_(in_h), out_w_(out_w), out_h_(out_h) {
     P3D_CHECK(in_w > 0 && in_h > 0 && out_w > 0 && out_h > 0, "PilResizer: sizes must be positive");
-    hx_ = coeffs(in_w, out_w);
-    vy_ = coeffs(in_h, out_h);
+    hx_ = coeffs(in_w, out_w, filter);
+    vy_ = coeffs(in_h, out_h, filter);
     y_first_ = vy_.bounds[0];
     y_last_ = vy_.bounds[2 * (out_h - 1)] + vy_.bounds[2 * (out_h - 1) + 1];
 }
@@ -124,6 +131,13 @@ void PilResizer::run(const cv::Mat& src, cv::Mat& dst) {
             out[xx * 3 + 2] = clip8(s2);
         }
     });
+}
+
+cv::Mat pil_resize(const cv::Mat& src, int out_w, int out_h, PilFilter filter) {
+    PilResizer r(src.cols, src.rows, out_w, out_h, filter);
+    cv::Mat dst;
+    r.run(src, dst);
+    return dst;
 }
 
 }  // namespace p3d
