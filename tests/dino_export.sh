@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # DINO end to end: a state dict spelled with the released key names (reference/p3d_ref/
 # dino_released.py, wrapped as {"model": ...}) -> reference/export.py --dino -> pro3d detect2d on
-# a PNG; the detections must equal the PyTorch reference's (same OpenCV preprocessing) as a set:
+# a PNG; the detections must equal the PyTorch reference's (same preprocessing: PIL bilinear
+# resize by default, cv_linear as a config key; EXIF orientation ignored) as a set:
 # box within 0.05 px, score within 1e-4, same class id and name. Then every class of malformed
 # input (image, weights, config, flags) must exit 2 with one clear line.
 set -u
@@ -32,6 +33,9 @@ d = sys.argv[1]
 sd = torch.load(f"{d}/raw.pth"); del sd["transformer.enc_output.bias"]; torch.save(sd, f"{d}/bad.pth")
 r = np.random.default_rng(5); im = (r.random((150, 700, 3)) * 255).astype(np.uint8)
 im[40:90, 100:300] = (30, 200, 90); cv2.imwrite(f"{d}/img.png", im)
+from PIL import Image  # a JPEG tagged EXIF Orientation=6 (display rotated 90 degrees)
+ex = Image.Exif(); ex[0x0112] = 6
+Image.fromarray(np.ascontiguousarray(im[:, :, ::-1])).save(f"{d}/tagged.jpg", quality=95, exif=ex)
 PY
 $py "$src/reference/export.py" --dino "$tmp/ckpt.pth" --config "$over" --out "$tmp/w.safetensors" >/dev/null \
   || bad "export"
@@ -55,6 +59,29 @@ $py -m p3d_ref.dino_released compare "$tmp/ref.json" "$tmp/eng.json" && ok || ba
 $py -m p3d_ref.dino_released compare "$tmp/ref_t.json" "$tmp/eng_t.json" >/dev/null && ok || bad "--score-thresh $t: sets differ"
 $py -c "import json, sys; d = json.load(open('$tmp/eng_t.json'))['detections']; n = json.load(open('$tmp/eng.json'))['detections'];
 sys.exit(0 if 0 < len(d) < len(n) and all(x['score'] >= $t for x in d) else 1)" && ok || bad "score-thresh did not filter"
+
+# EXIF orientation: pixels as stored by default (as PIL's Image.open), engine == reference; the
+# tag applied with --exif-rotate (stored 700 wide x 150 high; rotated 150 wide x 700 high)
+$py -m p3d_ref.dino_released detect --pth "$tmp/ckpt.pth" --image "$tmp/tagged.jpg" --config "$over" \
+    --out "$tmp/ref_x.json" >/dev/null || bad "reference detect on the tagged JPEG"
+"$cli" detect2d --weights "$tmp/w.safetensors" --image "$tmp/tagged.jpg" --out "$tmp/eng_x.json" >/dev/null \
+  && ok || bad "detect2d on the tagged JPEG"
+$py -m p3d_ref.dino_released compare "$tmp/ref_x.json" "$tmp/eng_x.json" >/dev/null && ok || bad "tagged JPEG: engine != reference"
+"$cli" detect2d --weights "$tmp/w.safetensors" --image "$tmp/tagged.jpg" --exif-rotate --out "$tmp/eng_xr.json" >/dev/null \
+  && ok || bad "detect2d --exif-rotate"
+$py -c "import json, sys; a = json.load(open('$tmp/eng_x.json')); b = json.load(open('$tmp/eng_xr.json'))
+sys.exit(0 if (a['width'], a['height'], b['width'], b['height']) == (700, 150, 150, 700) else 1)" \
+  && ok || bad "tagged JPEG sizes: want 700x150 as stored and 150x700 with --exif-rotate"
+# the resize filter is a config key: cv_linear (export --config) also matches the reference
+over_cv=$($py -c "import json, sys; d = json.loads(sys.argv[1]); d['resize'] = 'cv_linear'; print(json.dumps(d))" "$over")
+$py "$src/reference/export.py" --dino "$tmp/ckpt.pth" --config "$over_cv" --out "$tmp/w_cv.safetensors" >/dev/null \
+  || bad "export resize=cv_linear"
+$py -m p3d_ref.dino_released detect --pth "$tmp/ckpt.pth" --image "$tmp/img.png" --config "$over_cv" \
+    --out "$tmp/ref_cv.json" >/dev/null || bad "reference detect cv_linear"
+"$cli" detect2d --weights "$tmp/w_cv.safetensors" --image "$tmp/img.png" --out "$tmp/eng_cv.json" >/dev/null \
+  && ok || bad "detect2d cv_linear"
+$py -m p3d_ref.dino_released compare "$tmp/ref_cv.json" "$tmp/eng_cv.json" >/dev/null && ok || bad "cv_linear: engine != reference"
+cmp -s "$tmp/eng.json" "$tmp/eng_cv.json" && bad "resize=cv_linear gave the same detections as pil_bilinear" || ok
 
 # ---- malformed input: exit 2, one line on stderr naming the problem
 expect2() {  # expect2 NAME PATTERN CMD...

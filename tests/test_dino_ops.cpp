@@ -171,6 +171,10 @@ TEST_CASE("DinoConfig validates every key", "[dino][io]") {
     expect(with("num_select", 281), "num_select 281 > num_queries * num_classes");
     expect(with("class_names", nlohmann::json::array({"a", "b"})), "'class_names' must be a list of num_classes = 7");
     expect(nlohmann::json::array(), "must be a JSON object");
+    expect(with("resize", "bicubic"), "'resize' must be");
+    expect(with("resize", 1), "'resize' must be");
+    CHECK(c.resize == "pil_bilinear");  // optional key, default = DINO's own (PIL) resize
+    CHECK(DinoConfig::from_json(with("resize", "cv_linear"), "x").resize == "cv_linear");
     nlohmann::json names = with("class_names", nlohmann::json::array({"a", "b", "c", "d", "e", "f", "g"}));
     CHECK(DinoConfig::from_json(names, "x").class_name(6) == "g");
 }

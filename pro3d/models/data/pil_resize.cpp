@@ -30,6 +30,20 @@ inline uint8_t clip8(int v) {
     return (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v);
 }
 
+// One output pixel of either pass (Pillow's ImagingResampleHorizontal/Vertical_8bpc inner loop):
+// n taps k at p, p + step, ...; 3 channels; rounding offset, >> PRECISION_BITS, clip.
+inline void resample3(const uint8_t* p, ptrdiff_t step, const int32_t* k, int n, uint8_t* out) {
+    int s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
+    for (int i = 0; i < n; ++i, p += step) {
+        s0 += p[0] * k[i];
+        s1 += p[1] * k[i];
+        s2 += p[2] * k[i];
+    }
+    out[0] = clip8(s0);
+    out[1] = clip8(s1);
+    out[2] = clip8(s2);
+}
+
 }  // namespace
 
 PilResizer::Axis PilResizer::coeffs(int in_size, int out_size, PilFilter filter) {
@@ -91,17 +105,7 @@ void PilResizer::run(const cv::Mat& src, cv::Mat& dst) {
             uint8_t* out = tmp_.ptr<uint8_t>((int)r);
             for (int xx = 0; xx < out_w_; ++xx) {
                 const int xmin = hx_.bounds[2 * xx], xmax = hx_.bounds[2 * xx + 1];
-                const int32_t* k = hx_.k.data() + (size_t)xx * hx_.ksize;
-                int s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
-                for (int x = 0; x < xmax; ++x) {
-                    const uint8_t* p = in + (x + xmin) * 3;
-                    s0 += p[0] * k[x];
-                    s1 += p[1] * k[x];
-                    s2 += p[2] * k[x];
-                }
-                out[xx * 3 + 0] = clip8(s0);
-                out[xx * 3 + 1] = clip8(s1);
-                out[xx * 3 + 2] = clip8(s2);
+                resample3(in + xmin * 3, 3, hx_.k.data() + (size_t)xx * hx_.ksize, xmax, out + xx * 3);
             }
         });
         v_in = &tmp_;
@@ -118,18 +122,9 @@ void PilResizer::run(const cv::Mat& src, cv::Mat& dst) {
         const int ymin = vy_.bounds[2 * yy] - v_off, ymax = vy_.bounds[2 * yy + 1];
         const int32_t* k = vy_.k.data() + (size_t)yy * vy_.ksize;
         uint8_t* out = dst.ptr<uint8_t>((int)yy);
-        for (int xx = 0; xx < W; ++xx) {
-            int s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
-            for (int y = 0; y < ymax; ++y) {
-                const uint8_t* p = v_in->ptr<uint8_t>(y + ymin) + xx * 3;
-                s0 += p[0] * k[y];
-                s1 += p[1] * k[y];
-                s2 += p[2] * k[y];
-            }
-            out[xx * 3 + 0] = clip8(s0);
-            out[xx * 3 + 1] = clip8(s1);
-            out[xx * 3 + 2] = clip8(s2);
-        }
+        const uint8_t* in = v_in->ptr<uint8_t>(ymin);
+        const ptrdiff_t step = (ptrdiff_t)v_in->step[0];
+        for (int xx = 0; xx < W; ++xx) resample3(in + xx * 3, step, k, ymax, out + xx * 3);
     });
 }
 
