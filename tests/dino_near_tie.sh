@@ -15,16 +15,23 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 fail=0
 bad() { echo "FAIL $*"; fail=$((fail+1)); }
-SEED=__SEED__
-$py "$src/reference/make_golden.py" --graph dino --config '{"num_queries": 300, "num_select": 30}' \
-    --input-shape 1,3,64,416 --seed $SEED --out "$tmp/g.safetensors" >/dev/null || { bad "make_golden"; exit 1; }
-
-"$cli" golden --no-tie-align "$tmp/g.safetensors" > "$tmp/noalign.txt"; rc=$?
-[ $rc = 1 ] || bad "--no-tie-align: exit $rc, want 1 (the engine's own order should differ by a near-tie here)"
-grep -qE "^  topk_idx .*FAIL" "$tmp/noalign.txt" || bad "--no-tie-align: topk_idx did not fail"
-grep -qE "^  (pred_logits|pred_boxes|dec[0-9]+_hs) .*FAIL" "$tmp/noalign.txt" || bad "--no-tie-align: no decoder output failed"
-grep -qE "^  memory .*PASS" "$tmp/noalign.txt" && grep -qE "^  enc_class_max .*PASS" "$tmp/noalign.txt" \
-    || bad "--no-tie-align: the encoder itself failed (not a near-tie case)"
+# Seeds whose engine order differs from the reference's by near-ties on the AVX-512 build (seed 9:
+# one swap, gap 3.6e-7; 1 and 5: several). Another ISA sums in another order, so the first seed
+# that shows the effect is used; none showing it is a failure (the rule would be untested).
+found=""
+for SEED in 9 1 5; do
+    $py "$src/reference/make_golden.py" --graph dino --config '{"num_queries": 300, "num_select": 30}' \
+        --input-shape 1,3,64,416 --seed $SEED --out "$tmp/g.safetensors" >/dev/null || { bad "make_golden"; exit 1; }
+    "$cli" golden --no-tie-align "$tmp/g.safetensors" > "$tmp/noalign.txt"; rc=$?
+    # the failure must be the near-tie alone: topk_idx and decoder outputs fail, the encoder passes
+    if [ $rc = 1 ] && grep -qE "^  topk_idx .*FAIL" "$tmp/noalign.txt" \
+        && grep -qE "^  (pred_logits|pred_boxes|dec[0-9]+_hs) .*FAIL" "$tmp/noalign.txt" \
+        && grep -qE "^  memory .*PASS" "$tmp/noalign.txt" && grep -qE "^  enc_class_max .*PASS" "$tmp/noalign.txt"; then
+        found=$SEED; break
+    fi
+done
+[ -n "$found" ] || { bad "no seed of 9 1 5 gives a near-tie-only failure with --no-tie-align"; cat "$tmp/noalign.txt"; exit 1; }
+echo "seed $found: --no-tie-align fails on topk_idx and the decoder, the encoder passes"
 
 "$cli" golden "$tmp/g.safetensors" > "$tmp/align.txt"; rc=$?
 [ $rc = 0 ] || { bad "with the near-tie rule: exit $rc, want 0"; cat "$tmp/align.txt"; }
@@ -51,5 +58,5 @@ for b in bad_dec bad_enc; do
 done
 grep -qE "^  enc_class_max .*FAIL" "$tmp/bad_enc.txt" || bad "bad_enc: enc_class_max did not fail"
 grep -qE "^  (pred_logits|pred_boxes) .*FAIL" "$tmp/bad_dec.txt" || bad "bad_dec: decoder outputs did not fail"
-if [ $fail = 0 ]; then echo "dino_near_tie: ok ($(grep -o 'note: top-k: [0-9]* of 300 slots re-ordered' "$tmp/align.txt"))"; fi
+if [ $fail = 0 ]; then echo "dino_near_tie: ok (seed $found, $(grep -o 'note: top-k: [0-9]* of 300 slots re-ordered' "$tmp/align.txt"))"; fi
 exit $((fail > 0))

@@ -35,8 +35,7 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
     } catch (const nlohmann::json::parse_error& e) {
         throw_input(path, ": metadata 'config' is not valid JSON");
     }
-    GoldenCase c{f, ws, cfg, {}};
-    c.tie_align = opt.tie_align;
+    GoldenCase c{f, ws, cfg, {}, opt.tie_align, {}};
     std::map<std::string, const TensorInfo*> expected;
     for (const TensorInfo& t : f.tensors()) {
         if (t.name.rfind("in/", 0) == 0) {

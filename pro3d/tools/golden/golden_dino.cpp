@@ -98,7 +98,7 @@ std::map<std::string, Tensor> run_dino(GoldenCase& c, Ctx& ctx) {
             c.notes.push_back("top-k: not aligned to the reference (" + r.why + ")");
             return;
         }
-        std::snprintf(buf, sizeof buf, "top-k: %lld of %lld slots re-ordered to the reference's (near-ties, largest gap %.3g <= tie_tol %.3g)",
+        std::snprintf(buf, sizeof buf, "top-k: %lld of %lld slots re-ordered to the reference's (ties or near-ties, largest gap %.3g <= tie_tol %.3g)",
                       (long long)r.moved, (long long)Q, r.worst, tie_tol);
         if (r.moved) c.notes.push_back(buf);
         std::copy(ref.begin(), ref.end(), idx);
