@@ -15,6 +15,7 @@
 #include "pro3d/cli/cli.h"
 #include "pro3d/api/pro3d.h"
 #include "pro3d/models/dino/preprocess.h"
+#include "weights_io/tensor_file.h"
 
 namespace p3d::cli {
 
@@ -35,6 +36,11 @@ void add_detect2d_cmd(CLI::App& app) {
         apply_threads(threads);
         if (!std::isfinite(thresh) || thresh < 0 || thresh > 1)
             throw_input("--score-thresh ", thresh, ": must be a number in [0, 1]");
+        {  // the graph first: a bevheight file would otherwise fail on its config, not its kind
+            const std::string g = TensorFile::open(weights).meta("graph");
+            if (g != "dino")
+                throw_input(weights, ": metadata graph is '", g, "', expected 'dino' (weights from export.py --dino)");
+        }
         pro3d::Detector det = pro3d::Detector::open(weights);
         if (det.kind() != pro3d::ModelKind::dino)
             throw_input(weights, ": not a 2D detector (metadata graph must be 'dino', from export.py --dino)");
