@@ -20,6 +20,20 @@ set_property(CACHE P3D_ARCH PROPERTY STRINGS native avx2 generic)
 option(P3D_BUILD_TESTS "Build the Catch2 tests" ON)
 option(P3D_BUILD_BENCH "Build the benchmarks" ON)
 
+# ---- ARM / engine-only builds (docs/arm.md; cmake/engine_only.cmake) ----
+# P3D_ARCH=armv8.2 | armv8 (aarch64, with cmake/toolchain-aarch64.cmake) imply P3D_ENGINE_ONLY:
+# engine/, weights_io/, layers/ and their tests, without OpenCV, CLI11 or pro3d/.
+set_property(CACHE P3D_ARCH APPEND PROPERTY STRINGS armv8 armv8.2)
+if(P3D_ARCH MATCHES "^armv8")
+  set(P3D_ENGINE_ONLY ON CACHE BOOL "" FORCE)
+endif()
+option(P3D_ENGINE_ONLY "Build only engine/, weights_io/, layers/ and their tests (no OpenCV)" OFF)
+if(P3D_ENGINE_ONLY)
+  include(cmake/engine_only.cmake)
+  return()
+endif()
+# ---- end ARM / engine-only ----
+
 if(P3D_ARCH STREQUAL "native")
   set(P3D_ARCH_FLAGS -march=native)
 elseif(P3D_ARCH STREQUAL "avx2")

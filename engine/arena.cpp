@@ -3,6 +3,7 @@
 #include <sys/mman.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 
 #include "engine/check.h"
@@ -14,6 +15,18 @@ constexpr size_t kAlign = 256;                    // granularity and alignment o
 constexpr size_t kHuge = size_t(2) << 20;         // base alignment, so huge pages can back it
 constexpr size_t kMaxReserve = size_t(64) << 30;  // virtual only (MAP_NORESERVE)
 constexpr size_t kMinReserve = size_t(256) << 20;
+
+// The first range tried: kMaxReserve, or P3D_ARENA_RESERVE_MB (>= 256) from the environment. Why
+// the knob: qemu-user keeps a descriptor per reserved guest page, so a 64 GiB reservation costs
+// it ~20 s per Arena (scripts/test_arm.sh sets 2048); also for hosts with a small address space.
+size_t first_reserve() {
+    static const size_t r = [] {
+        const char* e = std::getenv("P3D_ARENA_RESERVE_MB");
+        const long long mb = e ? std::atoll(e) : 0;
+        return mb >= 256 ? std::min(size_t(mb) << 20, kMaxReserve) : kMaxReserve;
+    }();
+    return r;
+}
 }  // namespace
 
 struct Arena::Slot final : Holder {
@@ -27,7 +40,7 @@ Arena::Arena() { free_.reserve(1024); }
 
 void Arena::reserve_region() {
     // Try a large virtual range first; halve if the system refuses (strict overcommit).
-    for (size_t cap = kMaxReserve; cap >= kMinReserve; cap /= 2) {
+    for (size_t cap = first_reserve(); cap >= kMinReserve; cap /= 2) {
         void* m = mmap(nullptr, cap + kHuge, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
         if (m == MAP_FAILED) continue;
         map_ = static_cast<char*>(m);

@@ -1,6 +1,8 @@
 #include "engine/parallel.h"
 
 #include <omp.h>
+
+#include <cstdint>
 #if defined(__SSE__)
 #include <xmmintrin.h>
 #endif
@@ -10,10 +12,16 @@
 namespace p3d {
 
 namespace {
-// Flush-to-zero + denormals-are-zero for this thread's SSE/AVX arithmetic (MXCSR bits 15 and 6).
+// Flush-to-zero + denormals-are-zero for this thread's SSE/AVX arithmetic (MXCSR bits 15 and 6);
+// on aarch64 FPCR.FZ (bit 24), which flushes denormal inputs and results of fp32 arithmetic alike.
 void flush_denormals_here() {
 #if defined(__SSE__)
     _mm_setcsr(_mm_getcsr() | 0x8040u);
+#elif defined(__aarch64__)
+    uint64_t fpcr;
+    __asm__ __volatile__("mrs %0, fpcr" : "=r"(fpcr));
+    fpcr |= uint64_t{1} << 24;
+    __asm__ __volatile__("msr fpcr, %0" : : "r"(fpcr));
 #endif
 }
 }  // namespace

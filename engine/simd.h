@@ -2,12 +2,16 @@
 // Thin SIMD wrapper: one vector type per ISA with the same inline API, picked at compile time.
 //   VecScalar (W=1) is always compiled, so every kernel written against the wrapper can be
 //   instantiated and tested on the scalar path in any build; Vec256 needs AVX2+FMA; Vec512 needs
-//   AVX-512F. `Vec` is the widest one this build targets (P3D_ARCH in CMake).
+//   AVX-512F; VecNeon (W=4, float32x4_t) needs aarch64 (NEON is part of the base ISA there).
+//   `Vec` is the widest one this build targets (P3D_ARCH in CMake).
 // Ops: zero, set1, load/store (unaligned), load_n/store_n (first n < W lanes), fma(a,b,c)=a*b+c,
 // add, sub, mul, max, min, hsum; stream (non-temporal aligned store) and stream_fence (orders the
-// streamed stores before a later plain store, e.g. before the thread leaves its parallel job).
+// streamed stores before a later plain store, e.g. before the thread leaves its parallel job);
+// load_h: W IEEE fp16 values (bit patterns) widened to fp32, exactly (fp16 weight storage).
+// half_to_float / float_to_half: the scalar conversions (round to nearest even), any build.
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #if defined(__AVX2__) || defined(__AVX512F__)
 // GCC 12 warns that the _mm512_undefined_ps() operand inside _mm512_max_ps and friends "may be
 // used uninitialized" wherever they are inlined; the warning is located in the intrinsics header,
@@ -17,8 +21,42 @@
 #include <immintrin.h>
 #pragma GCC diagnostic pop
 #endif
+#if defined(__aarch64__) && defined(__ARM_NEON)
+#include <arm_neon.h>
+#endif
 
 namespace p3d::simd {
+
+// IEEE binary16 bits -> float (exact: every fp16 value is a normal or zero float).
+inline float half_to_float(uint16_t h) {
+    const uint32_t sign = (uint32_t)(h & 0x8000u) << 16, e = (h >> 10) & 0x1fu, m = h & 0x3ffu;
+    if (e == 0) {  // zero or subnormal: m * 2^-24, exact in float
+        const float f = (float)m * 0x1p-24f;
+        return sign ? -f : f;
+    }
+    const uint32_t bits = e == 31 ? sign | 0x7f800000u | (m << 13) : sign | ((e + 112u) << 23) | (m << 13);
+    float f;
+    std::memcpy(&f, &bits, 4);
+    return f;
+}
+// float -> IEEE binary16 bits, round to nearest even (overflow -> inf, NaN stays NaN).
+inline uint16_t float_to_half(float f) {
+    uint32_t x;
+    std::memcpy(&x, &f, 4);
+    const uint32_t sign = (x >> 16) & 0x8000u, ax = x & 0x7fffffffu;
+    if (ax > 0x7f800000u) return (uint16_t)(sign | 0x7e00u);
+    if (ax >= 0x477ff000u) return (uint16_t)(sign | 0x7c00u);  // >= 65520 (and inf): inf
+    if (ax < 0x38800000u) {                                     // below 2^-14: a subnormal half
+        float af;
+        std::memcpy(&af, &ax, 4);
+        return (uint16_t)(sign | (uint32_t)std::nearbyint(af * 0x1p24f));  // exact product; RNE
+    }
+    const uint32_t r = ax - 0x38000000u;  // exponent rebiased from 127 to 15
+    uint32_t h = r >> 13;
+    const uint32_t rem = r & 0x1fffu;
+    if (rem > 0x1000u || (rem == 0x1000u && (h & 1u))) ++h;
+    return (uint16_t)(sign | h);
+}
 
 struct VecScalar {
     static constexpr int W = 1;
@@ -27,6 +65,7 @@ struct VecScalar {
     static VecScalar set1(float x) { return {x}; }
     static VecScalar load(const float* p) { return {*p}; }
     static VecScalar load_n(const float* p, int n) { return {n > 0 ? *p : 0.f}; }
+    static VecScalar load_h(const uint16_t* p) { return {half_to_float(*p)}; }
     void store(float* p) const { *p = v; }
     void store_n(float* p, int n) const {
         if (n > 0) *p = v;
@@ -55,6 +94,15 @@ struct Vec256 {
     static Vec256 set1(float x) { return {_mm256_set1_ps(x)}; }
     static Vec256 load(const float* p) { return {_mm256_loadu_ps(p)}; }
     static Vec256 load_n(const float* p, int n) { return {_mm256_maskload_ps(p, mask(n))}; }
+#if defined(__F16C__)
+    static Vec256 load_h(const uint16_t* p) { return {_mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)))}; }
+#else
+    static Vec256 load_h(const uint16_t* p) {
+        alignas(32) float b[8];
+        for (int l = 0; l < 8; ++l) b[l] = half_to_float(p[l]);
+        return {_mm256_load_ps(b)};
+    }
+#endif
     void store(float* p) const { _mm256_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm256_maskstore_ps(p, mask(n), v); }
     void stream(float* p) const { _mm256_stream_ps(p, v); }  // p 32-byte aligned
@@ -83,6 +131,7 @@ struct Vec512 {
     static Vec512 set1(float x) { return {_mm512_set1_ps(x)}; }
     static Vec512 load(const float* p) { return {_mm512_loadu_ps(p)}; }
     static Vec512 load_n(const float* p, int n) { return {_mm512_maskz_loadu_ps(mask(n), p)}; }
+    static Vec512 load_h(const uint16_t* p) { return {_mm512_cvtph_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)))}; }
     void store(float* p) const { _mm512_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm512_mask_storeu_ps(p, mask(n), v); }
     void stream(float* p) const { _mm512_stream_ps(p, v); }  // p 64-byte aligned
@@ -96,6 +145,43 @@ struct Vec512 {
 };
 using Vec = Vec512;
 constexpr const char* kIsa = "avx512";
+#elif defined(__aarch64__) && defined(__ARM_NEON)
+#define P3D_HAVE_VECNEON 1
+// aarch64 NEON, 4 fp32 lanes. fma is the fused vfmaq_f32 (one rounding, as std::fma in VecScalar),
+// so kernels that promise scalar-identical sums keep that promise. NEON has no masked loads:
+// load_n / store_n go through a 4-float buffer and touch only the first n floats of p.
+struct VecNeon {
+    static constexpr int W = 4;
+    float32x4_t v;
+    static VecNeon zero() { return {vdupq_n_f32(0.f)}; }
+    static VecNeon set1(float x) { return {vdupq_n_f32(x)}; }
+    static VecNeon load(const float* p) { return {vld1q_f32(p)}; }
+    static VecNeon load_n(const float* p, int n) {
+        float b[4] = {0.f, 0.f, 0.f, 0.f};
+        if (n > 0) std::memcpy(b, p, sizeof(float) * (size_t)n);
+        return {vld1q_f32(b)};
+    }
+    static VecNeon load_h(const uint16_t* p) { return {vcvt_f32_f16(vreinterpret_f16_u16(vld1_u16(p)))}; }
+    void store(float* p) const { vst1q_f32(p, v); }
+    void store_n(float* p, int n) const {
+        float b[4];
+        vst1q_f32(b, v);
+        if (n > 0) std::memcpy(p, b, sizeof(float) * (size_t)n);
+    }
+    // No non-temporal fp32 vector store worth having here (STNP is a pair hint): a plain store.
+    void stream(float* p) const { vst1q_f32(p, v); }
+    float hsum() const { return vaddvq_f32(v); }
+    friend VecNeon fma(VecNeon a, VecNeon b, VecNeon c) { return {vfmaq_f32(c.v, a.v, b.v)}; }
+    friend VecNeon operator+(VecNeon a, VecNeon b) { return {vaddq_f32(a.v, b.v)}; }
+    friend VecNeon operator-(VecNeon a, VecNeon b) { return {vsubq_f32(a.v, b.v)}; }
+    friend VecNeon operator*(VecNeon a, VecNeon b) { return {vmulq_f32(a.v, b.v)}; }
+    // max/min with the scalar path's NaN rule (a > b ? a : b picks b when either is NaN), not
+    // FMAX's NaN propagation: maxpool and ReLU results stay identical to VecScalar.
+    friend VecNeon max(VecNeon a, VecNeon b) { return {vbslq_f32(vcgtq_f32(a.v, b.v), a.v, b.v)}; }
+    friend VecNeon min(VecNeon a, VecNeon b) { return {vbslq_f32(vcltq_f32(a.v, b.v), a.v, b.v)}; }
+};
+using Vec = VecNeon;
+constexpr const char* kIsa = "neon";
 #elif defined(P3D_HAVE_VEC256)
 using Vec = Vec256;
 constexpr const char* kIsa = "avx2";

@@ -25,6 +25,7 @@ inline std::vector<KernelIsa> isas() {
     std::vector<KernelIsa> v{KernelIsa::scalar};
     if (isa_available(KernelIsa::avx2)) v.push_back(KernelIsa::avx2);
     if (isa_available(KernelIsa::avx512)) v.push_back(KernelIsa::avx512);
+    if (isa_available(KernelIsa::neon)) v.push_back(KernelIsa::neon);
     return v;
 }
 

@@ -2,6 +2,7 @@
 #include <catch.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <vector>
 
 #include "engine/arena.h"
@@ -140,6 +141,26 @@ TEST_CASE("simd wrapper: AVX2", "[engine][simd]") { check_vec_ops<simd::Vec256>(
 #endif
 #ifdef P3D_HAVE_VEC512
 TEST_CASE("simd wrapper: AVX-512", "[engine][simd]") { check_vec_ops<simd::Vec512>(); }
+#endif
+#ifdef P3D_HAVE_VECNEON
+TEST_CASE("simd wrapper: NEON", "[engine][simd]") {
+    check_vec_ops<simd::VecNeon>();
+    // max / min pick the second operand when either is NaN, as VecScalar (and x86 maxps) do
+    const float nan = std::nanf("");
+    const float a[4] = {nan, 1.f, 2.f, nan}, b[4] = {0.f, nan, 3.f, nan};
+    float mx[4], mn[4];
+    max(simd::VecNeon::load(a), simd::VecNeon::load(b)).store(mx);
+    min(simd::VecNeon::load(a), simd::VecNeon::load(b)).store(mn);
+    for (int i = 0; i < 4; ++i) {
+        const float sx = max(simd::VecScalar{a[i]}, simd::VecScalar{b[i]}).v, sn = min(simd::VecScalar{a[i]}, simd::VecScalar{b[i]}).v;
+        CHECK(std::memcmp(&mx[i], &sx, 4) == 0);
+        CHECK(std::memcmp(&mn[i], &sn, 4) == 0);
+    }
+    uint16_t h[4] = {0x3c00, 0xc000, 0x7bff, 0x0001};
+    float f[4];
+    simd::VecNeon::load_h(h).store(f);
+    for (int i = 0; i < 4; ++i) CHECK(f[i] == simd::half_to_float(h[i]));
+}
 #endif
 
 TEST_CASE("set_num_threads makes every worker flush denormals to zero", "[engine][threads]") {

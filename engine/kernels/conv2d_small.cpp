@@ -24,6 +24,10 @@ constexpr int kRegs = 16;
 template <>
 constexpr int kRegs<simd::Vec512> = 32;
 #endif
+#ifdef P3D_HAVE_VECNEON
+template <>
+constexpr int kRegs<simd::VecNeon> = 32;
+#endif
 
 // Most column vectors per block: CO*NV accumulators + CO broadcast weights + 1 input must fit in
 // the registers. The FMA needs ~16 independent chains to reach peak (measured: 8 chains give 60 %),
@@ -62,6 +66,21 @@ struct Lanes<simd::Vec512> {
 };
 #endif
 
+#ifdef P3D_HAVE_VECNEON
+template <>
+struct Lanes<simd::VecNeon> {  // no masked loads: the selected lanes one by one
+    struct Mask {
+        int lo, hi;
+    };
+    static Mask make(int lo, int hi) { return {lo, hi}; }
+    static simd::VecNeon load(const float* p, Mask m) {
+        float b[4] = {0.f, 0.f, 0.f, 0.f};
+        for (int t = m.lo; t < m.hi; ++t) b[t] = p[t];
+        return simd::VecNeon::load(b);
+    }
+};
+#endif
+
 // Mask of the lanes of the vector starting at input column sv that lie inside a row of Win.
 template <class V>
 inline typename Lanes<V>::Mask row_mask(int sv, int Win) {
@@ -86,7 +105,11 @@ struct Job {
 // (CO loads of the same vector per tap instead of one).
 template <class V>
 inline void in_reg(V& x) {
+#if defined(__aarch64__)
+    if constexpr (V::W > 1) asm("" : "+w"(x.v));  // "w": a NEON register
+#else
     if constexpr (V::W > 1) asm("" : "+v"(x.v));
+#endif
 }
 
 // One column block [c0, c0 + NV*W) of output row oh, all CO channels:

@@ -258,6 +258,11 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
     });
 }
 
+#if defined(__aarch64__) && !defined(__clang__) && __GNUC__ == 12
+// GCC 12's aarch64 vectoriser aborts (internal compiler error in vect_transform_reduction) on the
+// double fmax reduction below; the naive twin does not need vectorising.
+__attribute__((optimize("no-tree-vectorize")))
+#endif
 void ms_deform_attn_f32_ref(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
                             const float* offsets, const float* logits, float* out) {
     const int64_t M = s.heads, L = lv.n, P = s.points, LP = L * P, dh = s.dh, C = M * dh;

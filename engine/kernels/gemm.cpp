@@ -18,6 +18,8 @@ KernelIsa resolve_isa(KernelIsa isa) {
     return KernelIsa::avx512;
 #elif defined(P3D_HAVE_VEC256)
     return KernelIsa::avx2;
+#elif defined(P3D_HAVE_VECNEON)
+    return KernelIsa::neon;
 #else
     return KernelIsa::scalar;
 #endif
@@ -33,6 +35,9 @@ bool isa_available(KernelIsa isa) {
 #ifdef P3D_HAVE_VEC256
         case KernelIsa::avx2: return true;
 #endif
+#ifdef P3D_HAVE_VECNEON
+        case KernelIsa::neon: return true;
+#endif
         default: return false;
     }
 }
@@ -41,6 +46,7 @@ const char* isa_name(KernelIsa isa) {
     switch (resolve_isa(isa)) {
         case KernelIsa::avx512: return "avx512";
         case KernelIsa::avx2: return "avx2";
+        case KernelIsa::neon: return "neon";
         default: return "scalar";
     }
 }
@@ -116,6 +122,27 @@ PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool tran
     return p;
 }
 
+float gemm_round_f16(float b) {
+    const uint16_t h = simd::float_to_half(b);
+    return (h & 0x7c00u) == 0 ? (b < 0 ? -0.f : 0.f) : simd::half_to_float(h);  // subnormal -> 0
+}
+
+PackedB gemm_pack_b_f16(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b, KernelIsa isa) {
+    PackedB f = gemm_pack_b(K, N, B, ldb, trans_b, isa);
+    PackedB p;
+    p.K = K, p.N = N, p.isa = f.isa, p.f16 = true;
+    const int64_t n = f.panels.numel();
+    p.panels = Tensor::empty({(n + 1) / 2});
+    const float* src = f.panels.data();
+    uint16_t* dst = reinterpret_cast<uint16_t*>(p.panels.data());
+    for (int64_t i = 0; i < n; ++i) {
+        const uint16_t h = simd::float_to_half(src[i]);
+        dst[i] = (h & 0x7c00u) == 0 ? (uint16_t)(h & 0x8000u) : h;
+    }
+    if (n % 2) dst[n] = 0;
+    return p;
+}
+
 // One job over a row-major A (A points at element (0, 0)): the micro-kernel broadcasts straight
 // from A's rows (no transposing pack: it cost ~20-30 % of DINO's linear layers, every A panel
 // packed again for each column block), or, where the rows alias (gemm_rows_alias), from a copy of
@@ -155,14 +182,21 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
         e.bias_n = bias;
         e.act = act;
         const float* panels = B.panels.data();
+        const uint16_t* hpanels = reinterpret_cast<const uint16_t*>(panels);
         warm_thread_scratch();
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
-            const int64_t m0 = (j / jn) * mb, n0 = (j % jn) * nb;
+            const int64_t m0 = (j / jn) * mb, n0 = (j % jn) * nb, m1 = std::min(M, m0 + mb), n1 = std::min(N, n0 + nb);
+            if (B.f16) {
+                auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) {
+                    return hpanels + k0 * npad + (n / NR) * kc * NR;
+                };
+                macro_tile_row_major_a<V>(A, lda, m0, m1, n0, n1, K, kcb, get_b, C, ldc, e, nullptr);
+                return;
+            }
             auto get_b = [&](int64_t n, int, int64_t k0, int kc, float*) {
                 return panels + k0 * npad + (n / NR) * kc * NR;
             };
-            macro_tile_row_major_a<V>(A, lda, m0, std::min(M, m0 + mb), n0, std::min(N, n0 + nb), K, kcb, get_b, C,
-                                      ldc, e, nullptr);
+            macro_tile_row_major_a<V>(A, lda, m0, m1, n0, n1, K, kcb, get_b, C, ldc, e, nullptr);
         });
     });
 }

@@ -4,7 +4,7 @@
 //   gemm_f32_packed: C[m,n] = act(bias[n] + sum_k A[m,k] B[k,n]) with B packed once (weights).
 // Each C element is produced by one thread with a k-order that does not depend on the thread count.
 // Fast paths: packed, cache-blocked, register-tiled micro-kernels (engine/kernels/gemm_kernel.h)
-// for AVX-512 (14x32), AVX2 (6x16) and scalar (4x4); `isa` picks one (tests run all of them).
+// for AVX-512 (14x32), AVX2 (6x16), NEON (8x12) and scalar (4x4); `isa` picks one (tests run all of them).
 #include <cstdint>
 
 #include "engine/kernels/act.h"
@@ -22,10 +22,19 @@ const char* isa_name(KernelIsa isa);
 struct PackedB {
     int64_t K = 0, N = 0;
     KernelIsa isa = KernelIsa::scalar;  // kernel family the panels are laid out for
+    bool f16 = false;                   // panels hold fp16 bit patterns (gemm_pack_b_f16)
     Tensor panels;                      // per k-block: [N/NR][kc][NR], zero-padded (gemm.cpp)
 };
 PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b,
                     KernelIsa isa = KernelIsa::best);
+// Opt-in fp16 weight storage: the same panels rounded to IEEE fp16 (nearest even; values below
+// the fp16 normal range, |b| < 6.1e-5, stored as zero, so every ISA's widening gives the same
+// value), half the bytes. gemm_f32_packed widens them to fp32 on load and accumulates in fp32:
+// the result equals gemm_f32_packed on the fp16-rounded weights (gemm_round_f16), bit for bit.
+PackedB gemm_pack_b_f16(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b,
+                        KernelIsa isa = KernelIsa::best);
+// The value gemm_pack_b_f16 stores for b, as a float.
+float gemm_round_f16(float b);
 
 void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias,
                      Act act, float* C, int64_t ldc);

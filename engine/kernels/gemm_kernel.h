@@ -1,7 +1,8 @@
 #pragma once
 // Internal: the register-tiled GEMM micro-kernel and the cache-blocked driver shared by gemm.cpp,
 // conv2d.cpp and winograd.cpp. Written against engine/simd.h's Vec types, so the same template is
-// instantiated for AVX-512 (14x32 tile), AVX2 (6x16) and the scalar fallback (4x4).
+// instantiated for AVX-512 (14x32 tile), AVX2 (6x16), aarch64 NEON (8x12) and the scalar
+// fallback (4x4).
 //
 // Packed operand layouts (all zero-padded, so the kernel runs a full NR-wide tile, or one vector
 // wide for a tail tile whose columns fit in one vector):
@@ -22,7 +23,7 @@
 namespace p3d {
 
 // Which micro-kernel family to run. `best` = the widest one this build has.
-enum class KernelIsa { best, avx512, avx2, scalar };
+enum class KernelIsa { best, avx512, avx2, scalar, neon };
 
 namespace gk {
 
@@ -42,6 +43,15 @@ struct Cfg<simd::Vec256> {
 template <>
 struct Cfg<simd::Vec512> {
     static constexpr int MR = 14, NV = 2;
+};
+#endif
+#ifdef P3D_HAVE_VECNEON
+// 32 128-bit registers, two FMA pipes (Cortex-A76 / A78AE / A55-class): 8 rows x 3 vectors = 24
+// accumulators + 3 B vectors + A broadcasts fit in the register file; per k step 3 B loads and
+// 8 broadcasts feed 24 FMAs (12x8 would need 12 broadcasts for the same 24).
+template <>
+struct Cfg<simd::VecNeon> {
+    static constexpr int MR = 8, NV = 3;
 };
 #endif
 
@@ -97,12 +107,16 @@ struct PfWalk {
 // pw: the prefetch stream to advance, or null.
 // NVT: vectors of the tile's NR columns computed (< NV: a narrow tail tile, nvalid <= NVT * W; the
 // B rows are still NR apart in a packed panel, only their first NVT * W floats are read).
-template <class V, int MRT, BMode Mode = BMode::packed, bool AStrided = false, int NVT = Cfg<V>::NV>
+// HalfB: the packed B panel holds fp16 bit patterns (uint16_t, same [kc][NR] layout; b is their
+// address), widened to fp32 on load (V::load_h, exact); the arithmetic stays fp32.
+template <class V, int MRT, BMode Mode = BMode::packed, bool AStrided = false, int NVT = Cfg<V>::NV,
+          bool HalfB = false>
 void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __restrict b, int64_t ldb,
              const int64_t* __restrict boff, float* __restrict c, int64_t ldc, int nvalid, bool first, bool last,
              const Epi& e, int64_t m0, int64_t n0, PfWalk* __restrict pw) {
     constexpr int MR = Cfg<V>::MR, NV = NVT, W = V::W, NR = Cfg<V>::NV * W;
     static_assert(NVT >= 1 && NVT <= Cfg<V>::NV);
+    static_assert(!HalfB || Mode == BMode::packed);
     const int64_t bs = Mode == BMode::strided ? ldb : NR;
     V acc[MRT][NV];
     auto lanes = [&](int v) { return std::clamp(nvalid - v * W, 0, W); };
@@ -138,9 +152,15 @@ void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __rest
             }
         }
         V bv[NV];
-        const float* bk = Mode == BMode::offsets ? b + boff[k] : b + k * bs;
+        if constexpr (HalfB) {
+            const uint16_t* bk = reinterpret_cast<const uint16_t*>(b) + k * NR;
 #pragma GCC unroll 4
-        for (int v = 0; v < NV; ++v) bv[v] = V::load(bk + v * W);
+            for (int v = 0; v < NV; ++v) bv[v] = V::load_h(bk + v * W);
+        } else {
+            const float* bk = Mode == BMode::offsets ? b + boff[k] : b + k * bs;
+#pragma GCC unroll 4
+            for (int v = 0; v < NV; ++v) bv[v] = V::load(bk + v * W);
+        }
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
             const V ai = V::set1(AStrided ? a[i * lda + k] : a[k * MR + i]);
@@ -188,23 +208,23 @@ template <class V>
 using UkFn = void (*)(int, const float*, int64_t, const float*, int64_t, const int64_t*, float*, int64_t, int, bool, bool,
                       const Epi&, int64_t, int64_t, PfWalk*);
 
-template <class V, BMode Mode, bool AStrided, int NVT, int... I>
+template <class V, BMode Mode, bool AStrided, int NVT, bool HalfB, int... I>
 constexpr auto make_table(std::integer_sequence<int, I...>) {
-    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode, AStrided, NVT>...};
+    return std::array<UkFn<V>, sizeof...(I)>{&ukernel<V, I + 1, Mode, AStrided, NVT, HalfB>...};
 }
 // table[mr - 1] runs an mr-row tile (NVT vectors wide).
-template <class V, BMode Mode = BMode::packed, bool AStrided = false, int NVT = Cfg<V>::NV>
+template <class V, BMode Mode = BMode::packed, bool AStrided = false, int NVT = Cfg<V>::NV, bool HalfB = false>
 inline const auto& ukernels() {
-    static constexpr auto t = make_table<V, Mode, AStrided, NVT>(std::make_integer_sequence<int, Cfg<V>::MR>{});
+    static constexpr auto t = make_table<V, Mode, AStrided, NVT, HalfB>(std::make_integer_sequence<int, Cfg<V>::MR>{});
     return t;
 }
 // The kernel for an mr-row tile with nvalid existing columns: full width, or one vector wide
 // when the columns fit in one (a tail tile costs about half: measured on Winograd's GEMMs).
-template <class V, BMode Mode, bool AStrided>
+template <class V, BMode Mode, bool AStrided, bool HalfB = false>
 inline UkFn<V> ukernel_for(int mr, int nvalid) {
     if constexpr (Cfg<V>::NV > 1)
-        if (nvalid <= V::W) return ukernels<V, Mode, AStrided, 1>()[mr - 1];
-    return ukernels<V, Mode, AStrided>()[mr - 1];
+        if (nvalid <= V::W) return ukernels<V, Mode, AStrided, 1, HalfB>()[mr - 1];
+    return ukernels<V, Mode, AStrided, Cfg<V>::NV, HalfB>()[mr - 1];
 }
 
 // What get_a may return instead of a packed panel: A read in place, row i of the tile at
@@ -287,7 +307,7 @@ inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc *
 
 // One job's macro tile: C[m0:m1, n0:n1] over all K, in K-blocks of kcb (the last may be short).
 //   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel, or an AView of A in place;  get_b(n0, nb, k0, kc, scratch) -> packed
-//   panels (const float*), a BView or a BOffs of B in place;
+//   panels (const float*, or const uint16_t*: fp16 panels, see ukernel's HalfB), a BView or a BOffs of B in place;
 //   pw: a prefetch stream the kernel calls advance (get_b may set it for the block after this one).
 //   cm: where virtual column n (a panel's first) lives: column cm.c(n) of C (and of the
 //   residual), cm.b(n) - cm.b(n0) floats past an in-place B's panel 0; cm.valid(n, n1, NR) of its
@@ -312,6 +332,7 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
         constexpr BMode mode = std::is_same_v<BR, BView>   ? BMode::strided
                                : std::is_same_v<BR, BOffs> ? BMode::offsets
                                                            : BMode::packed;
+        constexpr bool half = std::is_same_v<BR, const uint16_t*>;
         using AR = std::decay_t<decltype(get_a(m0, 1, k0, kc, a_scratch))>;
         constexpr bool astr = std::is_same_v<AR, AView>;
         const float* bp;
@@ -321,6 +342,8 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
             bp = bret.p, ldb = bret.ldb;
         else if constexpr (mode == BMode::offsets)
             bp = bret.p, boff = bret.off, ldb = 0;
+        else if constexpr (half)  // the kernel gets the fp16 panels' address as a float pointer
+            bp = reinterpret_cast<const float*>(bret), ldb = NR, pstride = (int64_t)kc * NR;
         else
             bp = bret, ldb = NR, pstride = (int64_t)kc * NR;
         const int nmp = (int)((m1 - m0 + MR - 1) / MR), npp = (nb + NR - 1) / NR, nsteps = nmp * npp;
@@ -370,10 +393,12 @@ void macro_tile(int64_t m0, int64_t m1, int64_t n0, int64_t n1, int64_t K, int k
                     }
                 }
             }
-            const float* bpp = mode == BMode::packed ? bp + p * pstride : bp + (cm.b(n) - cm.b(n0));
+            const float* bpp = half ? reinterpret_cast<const float*>(reinterpret_cast<const uint16_t*>(bp) + p * pstride)
+                               : mode == BMode::packed ? bp + p * pstride
+                                                       : bp + (cm.b(n) - cm.b(n0));
             const int64_t cn = cm.c(n);
             const int nv = cm.valid(n, n1, NR);
-            ukernel_for<V, mode, astr>(mr, nv)(kc, ap, alda, bpp, ldb, boff, C + m * ldc + cn, ldc, nv, first, last, e, m, cn, pw);
+            ukernel_for<V, mode, astr, half>(mr, nv)(kc, ap, alda, bpp, ldb, boff, C + m * ldc + cn, ldc, nv, first, last, e, m, cn, pw);
         }
     }
 }
@@ -397,6 +422,9 @@ void dispatch(KernelIsa isa, F&& fn) {
 #endif
 #ifdef P3D_HAVE_VEC256
         case KernelIsa::avx2: fn.template operator()<simd::Vec256>(); return;
+#endif
+#ifdef P3D_HAVE_VECNEON
+        case KernelIsa::neon: fn.template operator()<simd::VecNeon>(); return;
 #endif
         case KernelIsa::scalar: fn.template operator()<simd::VecScalar>(); return;
         default: P3D_CHECK(false, "kernel ISA ", (int)isa, " not compiled into this build");

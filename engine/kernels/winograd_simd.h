@@ -6,7 +6,8 @@
 //   wino_blend:           lane select
 //   wino_rows_to_pixels:  out[TM*l + j] = o[j][l] (one output row of W tiles in pixel order)
 //   wino_store_run:       y = act(v + bias + res) over a run of <= 16 output pixels
-// Each has a plain generic version; AVX2 / AVX-512 specialisations are shuffles of the same data.
+// Each has a plain generic version (the one VecNeon uses); AVX2 / AVX-512 specialisations are
+// shuffles of the same data.
 #include <algorithm>
 #include <cstdint>
 #include <type_traits>
@@ -34,9 +35,14 @@ static inline void wino_tr4_lanes(__m512 x0, __m512 x1, __m512 x2, __m512 x3, __
 }
 #endif
 
-// d[l] = mask bit l ? p[idx[l]] : 0 for the W lanes (tiles) of a vector.
+// d[l] = mask bit l ? p[idx[l]] : 0 for the W lanes (tiles) of a vector. Plain: a lane loop
+// (VecNeon: NEON has no gather).
 template <class V>
-static inline V wino_gather(const float* p, const int32_t* idx, uint32_t m);
+static inline V wino_gather(const float* p, const int32_t* idx, uint32_t m) {
+    alignas(64) float b[V::W];
+    for (int l = 0; l < V::W; ++l) b[l] = (m >> l & 1u) ? p[idx[l]] : 0.f;
+    return V::load(b);
+}
 template <>
 inline simd::VecScalar wino_gather<simd::VecScalar>(const float* p, const int32_t* idx, uint32_t m) {
     return {(m & 1u) ? p[idx[0]] : 0.f};
