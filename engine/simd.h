@@ -172,6 +172,11 @@ struct VecNeon {
     void stream(float* p) const { vst1q_f32(p, v); }
     float hsum() const { return vaddvq_f32(v); }
     friend VecNeon fma(VecNeon a, VecNeon b, VecNeon c) { return {vfmaq_f32(c.v, a.v, b.v)}; }
+    // fma(set1(lane L of q), b, c) as one FMLA by element (the same single rounding).
+    template <int L>
+    static VecNeon fma_lane(VecNeon q, VecNeon b, VecNeon c) {
+        return {vfmaq_laneq_f32(c.v, b.v, q.v, L)};
+    }
     friend VecNeon operator+(VecNeon a, VecNeon b) { return {vaddq_f32(a.v, b.v)}; }
     friend VecNeon operator-(VecNeon a, VecNeon b) { return {vsubq_f32(a.v, b.v)}; }
     friend VecNeon operator*(VecNeon a, VecNeon b) { return {vmulq_f32(a.v, b.v)}; }

@@ -43,4 +43,5 @@ if [ "$rc" -ne 4 ] || [ "$(printf '%s\n' "$msg" | wc -l)" -ne 1 ] ||
   exit 1
 fi
 echo "[arm] cortex-a53 refusal: ok"
-echo "[arm] total: $(( $(date +%s) - t0 )) s"
+echo "[arm] total: $(( $(date +%s) - t0 )) s wall; CPU time of this script's children (user, sys):"
+times | tail -1

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "engine/kernels/gemm.h"
+#include "test_shapes.h"
 
 namespace p3d::testutil {
 

@@ -110,6 +110,8 @@ TEST_CASE("conv2d fast path matches the naive twin on awkward shapes, every ISA"
     for (size_t ci = 0; ci < cases.size(); ++ci) {
         const Case& c = cases[ci];
         for (int ei = 0; ei < 4; ++ei) {
+            // reduced: bias + residual + ReLU and one rotating epilogue per shape
+            if (testutil::reduced_shapes() && ei != 2 && ei != (int)(ci % 4)) continue;
             const Epilogue& ep = kEpis[ei];
             Run r = make_run(c, ep.bias, ep.res, ep.act, 100 + (uint32_t)ci * 10 + ei);
             for (KernelIsa isa : isas()) {
@@ -147,6 +149,8 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
         Conv2dShape s{c.g, c.n, c.h, c.w};
         phased_picked += conv2d_phased_applies(s);
         for (int ei = 0; ei < 4; ++ei) {
+            // reduced: bias + residual + ReLU and one rotating epilogue per shape
+            if (testutil::reduced_shapes() && ei != 2 && ei != (int)(ci % 4)) continue;
             const Epilogue& ep = kEpis[ei];
             Run r = make_run(c, ep.bias, ep.res, ep.act, 300 + (uint32_t)ci * 10 + ei);
             const float* b = r.bias.empty() ? nullptr : r.bias.data();
@@ -171,7 +175,7 @@ TEST_CASE("phased conv is bit-identical to the implicit GEMM, every ISA", "[kern
         }
     }
     CHECK(phased_picked >= 5);  // conv2d_nchw_f32 runs these on this path (the rest: tiny maps)
-    CHECK(in_place_runs >= 20);
+    CHECK(in_place_runs >= (testutil::reduced_shapes() ? 10 : 20));
     CHECK(in_place_refused >= 2);  // direct output with two K-blocks (K = 720) on every ISA
     CHECK(phased_picked < (int)cases.size());  // and some on the packed im2col path
 }
@@ -262,6 +266,8 @@ TEST_CASE("winograd F(4x4,3x3) and F(6x6,3x3) match the naive twin within their 
         const Case& c = cases[ci];
         REQUIRE(winograd_qualifies(c.g));
         for (int ei = 0; ei < 4; ++ei) {
+            // reduced: bias + residual + ReLU and one rotating epilogue per shape
+            if (testutil::reduced_shapes() && ei != 2 && ei != (int)(ci % 4)) continue;
             const Epilogue& ep = kEpis[ei];
             Run r = make_run(c, ep.bias, ep.res, ep.act, 500 + (uint32_t)ci * 10 + ei);
             for (KernelIsa isa : isas())

@@ -114,6 +114,7 @@ TEST_CASE("small-cout conv matches the naive twin and is bit-exact with the impl
                             Conv2dShape s{geom(cin, cout, k, pad, dil), 2, hw[0], hw[1]};
                             ++idx;
                             if (s.oh() <= 0 || s.ow() <= 0) continue;
+                            if (testutil::reduced_shapes() && idx % 4 != 0) continue;
                             if ((cin == 64 && hw[0] * hw[1] > 13 * 17) || (hw[1] == 300 && cin != 3)) continue;
                             REQUIRE(conv2d_small_cout_applies(s.g) == (cout <= kConv2dSmallCoutThreshold));
                             const Epilogue& ep = kEpis[idx % 4];
@@ -131,7 +132,7 @@ TEST_CASE("small-cout conv matches the naive twin and is bit-exact with the impl
                             }
                             ++ran;
                         }
-    CHECK(ran > 1500);
+    CHECK(ran > (testutil::reduced_shapes() ? 350 : 1500));
 }
 
 TEST_CASE("small-cout conv: the CenterHead shape at 256x256, every ISA", "[kernel][conv][small]") {

@@ -7,6 +7,7 @@
 #include "engine/parallel.h"
 #include "layers/linear.h"
 #include "test_layers_util.h"
+#include "test_shapes.h"
 
 using namespace p3d;
 
@@ -77,7 +78,8 @@ TEST_CASE("feed_forward equals down(up(x)) bit for bit, any thread count, no per
     struct Case { int64_t rows, in, hidden, out; };
     const Case cases[] = {{2000, 40, 2048, 24}, {2711, 33, 300, 17}, {100, 8, 64, 8}};  // last: unfused
     uint32_t seed = 100;
-    for (const Case& c : cases) {
+    for (Case c : cases) {
+        if (testutil::reduced_shapes() && c.rows > 1000) c.rows /= 4;  // still several row blocks
         Tensor w1 = test::rand_tensor({c.hidden, c.in}, seed++), b1 = test::rand_tensor({c.hidden}, seed++);
         Tensor w2 = test::rand_tensor({c.out, c.hidden}, seed++), b2 = test::rand_tensor({c.out}, seed++);
         Tensor x = test::rand_tensor({1, c.rows, c.in}, seed++);

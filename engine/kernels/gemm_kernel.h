@@ -99,6 +99,11 @@ struct PfWalk {
     }
 };
 
+// Whether the kernel reads a packed A panel as vectors and multiplies by lane (V::fma_lane, 4 lanes,
+// MR a multiple of 4: VecNeon) instead of broadcasting each element.
+template <class V, bool AStrided>
+constexpr bool kLaneA = !AStrided && V::W == 4 && Cfg<V>::MR % 4 == 0 && requires(V x) { V::template fma_lane<0>(x, x, x); };
+
 // acc[MRT x NR] (+)= A[kc x MRT] * B[kc x NR]; a is a packed panel (element (k, i) at a[k*MR + i])
 // or, AStrided, A read in place (row i at a + i*lda: the kernel broadcasts straight from the rows,
 // each cache line serving 16 k steps, so no packing pass); B rows as `Mode` says (in place: NR
@@ -161,11 +166,28 @@ void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __rest
 #pragma GCC unroll 4
             for (int v = 0; v < NV; ++v) bv[v] = V::load(bk + v * W);
         }
-#pragma GCC unroll 16
-        for (int i = 0; i < MRT; ++i) {
-            const V ai = V::set1(AStrided ? a[i * lda + k] : a[k * MR + i]);
+        if constexpr (kLaneA<V, AStrided>) {
+            // the panel's k-th MR values as MR/4 vectors, each FMA taking its row's lane: 2 A
+            // registers instead of 8 broadcasts, so 24 accumulators + 3 B fit in 32 (NEON).
+            // Rows as a template pack, so every lane index is a constant.
+            V aq[(MRT + 3) / 4];
 #pragma GCC unroll 4
-            for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
+            for (int q = 0; q < (MRT + 3) / 4; ++q) aq[q] = V::load(a + k * MR + 4 * q);  // rows padded to MR
+            [&]<int... I>(std::integer_sequence<int, I...>) {
+                (
+                    [&] {
+#pragma GCC unroll 4
+                        for (int v = 0; v < NV; ++v) acc[I][v] = V::template fma_lane<I % 4>(aq[I / 4], bv[v], acc[I][v]);
+                    }(),
+                    ...);
+            }(std::make_integer_sequence<int, MRT>{});
+        } else {
+#pragma GCC unroll 16
+            for (int i = 0; i < MRT; ++i) {
+                const V ai = V::set1(AStrided ? a[i * lda + k] : a[k * MR + i]);
+#pragma GCC unroll 4
+                for (int v = 0; v < NV; ++v) acc[i][v] = fma(ai, bv[v], acc[i][v]);
+            }
         }
     }
     if (pw) {
