@@ -44,4 +44,4 @@ if [ "$rc" -ne 4 ] || [ "$(printf '%s\n' "$msg" | wc -l)" -ne 1 ] ||
 fi
 echo "[arm] cortex-a53 refusal: ok"
 echo "[arm] total: $(( $(date +%s) - t0 )) s wall; CPU time of this script's children (user, sys):"
-times | tail -1
+times

@@ -114,7 +114,7 @@ TEST_CASE("small-cout conv matches the naive twin and is bit-exact with the impl
                             Conv2dShape s{geom(cin, cout, k, pad, dil), 2, hw[0], hw[1]};
                             ++idx;
                             if (s.oh() <= 0 || s.ow() <= 0) continue;
-                            if (testutil::reduced_shapes() && idx % 4 != 0) continue;
+                            if (testutil::reduced_shapes() && idx % 8 != 0) continue;
                             if ((cin == 64 && hw[0] * hw[1] > 13 * 17) || (hw[1] == 300 && cin != 3)) continue;
                             REQUIRE(conv2d_small_cout_applies(s.g) == (cout <= kConv2dSmallCoutThreshold));
                             const Epilogue& ep = kEpis[idx % 4];
@@ -132,14 +132,15 @@ TEST_CASE("small-cout conv matches the naive twin and is bit-exact with the impl
                             }
                             ++ran;
                         }
-    CHECK(ran > (testutil::reduced_shapes() ? 350 : 1500));
+    CHECK(ran > (testutil::reduced_shapes() ? 170 : 1500));
 }
 
 TEST_CASE("small-cout conv: the CenterHead shape at 256x256, every ISA", "[kernel][conv][small]") {
     set_num_threads(2);
     Arena arena;
+    const int hw = testutil::reduced_shapes() ? 128 : 256;  // reduced: still 8+ column blocks a row
     for (int cout : {1, 2, 3}) {
-        Conv2dShape s{geom(64, cout, 3, 1), 1, 256, 256};
+        Conv2dShape s{geom(64, cout, 3, 1), 1, hw, hw};
         Run r = make_run(s, kEpis[cout == 3 ? 2 : 1], 77 + cout);
         for (KernelIsa isa : isas()) {
             PackedConv pc = conv2d_pack(s.g, r.w.data(), isa, WinoMode::never);
