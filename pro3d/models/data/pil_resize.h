@@ -1,5 +1,5 @@
 #pragma once
-// Pillow-compatible image resize: reproduces Pillow's ImagingResample (libImaging/Resample.c) bit
+// Pillow-compatible image resize: reproduces Pillow's ImagingResample (its C resampler) bit
 // for bit for 8-bit images with the two filters the project's upstream pipelines use:
 //   PilFilter::Bilinear  support 1, triangle          (DINO: torchvision F.resize on a PIL image)
 //   PilFilter::Bicubic   support 2, cubic a = -0.5    (BEVHeight: PIL Image.resize default filter)
