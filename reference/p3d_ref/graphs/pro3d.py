@@ -140,7 +140,7 @@ def run_fusion(cfg, shape, seed):
 def run_bev_encoder(cfg, shape, seed):
     if len(shape) != 4:
         raise SystemExit(f"make_golden: pro3d_bev_encoder needs an input shape N,C,Y,X, got {shape}")
-    enc = pm.BevEncoderSingleConv(shape[1], cfg["bev_conv_out"])
+    enc = pm.BevEncoderSingleConv(shape[1], cfg["bev_conv_out"]).eval()  # running stats, as the engine folds them
     g = _gen(seed, 3)
     w = enc.conv.weight
     w.data.copy_(torch.randn(w.shape, generator=g) * math.sqrt(2.0 / w[0].numel()))
