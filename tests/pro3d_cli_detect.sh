@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# pro3d detect end to end on a tiny randomised Pro3D (scene prior, joint and per_prompt weights)
+# exported by reference/p3d_ref/export_pro3d.py: the KITTI lines must match the PyTorch reference
+# frame pipeline of tests/bevgeom/make_pro3d_case.py (Pillow preprocessing of frame + prior ->
+# prompts clipped and mapped through the ida -> Pro3D -> export cut -> 2D <-> 3D link -> types),
+# the JSON's per-object prompt / unsupported and the unlifted prompts exactly; 1 thread gives
+# byte-identical files to 2.
+set -euo pipefail
+CLI=${P3D_CLI:?}
+SRC=${P3D_SOURCE_DIR:-.}
+T=$(mktemp -d)
+trap 'rm -rf "$T"' EXIT
+PYTHONPATH="$SRC/reference" /usr/bin/python3 "$SRC/tests/bevgeom/make_pro3d_case.py" "$T" >/dev/null
+for m in joint pp; do
+    for th in 2 1; do
+        "$CLI" detect --weights "$T/tiny_$m.safetensors" --image "$T/000007.png" --calib "$T/intr.json,$T/l2c.json" \
+            --prior "$T/prior.png" --prompts "$T/prompts.json" --out "$T/out_${m}_$th" --threads $th >/dev/null
+    done
+    /usr/bin/python3 - "$T/expected_$m.txt" "$T/expected_$m.json" "$T/out_${m}_2/000007.txt" \
+        "$T/out_${m}_2/000007.json" "$m" <<'PY'
+import json, sys
+exp = [l.split() for l in open(sys.argv[1]) if l.strip()]
+got = [l.split() for l in open(sys.argv[3]) if l.strip()]
+ej, gj, m = json.load(open(sys.argv[2])), json.load(open(sys.argv[4])), sys.argv[5]
+assert len(exp) > 0, "the test case has no expected lines"
+assert len(got) == len(exp), f"{m}: {len(got)} lines, expected {len(exp)}"
+for i, (g, e) in enumerate(zip(got, exp)):
+    assert len(g) == 16 and g[:3] == e[:3], f"{m} line {i}: {g[:3]} vs {e[:3]}"
+    for c in range(3, 16):
+        a, b = float(g[c]), float(e[c])
+        tol = 0.05 if 4 <= c <= 7 else 2e-3  # 2D box in pixels; the rest in m / rad / score
+        assert abs(a - b) <= tol + 1e-3 * abs(b), f"{m} line {i} col {c}: {a} vs {b}"
+objs = gj["objects"]
+assert len(objs) == len(exp), f"{m}: {len(objs)} JSON objects, expected {len(exp)}"
+assert [o["prompt"] for o in objs] == ej["prompt"], f"{m}: prompts {[o['prompt'] for o in objs]} vs {ej['prompt']}"
+assert [bool(o["unsupported"]) for o in objs] == ej["unsupported"], \
+    f"{m}: unsupported {[o['unsupported'] for o in objs]} vs {ej['unsupported']}"
+assert sorted(gj["unlifted"]) == ej["unlifted"], f"{m}: unlifted {gj['unlifted']} vs {ej['unlifted']}"
+assert gj["num_decoded"] == ej["num_decoded"], f"{m}: num_decoded {gj['num_decoded']} vs {ej['num_decoded']}"
+print(f"pro3d detect {m}: {len(got)} lines, links and unlifted match the reference")
+PY
+    cmp "$T/out_${m}_1/000007.txt" "$T/out_${m}_2/000007.txt"
+    cmp "$T/out_${m}_1/000007.json" "$T/out_${m}_2/000007.json"
+done
+echo "pro3d_cli_detect: OK"
