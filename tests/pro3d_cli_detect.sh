@@ -37,6 +37,13 @@ assert [bool(o["unsupported"]) for o in objs] == ej["unsupported"], \
     f"{m}: unsupported {[o['unsupported'] for o in objs]} vs {ej['unsupported']}"
 assert sorted(gj["unlifted"]) == ej["unlifted"], f"{m}: unlifted {gj['unlifted']} vs {ej['unlifted']}"
 assert gj["num_decoded"] == ej["num_decoded"], f"{m}: num_decoded {gj['num_decoded']} vs {ej['num_decoded']}"
+for i, (o, e) in enumerate(zip(objs, ej["iou_2d"])):
+    assert abs(o["iou_2d"] - e) <= 2e-3, f"{m} object {i}: iou_2d {o['iou_2d']} vs {e}"
+gp = gj["prompts"]  # the prompts as the engine took them: clipped to the image
+assert [p["class_id"] for p in gp] == [p["class_id"] for p in ej["prompts"]], f"{m}: prompt classes {gp}"
+for p, e in zip(gp, ej["prompts"]):
+    assert all(abs(a - b) <= 1e-4 for a, b in zip(p["box"], e["box"])), f"{m}: prompt box {p['box']} vs {e['box']}"
+assert any(e["box"][0] == 0.0 for e in ej["prompts"]), "the case has no prompt clipped at the left border"
 print(f"pro3d detect {m}: {len(got)} lines, links and unlifted match the reference")
 PY
     cmp "$T/out_${m}_1/000007.txt" "$T/out_${m}_2/000007.txt"

@@ -49,7 +49,7 @@ p notjson 'car 10 10 50 40'
 
 # the good prompts run (so the failures below are the prompts' / prior's), and 512 prompts are accepted
 "${CLI}" detect "${RUN[@]}" --prompts "$T/ok.json" >/dev/null 2>"$T/err.txt" || { echo "FAIL: good prompts"; cat "$T/err.txt"; fail=1; }
-"${CLI}" detect "${RUN[@]}" --prompts "$T/max.json" --out "$T/o512" >/dev/null 2>"$T/err.txt" ||
+"${CLI}" detect "${RUN[@]/$T\/o/$T/o512}" --prompts "$T/max.json" >/dev/null 2>"$T/err.txt" ||
     { echo "FAIL: 512 prompts"; cat "$T/err.txt"; fail=1; }
 expect 2 "nobox.json: prompt 1: missing key 'box'" -- "$CLI" detect "${RUN[@]}" --prompts "$T/nobox.json"
 expect 2 "nocls.json: prompt 0: missing key 'class_name' or 'class_id'" -- "$CLI" detect "${RUN[@]}" --prompts "$T/nocls.json"

@@ -127,7 +127,8 @@ def run(model, mode, x, prior, prompts, classes, taps=None):
             lines[i] = " ".join([CLASS_MAP[PCLS[int(classes[prompt_of[i]])]]] + ln.split()[1:])
     info = {"prompt": prompt_of, "unsupported": unsup,
             "unlifted": [k for k in range(classes.shape[0]) if link["unlifted"][k]],
-            "num_decoded": int(s.shape[0])}
+            "num_decoded": int(s.shape[0]), "iou_2d": [float(v) for v in link["iou_2d"]],
+            "prompts": [{"box": [float(v) for v in b], "class_id": int(c)} for b, c in zip(pc.tolist(), classes)]}
     return (rows, link, lines, info) if ok and len(lines) == rows.shape[0] else None
 
 
