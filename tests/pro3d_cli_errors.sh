@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # pro3d detect on a Pro3D model with bad prompts / prior input: exit status 2 and exactly one line
-# on stderr naming the file (and the prompt index) of the problem (/work/main docs/pro3d.md
+# on stderr naming the file (and the prompt index) of the problem (docs/pro3d.md
 # "The frame pipeline": prompt rules, kMaxPrompts = 512, the scene-prior rules).
 set -uo pipefail
 CLI=${P3D_CLI:?}
@@ -67,7 +67,7 @@ expect 2 "score.json: prompt 0: score" -- "$CLI" detect "${RUN[@]}" --prompts "$
 expect 2 "notjson.json: not valid JSON" -- "$CLI" detect "${RUN[@]}" --prompts "$T/notjson.json"
 expect 2 "nosuch.json: cannot open the prompts file" -- "$CLI" detect "${RUN[@]}" --prompts "$T/nosuch.json"
 # the scene prior
-expect 2 "scene prior is 80x42, the frame 160x84" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
+expect 2 "000007.png: scene prior is 80x42, the frame 160x84" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
     --calib "$C/intr.json,$C/l2c.json" --prior "$T/prior_small.png" --prompts "$T/ok.json" --out "$T/o"
 expect 2 "000007.png: this model was trained with a scene prior" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
     --calib "$C/intr.json,$C/l2c.json" --prompts "$T/ok.json" --out "$T/o"

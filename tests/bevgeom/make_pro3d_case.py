@@ -7,13 +7,14 @@ DAIR calibration JSONs; a prompts JSON (class_name form, one box partly outside 
 reference pipeline's results, expected_{joint,pp}.txt (KITTI lines) and expected_{joint,pp}.json
 (per line: prompt index and unsupported flag; the unlifted prompt indices).
 
-Reference pipeline (the engine's frame pipeline, /work/main docs/pro3d.md "The frame pipeline"):
+Reference pipeline (the engine's frame pipeline, docs/pro3d.md "The frame pipeline"):
 Pillow bicubic resize + crop + mmcv normalisation of frame and prior (p3d_ref.bev_geom
 .preprocess_image); prompts clipped to the image, mapped through the ida (pro3d_model
 .prompts_to_network); Pro3D.forward (joint: all decoded boxes; per_prompt: the top-1 boxes); the
 export cut (score > label_export.score_threshold, head class in the class map); link_boxes on the
 exported boxes in original pixels; KITTI type = the linked prompt's class through the class map,
-an unsupported box keeps its head class's.
+an unsupported box keeps its head class's (per_prompt too: its box keeps its prompt index but,
+below link_iou, is not linked).
 
 The metadata label_export carries a class map where the prompt classes have their own KITTI types
 (truck -> Truck, ...), so a linked box's type differs from its head's (vehicle -> Car).
