@@ -208,7 +208,7 @@ void Detector::run(const Frame& frame, Result& out) {
             const cv::Mat* prior = nullptr;
             cv::Mat prior_view;
             if (frame.prior) {
-                prior_view = as_bgr(*frame.prior, m.prior_bgr_, frame.name + " (scene prior)");
+                prior_view = as_bgr(*frame.prior, m.prior_bgr_, frame.prior_name);
                 prior = &prior_view;
             }
             if (frame.prompts) {
@@ -216,7 +216,7 @@ void Detector::run(const Frame& frame, Result& out) {
                 for (const Box2D& b : *frame.prompts) m.prompts.push_back({b.x0, b.y0, b.x1, b.y1, b.class_id, b.score});
             }
             p3d::Pro3DFrameResult& r = m.p3d_r;
-            m.pro3d->run(bgr, prior, cam, frame.prompts ? &m.prompts : nullptr, r, frame.name);
+            m.pro3d->run(bgr, prior, cam, frame.prompts ? &m.prompts : nullptr, r, frame.name, frame.prior_name);
             out.prompted = true;
             out.num_decoded = (int)r.boxes.size();
             for (size_t i = 0; i < r.exported.size(); ++i) {

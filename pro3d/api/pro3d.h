@@ -97,6 +97,7 @@ struct Frame {
     const Image* prior = nullptr;         // the camera's scene prior (Pro3D models trained with one)
     const std::vector<Box2D>* prompts = nullptr;  // Pro3D: external 2D boxes instead of its own detector
     std::string name = "frame";           // names the frame in error messages
+    std::string prior_name = "scene prior";  // names the prior in error messages
 };
 
 // A 3D box. Ego frame (virtual LiDAR): bottom centre x, y, z (m), w (across yaw), l (along

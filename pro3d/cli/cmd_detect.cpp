@@ -151,7 +151,7 @@ void add_detect_cmd(CLI::App& app) {
             fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
             fr.calib = &cams[i];
             fr.name = frames[i].image;
-            if (!prior.empty()) fr.prior = &prior_px;
+            if (!prior.empty()) fr.prior = &prior_px, fr.prior_name = prior;
             if (!frames[i].prompts.empty()) {
                 if (!is_pro3d) throw_input(frames[i].where, ": prompts need Pro3D weights");
                 frame_prompts = det.read_prompts(frames[i].prompts, img.cols, img.rows);

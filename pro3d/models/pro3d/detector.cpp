@@ -73,7 +73,8 @@ Pro3DDetector::Pro3DDetector(const std::string& path, CalibFormat fmt, bool exac
 }
 
 void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraModel& cam,
-                        const std::vector<Prompt2D>* prompts, Pro3DFrameResult& out, const std::string& where) {
+                        const std::vector<Prompt2D>* prompts, Pro3DFrameResult& out, const std::string& where,
+                        const std::string& prior_name) {
     const Pro3DConfig& cfg = model_.config();
     const PreprocessConfig& pc = pre_.config();
     auto t0 = std::chrono::steady_clock::now();
@@ -81,7 +82,8 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
         throw_input(where, ": this model was trained with a scene prior; pass the camera's prior image (--prior)");
     if (!cfg.use_prior && prior) throw_input(where, ": this model takes no scene prior");
     if (prior && (prior->cols != bgr.cols || prior->rows != bgr.rows))
-        throw_input(where, ": scene prior is ", prior->cols, "x", prior->rows, ", the frame ", bgr.cols, "x", bgr.rows);
+        throw_input(prior_name, ": scene prior is ", prior->cols, "x", prior->rows, ", the frame (", where, ") ", bgr.cols,
+                    "x", bgr.rows);
     plan_.update(cam, pre_.aug(), cfg.bev.grid());
     pre_.run(bgr, img_.data(), where);
     if (prior) pre_.run(*prior, prior_.data(), where + " (scene prior)");
@@ -175,7 +177,7 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
         out.prompt_of.push_back(p);
         out.unsupported.push_back(link_.assign[i] < 0 ? 1 : 0);
         out.iou_2d.push_back(link_.iou_2d[i]);
-        if (p >= 0) {  // the linked prompt's (finer) class names the KITTI type where the map has it
+        if (p >= 0 && !out.unsupported.back()) {  // a linked prompt's (finer) class names the KITTI type
             auto it = export_.class_map.find(cfg.prompt_classes[(size_t)out.prompts[(size_t)p].class_id]);
             if (it != export_.class_map.end()) out.exported[i].type = it->second;
         }

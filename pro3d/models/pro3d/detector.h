@@ -56,7 +56,8 @@ class Pro3DDetector {
     // bgr / prior_bgr: 8-bit, source size; prompts: external (original-image pixels; validated
     // and clipped here) or null for the bundled 2D detector's.
     void run(const cv::Mat& bgr, const cv::Mat* prior_bgr, const CameraModel& cam,
-             const std::vector<Prompt2D>* prompts, Pro3DFrameResult& out, const std::string& where);
+             const std::vector<Prompt2D>* prompts, Pro3DFrameResult& out, const std::string& where,
+             const std::string& prior_name = "scene prior");
 
   private:
     TensorFile file_;
