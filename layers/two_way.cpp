@@ -1,5 +1,6 @@
 #include "layers/two_way.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "engine/kernels/eltwise.h"
@@ -77,14 +78,29 @@ Tensor TwoWayBlock::forward(const ImageSide& img, const Tensor& tokens, Ctx& ctx
     return norm4.forward_add(img.x, a, ctx);
 }
 
+namespace {
+
+// y[c * rows + r] = x[r * cols + c] for an x [rows, cols], in 32 x 32 tiles (both sides stay in
+// cache; a plain strided loop misses on every element of the strided side), threaded over row tiles.
+void transpose_f32(const float* x, int64_t rows, int64_t cols, float* y) {
+    constexpr int64_t B = 32;
+    parallel_for_range((rows + B - 1) / B, 1, [&](int64_t t0, int64_t t1) {
+        for (int64_t r0 = t0 * B; r0 < std::min(rows, t1 * B); r0 += B)
+            for (int64_t c0 = 0; c0 < cols; c0 += B) {
+                const int64_t r1 = std::min(rows, r0 + B), c1 = std::min(cols, c0 + B);
+                for (int64_t r = r0; r < r1; ++r)
+                    for (int64_t c = c0; c < c1; ++c) y[c * rows + r] = x[r * cols + c];
+            }
+    });
+}
+
+}  // namespace
+
 Tensor nchw_to_tokens(const Tensor& x, Ctx& ctx) {
     P3D_CHECK(x.ndim() == 4 && x.dim(0) == 1, "nchw_to_tokens expects [1, C, H, W], got ", x.shape().to_string());
     const int64_t C = x.dim(1), N = x.dim(2) * x.dim(3);
     Tensor t = ctx.arena.alloc({1, N, C});
-    parallel_for_range(N, 64, [&](int64_t p0, int64_t p1) {
-        for (int64_t p = p0; p < p1; ++p)
-            for (int64_t c = 0; c < C; ++c) t.data()[p * C + c] = x.data()[c * N + p];
-    });
+    transpose_f32(x.data(), C, N, t.data());
     return t;
 }
 
@@ -93,10 +109,7 @@ Tensor tokens_to_nchw(const Tensor& t, int64_t h, int64_t w, Ctx& ctx) {
               ", C], got ", t.shape().to_string());
     const int64_t C = t.dim(2), N = h * w;
     Tensor x = ctx.arena.alloc({1, C, h, w});
-    parallel_for_range(C, 8, [&](int64_t c0, int64_t c1) {
-        for (int64_t c = c0; c < c1; ++c)
-            for (int64_t p = 0; p < N; ++p) x.data()[c * N + p] = t.data()[p * C + c];
-    });
+    transpose_f32(t.data(), N, C, x.data());
     return x;
 }
 
