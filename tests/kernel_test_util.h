@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "engine/kernels/gemm.h"
+#include "test_shapes.h"
 
 namespace p3d::testutil {
 
@@ -25,6 +26,7 @@ inline std::vector<KernelIsa> isas() {
     std::vector<KernelIsa> v{KernelIsa::scalar};
     if (isa_available(KernelIsa::avx2)) v.push_back(KernelIsa::avx2);
     if (isa_available(KernelIsa::avx512)) v.push_back(KernelIsa::avx512);
+    if (isa_available(KernelIsa::neon)) v.push_back(KernelIsa::neon);
     return v;
 }
 

@@ -13,6 +13,7 @@
 #include "pro3d/api/api_impl.h"
 #include "pro3d/models/bev/detector.h"
 #include "pro3d/models/dino/detector.h"
+#include "pro3d/models/pro3d/detector.h"
 #include "weights_io/tensor_file.h"
 
 namespace pro3d {
@@ -75,6 +76,10 @@ struct Detector::Impl {
     ModelKind kind = ModelKind::bevheight;
     std::optional<p3d::BevDetector> bev;
     std::optional<p3d::dino::DinoDetector> dino;
+    std::optional<p3d::Pro3DDetector> pro3d;
+    cv::Mat prior_bgr_;
+    std::vector<p3d::Prompt2D> prompts;
+    p3d::Pro3DFrameResult p3d_r;
     std::atomic<bool> running{false};
     float thresh_2d = 0;
     cv::Mat bgr_;                          // RGB input converted (reused)
@@ -101,11 +106,16 @@ Detector Detector::open(const std::string& path, const Options& opt) {
         if (graph == "bevheight") {
             impl->kind = ModelKind::bevheight;
             impl->bev.emplace(path, to_engine(opt.label_format), exact, wino_of(opt.winograd));
+        } else if (graph == "pro3d") {
+            impl->kind = ModelKind::pro3d;
+            impl->pro3d.emplace(path, to_engine(opt.label_format), exact, wino_of(opt.winograd), opt.detector2d);
         } else if (graph == "dino") {
             impl->kind = ModelKind::dino;
             impl->dino.emplace(path, wino_of(opt.winograd), exact);
         } else {
-            p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight' and 'dino' weights");
+            p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight', 'pro3d' and 'dino' weights");
+        if (!opt.detector2d.empty() && impl->kind != ModelKind::pro3d)
+            p3d::throw_input(path, ": Options::detector2d is for Pro3D weights only");
         }
         return Detector(std::move(impl));
     });
@@ -115,10 +125,12 @@ ModelKind Detector::kind() const { return impl_->kind; }
 
 int Detector::source_width() const {
     if (impl_->bev) return impl_->bev->preprocess_config().src_w;
+    if (impl_->pro3d) return impl_->pro3d->preprocess_config().src_w;
     return 0;
 }
 int Detector::source_height() const {
     if (impl_->bev) return impl_->bev->preprocess_config().src_h;
+    if (impl_->pro3d) return impl_->pro3d->preprocess_config().src_h;
     return 0;
 }
 
@@ -126,6 +138,7 @@ std::vector<std::string> Detector::class_names_2d() const {
     std::vector<std::string> out;
     if (impl_->dino)
         for (int c = 0; c < impl_->dino->config().num_classes; ++c) out.push_back(impl_->dino->config().class_name(c));
+    if (impl_->pro3d) out = impl_->pro3d->config().prompt_classes;
     return out;
 }
 
@@ -133,13 +146,24 @@ void Detector::set_score_threshold_2d(float t) {
     guarded([&] {
         if (!(t >= 0 && t <= 1)) p3d::throw_input("2D score threshold ", t, ": must be a number in [0, 1]");
         impl_->thresh_2d = t;
+        if (impl_->pro3d) impl_->pro3d->score_threshold_2d = t;
         return 0;
     });
 }
 
 namespace {
-p3d::Ctx& ctx_of(Detector::Impl& m) { return m.bev ? m.bev->ctx() : m.dino->ctx(); }
+p3d::Ctx& ctx_of(Detector::Impl& m) { return m.bev ? m.bev->ctx() : m.pro3d ? m.pro3d->ctx() : m.dino->ctx(); }
 }  // namespace
+
+std::vector<Box2D> Detector::read_prompts(const std::string& path, int img_w, int img_h) const {
+    return guarded([&] {
+        if (!impl_->pro3d) p3d::throw_input(path, ": prompts need Pro3D weights (graph 'pro3d')");
+        std::vector<Box2D> out;
+        for (const p3d::Prompt2D& p : p3d::read_prompts_json(path, impl_->pro3d->config().prompt_classes, img_w, img_h))
+            out.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
+        return out;
+    });
+}
 
 void Detector::set_profile(bool on) { ctx_of(*impl_).prof.enabled = on; }
 std::string Detector::profile_table() const { return ctx_of(*impl_).prof.table(); }
@@ -159,6 +183,10 @@ void Detector::run(const Frame& frame, Result& out) {
         out.detections2d.clear();
         out.unlifted.clear();
         out.timing = Timing{};
+        out.prompted = false;
+        out.num_decoded = 0;
+        out.drift_px = -1;
+        out.drift_warning = false;
         if (m.bev) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             if (frame.prompts) p3d::throw_input(frame.name, ": a BEVHeight model takes no prompts");
@@ -172,6 +200,40 @@ void Detector::run(const Frame& frame, Result& out) {
             out.timing.preprocess_ms = m.bev_r.ms_preprocess;
             out.timing.network_ms = m.bev_r.ms_network;
             out.timing.decode_ms = m.bev_r.ms_decode + m.bev_r.ms_plan;
+        } else if (m.pro3d) {
+            if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
+            p3d::CameraModel cam = frame.calib->impl().cam;
+            cam.img_w = m.pro3d->preprocess_config().src_w;
+            cam.img_h = m.pro3d->preprocess_config().src_h;
+            const cv::Mat* prior = nullptr;
+            cv::Mat prior_view;
+            if (frame.prior) {
+                prior_view = as_bgr(*frame.prior, m.prior_bgr_, frame.prior_name);
+                prior = &prior_view;
+            }
+            if (frame.prompts) {
+                m.prompts.clear();
+                for (const Box2D& b : *frame.prompts) m.prompts.push_back({b.x0, b.y0, b.x1, b.y1, b.class_id, b.score});
+            }
+            p3d::Pro3DFrameResult& r = m.p3d_r;
+            m.pro3d->run(bgr, prior, cam, frame.prompts ? &m.prompts : nullptr, r, frame.name, frame.prior_name);
+            out.prompted = true;
+            out.num_decoded = (int)r.boxes.size();
+            for (size_t i = 0; i < r.exported.size(); ++i) {
+                Box3D b = to_api(r.exported[i]);
+                b.prompt = r.prompt_of[i];
+                b.iou_2d = (float)r.iou_2d[i];
+                b.unsupported = r.unsupported[i] != 0;
+                out.boxes.push_back(std::move(b));
+            }
+            for (const p3d::Prompt2D& p : r.prompts) out.detections2d.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
+            out.unlifted = r.unlifted;
+            out.drift_px = r.drift_px;
+            out.drift_warning = r.drift_warning;
+            out.timing.preprocess_ms = r.ms_preprocess;
+            out.timing.detect2d_ms = r.ms_detect2d;
+            out.timing.network_ms = r.ms_network;
+            out.timing.decode_ms = r.ms_decode;
         } else if (m.dino) {
             auto t0 = std::chrono::steady_clock::now();
             m.dino->run(bgr, m.thresh_2d, m.dets, frame.name);

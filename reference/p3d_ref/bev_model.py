@@ -1,7 +1,7 @@
 """Plain-PyTorch BEVHeight (no mmcv / mmdet / mmdet3d), state-dict compatible with the released
 BEVHeight Lightning checkpoints (keys under "model."; 1167 entries for R101, 861 for R50).
 
-Spec: /work/shared/specs/bevheight.md §1, §3, §4, §6, §7.1-7.3, §11. Every size comes from a flat
+Graph and state-dict names: docs/bevheight.md. Every size comes from a flat
 config dict (keys = BevHeightConfig members in pro3d/models/bev/model.h); PRESETS holds the two DAIR
 configs. Geometry / voxel ids / pooling / the camera vector come from p3d_ref.bev_geom (the
 geometry half's reference)."""
@@ -14,6 +14,8 @@ import torch.nn.functional as F
 import torchvision
 
 from p3d_ref import bev_geom
+from p3d_ref import resnet
+from p3d_ref.resnet import BasicBlock
 
 R101_256 = {
     "img_depth": 101, "img_base_width": 64,
@@ -36,13 +38,15 @@ R50_128 = dict(copy.deepcopy(R101_256), img_depth=50, x_bound=[0.0, 102.4, 0.8],
 PRESETS = {"r101_256x256": R101_256, "r50_128x128": R50_128}
 
 
-def make_config(cfg=None):
-    """Preset (key "preset", default r101_256x256) with the given keys merged over it."""
+def make_config(cfg=None, presets=None, default="r101_256x256"):
+    """Preset (key "preset", default r101_256x256) with the given keys merged over it. presets /
+    default: another model's preset table (p3d_ref.pro3d_model)."""
+    presets = PRESETS if presets is None else presets
     cfg = dict(cfg or {})
-    name = cfg.pop("preset", "r101_256x256")
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset '{name}' (have {sorted(PRESETS)})")
-    out = copy.deepcopy(PRESETS[name])
+    name = cfg.pop("preset", default)
+    if name not in presets:
+        raise ValueError(f"unknown preset '{name}' (have {sorted(presets)})")
+    out = copy.deepcopy(presets[name])
     unknown = set(cfg) - set(out)
     if unknown:
         raise ValueError(f"unknown config key(s) {sorted(unknown)}")
@@ -51,98 +55,18 @@ def make_config(cfg=None):
 
 
 # ---------------------------------------------------------------------------------------------
-# ResNets (torchvision / mmdet names: conv1, bn1, layer{s}.{b}.conv1/bn1/..., downsample.0/1)
+# ResNets: p3d_ref.resnet (torchvision / mmdet names: conv1, bn1, layer{s}.{b}.conv1/bn1/...,
+# downsample.0/1), PyTorch's default init (randomize_ re-draws every weight).
 
-class BasicBlock(nn.Module):
-    expansion = 1
-
-    def __init__(self, inplanes, planes, stride=1, downsample=None):
-        super().__init__()
-        self.conv1 = nn.Conv2d(inplanes, planes, 3, stride, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU(inplace=True)
-        self.downsample = downsample
-
-    def forward(self, x):
-        idt = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
-        return self.relu(out + idt)
-
-
-class Bottleneck(nn.Module):
-    expansion = 4
-
-    def __init__(self, inplanes, planes, stride=1, downsample=None):
-        super().__init__()
-        self.conv1 = nn.Conv2d(inplanes, planes, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)  # pytorch style: stride on 3x3
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.conv3 = nn.Conv2d(planes, planes * 4, 1, bias=False)
-        self.bn3 = nn.BatchNorm2d(planes * 4)
-        self.relu = nn.ReLU(inplace=True)
-        self.downsample = downsample
-
-    def forward(self, x):
-        idt = x if self.downsample is None else self.downsample(x)
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.relu(self.bn2(self.conv2(out)))
-        out = self.bn3(self.conv3(out))
-        return self.relu(out + idt)
-
-
-RESNET_BLOCKS = {18: (BasicBlock, [2, 2, 2, 2]), 34: (BasicBlock, [3, 4, 6, 3]),
-                 50: (Bottleneck, [3, 4, 6, 3]), 101: (Bottleneck, [3, 4, 23, 3]),
-                 152: (Bottleneck, [3, 8, 36, 3])}
-
-
-def make_layer(block, inplanes, planes, blocks, stride):
-    down = None
-    if stride != 1 or inplanes != planes * block.expansion:
-        down = nn.Sequential(nn.Conv2d(inplanes, planes * block.expansion, 1, stride, bias=False),
-                             nn.BatchNorm2d(planes * block.expansion))
-    layers = [block(inplanes, planes, stride, down)]
-    for _ in range(1, blocks):
-        layers.append(block(planes * block.expansion, planes))
-    return nn.Sequential(*layers)
-
-
-class ResNet(nn.Module):
+def ResNet(depth, base, in_channels=3, blocks=None, strides=None, with_maxpool=True):
     """Stem conv1 7x7 s2 (+ maxpool unless with_maxpool=False), then len(blocks) stages of widths
     base * 2^s. forward returns every stage output."""
-
-    def __init__(self, depth, base, in_channels=3, blocks=None, strides=None, with_maxpool=True):
-        super().__init__()
-        block, default_blocks = RESNET_BLOCKS[depth]
-        blocks = blocks or default_blocks
-        strides = strides or [1, 2, 2, 2][:len(blocks)]
-        self.conv1 = nn.Conv2d(in_channels, base, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(base)
-        self.relu = nn.ReLU(inplace=True)
-        self.with_maxpool = with_maxpool
-        inplanes = base
-        self.num_stages = len(blocks)
-        for s, (n, st) in enumerate(zip(blocks, strides)):
-            planes = base * 2 ** s
-            setattr(self, f"layer{s + 1}", make_layer(block, inplanes, planes, n, st))
-            inplanes = planes * block.expansion
-
-    def forward(self, x):
-        x = self.relu(self.bn1(self.conv1(x)))
-        if self.with_maxpool:
-            x = F.max_pool2d(x, 3, 2, 1)
-        outs = []
-        for s in range(self.num_stages):
-            x = getattr(self, f"layer{s + 1}")(x)
-            outs.append(x)
-        return outs
+    return resnet.ResNet(depth, base, in_channels, maxpool=with_maxpool, blocks=blocks, strides=strides,
+                         torchvision_init=False)
 
 
 def img_channels(cfg):
-    exp = RESNET_BLOCKS[cfg["img_depth"]][0].expansion
+    exp = resnet.BLOCKS[cfg["img_depth"]][0].expansion
     return [cfg["img_base_width"] * exp * 2 ** i for i in range(4)]
 
 
@@ -270,13 +194,13 @@ class HeightNet(nn.Module):
 
 
 def camera_vector(mats):
-    """The 27-value HeightNet input (§4.1) of camera 0 from the mats dict (§2.3) -> [B, 27]."""
+    """The 27-value HeightNet input (docs/bevheight-io.md) of camera 0 from the mats dict -> [B, 27]."""
     m = mats_4x4(mats)
     return bev_geom.camera_mlp_input(m["sensor2ego"], m["intrin"], m["ida"], m["bda"])[:, 0]
 
 
 # ---------------------------------------------------------------------------------------------
-# Geometry / pooling: the geometry half's reference (p3d_ref.bev_geom, §5-§6 of the spec).
+# Geometry / pooling: the geometry half's reference (p3d_ref.bev_geom; docs/bevheight-io.md, 3-4).
 
 def mats_4x4(mats):
     """BEVHeight's mats dict (B, S=1, N, 4, 4) / reference_heights (B, S=1, N) -> bev_geom's (B, N, ...)."""
@@ -292,11 +216,11 @@ def geometry(frustum, mats):
 
 
 class LSSFPN(nn.Module):
-    def __init__(self, cfg):
+    def __init__(self, cfg, in_channels=3):
         super().__init__()
         self.cfg = cfg
         chans = img_channels(cfg)
-        self.img_backbone = ResNet(cfg["img_depth"], cfg["img_base_width"])
+        self.img_backbone = ResNet(cfg["img_depth"], cfg["img_base_width"], in_channels=in_channels)
         self.img_neck = SECONDFPN(chans, cfg["img_neck_out"], cfg["img_neck_strides"])
         self.height_net = HeightNet(cfg["img_neck_out"] * len(cfg["img_neck_strides"]), cfg["height_mid"],
                                     cfg["context_channels"], int(cfg["d_bound"][2]), cfg["dcn_groups"])
@@ -315,7 +239,7 @@ class LSSFPN(nn.Module):
         return feats, self.img_neck(feats)
 
     def lift_pool(self, height_logits, context, mats, geom=None):
-        """height_logits [B, D, fH, fW], context [B, C, fH, fW] -> BEV [B, C, Y, X] (§4.3, §6).
+        """height_logits [B, D, fH, fW], context [B, C, fH, fW] -> BEV [B, C, Y, X] (docs/bevheight-io.md).
         geom: ego xyz [B, 1, D, fH, fW, 3] (default: from mats)."""
         prob = height_logits.softmax(1)
         if geom is None:
@@ -384,6 +308,14 @@ class BEVHeightHead(nn.Module):
         return [t(shared) for t in self.task_heads]
 
 
+def decode_cfg(mc):
+    """bev_geom.get_bboxes's decoding config from a model config."""
+    return dict(pc_range_xy=mc["pc_range_xy"], voxel_size=mc["coder_voxel_size"], out_size_factor=mc["out_size_factor"],
+                max_num=mc["max_num"], score_threshold=mc["score_threshold"],
+                post_center_range=mc["post_center_range"], min_radius=mc["min_radius"],
+                post_max_size=mc["post_max_size"], task_classes=[len(t) for t in mc["tasks"]], norm_bbox=True)
+
+
 class BEVHeight(nn.Module):
     def __init__(self, cfg):
         super().__init__()
@@ -392,7 +324,7 @@ class BEVHeight(nn.Module):
         self.head = BEVHeightHead(cfg)
 
     def forward(self, img, mats, taps=None, geom=None):
-        """img [B, 3, H, W] (S = N = 1 squeezed), mats as in §2.3 -> list per task of dicts."""
+        """img [B, 3, H, W] (S = N = 1 squeezed), mats as in camera_vector -> list per task of dicts."""
         return self.head(self.backbone(img, mats, taps, geom), taps)
 
 

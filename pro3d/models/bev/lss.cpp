@@ -1,5 +1,7 @@
 #include "pro3d/models/bev/lss.h"
 
+#include "engine/kernels/channel_ops.h"
+
 #include <chrono>
 #include <cmath>
 

@@ -1,4 +1,4 @@
-#include "pro3d/models/bev/pil_resize.h"
+#include "pro3d/models/data/pil_resize.h"
 
 #include <cmath>
 
@@ -10,6 +10,12 @@ namespace p3d {
 namespace {
 
 constexpr int kPrecisionBits = 32 - 8 - 2;  // Pillow's PRECISION_BITS
+
+double bilinear(double x) {  // Pillow's bilinear_filter, support 1
+    if (x < 0.0) x = -x;
+    if (x < 1.0) return 1.0 - x;
+    return 0.0;
+}
 
 double bicubic(double x) {  // Pillow's bicubic_filter, a = -0.5, support 2
     const double a = -0.5;
@@ -24,14 +30,29 @@ inline uint8_t clip8(int v) {
     return (uint8_t)(v < 0 ? 0 : v > 255 ? 255 : v);
 }
 
+// One output pixel of either pass (Pillow's ImagingResampleHorizontal/Vertical_8bpc inner loop):
+// n taps k at p, p + step, ...; 3 channels; rounding offset, >> PRECISION_BITS, clip.
+inline void resample3(const uint8_t* p, ptrdiff_t step, const int32_t* k, int n, uint8_t* out) {
+    int s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
+    for (int i = 0; i < n; ++i, p += step) {
+        s0 += p[0] * k[i];
+        s1 += p[1] * k[i];
+        s2 += p[2] * k[i];
+    }
+    out[0] = clip8(s0);
+    out[1] = clip8(s1);
+    out[2] = clip8(s2);
+}
+
 }  // namespace
 
-PilResizer::Axis PilResizer::coeffs(int in_size, int out_size) {
+PilResizer::Axis PilResizer::coeffs(int in_size, int out_size, PilFilter filter) {
     // precompute_coeffs + normalize_coeffs_8bpc (box = (0, in_size) as float)
     Axis a;
     const double scale = (double)((float)in_size - 0.f) / out_size;
     const double filterscale = scale < 1.0 ? 1.0 : scale;
-    const double support = 2.0 * filterscale;
+    double (*fn)(double) = filter == PilFilter::Bilinear ? bilinear : bicubic;
+    const double support = (filter == PilFilter::Bilinear ? 1.0 : 2.0) * filterscale;
     a.ksize = (int)std::ceil(support) * 2 + 1;
     a.bounds.resize(2 * (size_t)out_size);
     a.k.assign((size_t)out_size * a.ksize, 0);
@@ -46,7 +67,7 @@ PilResizer::Axis PilResizer::coeffs(int in_size, int out_size) {
         xmax -= xmin;
         double ww = 0.0;
         for (int x = 0; x < xmax; ++x) {
-            w[x] = bicubic((x + xmin - center + 0.5) * ss);
+            w[x] = fn((x + xmin - center + 0.5) * ss);
             ww += w[x];
         }
         for (int x = 0; x < xmax; ++x) {
@@ -60,11 +81,11 @@ PilResizer::Axis PilResizer::coeffs(int in_size, int out_size) {
     return a;
 }
 
-PilResizer::PilResizer(int in_w, int in_h, int out_w, int out_h)
+PilResizer::PilResizer(int in_w, int in_h, int out_w, int out_h, PilFilter filter)
     : in_w_(in_w), in_h_(in_h), out_w_(out_w), out_h_(out_h) {
     P3D_CHECK(in_w > 0 && in_h > 0 && out_w > 0 && out_h > 0, "PilResizer: sizes must be positive");
-    hx_ = coeffs(in_w, out_w);
-    vy_ = coeffs(in_h, out_h);
+    hx_ = coeffs(in_w, out_w, filter);
+    vy_ = coeffs(in_h, out_h, filter);
     y_first_ = vy_.bounds[0];
     y_last_ = vy_.bounds[2 * (out_h - 1)] + vy_.bounds[2 * (out_h - 1) + 1];
 }
@@ -84,17 +105,7 @@ void PilResizer::run(const cv::Mat& src, cv::Mat& dst) {
             uint8_t* out = tmp_.ptr<uint8_t>((int)r);
             for (int xx = 0; xx < out_w_; ++xx) {
                 const int xmin = hx_.bounds[2 * xx], xmax = hx_.bounds[2 * xx + 1];
-                const int32_t* k = hx_.k.data() + (size_t)xx * hx_.ksize;
-                int s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
-                for (int x = 0; x < xmax; ++x) {
-                    const uint8_t* p = in + (x + xmin) * 3;
-                    s0 += p[0] * k[x];
-                    s1 += p[1] * k[x];
-                    s2 += p[2] * k[x];
-                }
-                out[xx * 3 + 0] = clip8(s0);
-                out[xx * 3 + 1] = clip8(s1);
-                out[xx * 3 + 2] = clip8(s2);
+                resample3(in + xmin * 3, 3, hx_.k.data() + (size_t)xx * hx_.ksize, xmax, out + xx * 3);
             }
         });
         v_in = &tmp_;
@@ -111,19 +122,17 @@ void PilResizer::run(const cv::Mat& src, cv::Mat& dst) {
         const int ymin = vy_.bounds[2 * yy] - v_off, ymax = vy_.bounds[2 * yy + 1];
         const int32_t* k = vy_.k.data() + (size_t)yy * vy_.ksize;
         uint8_t* out = dst.ptr<uint8_t>((int)yy);
-        for (int xx = 0; xx < W; ++xx) {
-            int s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
-            for (int y = 0; y < ymax; ++y) {
-                const uint8_t* p = v_in->ptr<uint8_t>(y + ymin) + xx * 3;
-                s0 += p[0] * k[y];
-                s1 += p[1] * k[y];
-                s2 += p[2] * k[y];
-            }
-            out[xx * 3 + 0] = clip8(s0);
-            out[xx * 3 + 1] = clip8(s1);
-            out[xx * 3 + 2] = clip8(s2);
-        }
+        const uint8_t* in = v_in->ptr<uint8_t>(ymin);
+        const ptrdiff_t step = (ptrdiff_t)v_in->step[0];
+        for (int xx = 0; xx < W; ++xx) resample3(in + xx * 3, step, k, ymax, out + xx * 3);
     });
+}
+
+cv::Mat pil_resize(const cv::Mat& src, int out_w, int out_h, PilFilter filter) {
+    PilResizer r(src.cols, src.rows, out_w, out_h, filter);
+    cv::Mat dst;
+    r.run(src, dst);
+    return dst;
 }
 
 }  // namespace p3d

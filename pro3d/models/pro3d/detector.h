@@ -1,0 +1,83 @@
+#pragma once
+// The whole Pro3D frame for one fixed roadside camera (docs/pro3d.md):
+//   frame (+ scene prior) -> BEVHeight preprocessing (the same for both) -> 6-channel input;
+//   prompts: external 2D boxes, or the bundled 2D detector's (pro3d/models/dino/detector.h)
+//   -> mapped through the frame's ida into network-input pixels -> Pro3DModel (joint or
+//   per-prompt) -> decode + NMS -> KITTI/JSON export -> the 2D <-> 3D link.
+// The frustum plan and the camera vector are rebuilt only when the calibration changes.
+// Weights metadata as BevDetector's ("config" = Pro3DConfig, "preprocess", "label_export").
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "engine/ctx.h"
+#include "engine/pack_options.h"
+#include "pro3d/models/bev/decode.h"
+#include "pro3d/models/bev/export_labels.h"
+#include "pro3d/models/bev/plan_cache.h"
+#include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/bev/voxel_pool.h"
+#include "pro3d/models/dino/detector.h"
+#include "pro3d/models/pro3d/link.h"
+#include "pro3d/models/pro3d/model.h"
+#include "pro3d/models/pro3d/prompts.h"
+#include "weights_io/tensor_file.h"
+
+namespace p3d {
+
+struct Pro3DFrameResult {
+    std::vector<Prompt2D> prompts;      // the prompts of this frame (clipped, original pixels)
+    std::vector<Box3D> boxes;           // decoded 3D boxes (before the export's score cut)
+    std::vector<ExportedBox> exported;  // after the score cut + class map
+    std::vector<int> prompt_of;         // [exported] the prompt it came from / was linked to, -1 none
+    std::vector<double> iou_2d;         // [exported] IoU of its projection with that prompt
+    std::vector<uint8_t> unsupported;   // [exported] 1 = its projection matches no prompt
+    std::vector<int> unlifted;          // prompts with no exported box
+    // Camera drift against the prior (pro3d/models/data/drift.h), measured when a prior is given:
+    // score in full-resolution pixels (+inf: alignment failed), response 0..1 (low: unreliable).
+    double drift_px = -1, drift_response = 0;
+    bool drift_warning = false;         // score > kDriftWarnPx with a reliable response
+    double ms_preprocess = 0, ms_detect2d = 0, ms_network = 0, ms_decode = 0, ms_drift = 0;
+};
+
+class Pro3DDetector {
+  public:
+    // weights: graph "pro3d". detector2d: optional DINO weights for the frame's own prompts.
+    Pro3DDetector(const std::string& weights_path, CalibFormat fmt, bool exact, WinoWeights wino,
+                  const std::string& detector2d_path);
+    const Pro3DConfig& config() const { return model_.config(); }
+    const PreprocessConfig& preprocess_config() const { return pre_.config(); }
+    bool has_detector2d() const { return dino_.has_value(); }
+    Ctx& ctx() { return ctx_; }
+    float score_threshold_2d = 0.3f;    // the 2D detector's boxes kept as prompts (paper's cut)
+    // bgr / prior_bgr: 8-bit, source size; prompts: external (original-image pixels; validated
+    // and clipped here) or null for the bundled 2D detector's.
+    void run(const cv::Mat& bgr, const cv::Mat* prior_bgr, const CameraModel& cam,
+             const std::vector<Prompt2D>* prompts, Pro3DFrameResult& out, const std::string& where,
+             const std::string& prior_name = "scene prior");
+
+  private:
+    TensorFile file_;
+    Pro3DModel model_;
+    Preprocessor pre_;
+    BoxDecoder decoder_;
+    LabelExportConfig export_;
+    std::optional<dino::DinoDetector> dino_;
+    std::vector<int> dino_to_prompt_;   // DINO class -> prompt class, -1 = not a prompt class
+    Ctx ctx_;
+    Tensor img_, prior_;                // preprocessed [1, 3, H, W] each
+    PlanCache plan_;
+    BevHeadOutputs heads_;
+    std::vector<dino::Detection2D> dets_;
+    std::vector<float> boxes_net_;
+    std::vector<int> classes_, groups_;
+    std::vector<Pro3DPromptBox> kept_;
+    std::vector<Box3D> one_;
+    std::vector<ExportedBox> one_exp_;
+    PromptLink link_;
+};
+
+}  // namespace p3d
