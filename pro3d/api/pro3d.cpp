@@ -14,6 +14,7 @@
 #include "pro3d/models/bev/detector.h"
 #include "pro3d/models/dino/detector.h"
 #include "pro3d/models/pro3d/detector.h"
+#include "pro3d/models/pro3d/proj_prior.h"
 #include "weights_io/tensor_file.h"
 
 namespace pro3d {
@@ -77,6 +78,7 @@ struct Detector::Impl {
     std::optional<p3d::BevDetector> bev;
     std::optional<p3d::dino::DinoDetector> dino;
     std::optional<p3d::Pro3DDetector> pro3d;
+    std::optional<p3d::ProjPriorDetector> proj;
     cv::Mat prior_bgr_;
     std::vector<p3d::Prompt2D> prompts;
     p3d::Pro3DFrameResult p3d_r;
@@ -121,6 +123,22 @@ Detector Detector::open(const std::string& path, const Options& opt) {
     });
 }
 
+Detector Detector::open_baseline(Baseline b, const Options& opt) {
+    return guarded([&] {
+        if (opt.threads < 0) p3d::throw_input("Options::threads ", opt.threads, ": must be >= 0");
+        if (opt.threads > 0) p3d::set_num_threads(opt.threads);
+        if (!opt.detector2d.empty())
+            p3d::throw_input(opt.detector2d, ": Options::detector2d is for Pro3D weights; the baseline needs prompts");
+        auto impl = std::make_unique<Impl>();
+        if (b != Baseline::proj_prior) p3d::throw_input("Detector::open_baseline: unknown baseline");
+        impl->kind = ModelKind::proj_prior;
+        p3d::ProjPriorConfig cfg;
+        if (!opt.baseline_config.empty()) cfg = p3d::ProjPriorConfig::from_file(opt.baseline_config);
+        impl->proj.emplace(cfg, to_engine(opt.label_format));
+        return Detector(std::move(impl));
+    });
+}
+
 ModelKind Detector::kind() const { return impl_->kind; }
 
 int Detector::source_width() const {
@@ -139,6 +157,7 @@ std::vector<std::string> Detector::class_names_2d() const {
     if (impl_->dino)
         for (int c = 0; c < impl_->dino->config().num_classes; ++c) out.push_back(impl_->dino->config().class_name(c));
     if (impl_->pro3d) out = impl_->pro3d->config().prompt_classes;
+    if (impl_->proj) out = impl_->proj->prompt_classes();
     return out;
 }
 
@@ -152,14 +171,19 @@ void Detector::set_score_threshold_2d(float t) {
 }
 
 namespace {
-p3d::Ctx& ctx_of(Detector::Impl& m) { return m.bev ? m.bev->ctx() : m.pro3d ? m.pro3d->ctx() : m.dino->ctx(); }
+p3d::Ctx& ctx_of(Detector::Impl& m) {
+    static thread_local p3d::Ctx none;  // the baseline runs no network: an empty profile
+    return m.bev ? m.bev->ctx() : m.pro3d ? m.pro3d->ctx() : m.dino ? m.dino->ctx() : none;
+}
 }  // namespace
 
 std::vector<Box2D> Detector::read_prompts(const std::string& path, int img_w, int img_h) const {
     return guarded([&] {
-        if (!impl_->pro3d) p3d::throw_input(path, ": prompts need Pro3D weights (graph 'pro3d')");
+        if (!impl_->pro3d && !impl_->proj) p3d::throw_input(path, ": prompts need Pro3D weights (graph 'pro3d') or a baseline");
+        const std::vector<std::string>& classes =
+            impl_->pro3d ? impl_->pro3d->config().prompt_classes : impl_->proj->prompt_classes();
         std::vector<Box2D> out;
-        for (const p3d::Prompt2D& p : p3d::read_prompts_json(path, impl_->pro3d->config().prompt_classes, img_w, img_h))
+        for (const p3d::Prompt2D& p : p3d::read_prompts_json(path, classes, img_w, img_h))
             out.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
         return out;
     });
@@ -200,23 +224,29 @@ void Detector::run(const Frame& frame, Result& out) {
             out.timing.preprocess_ms = m.bev_r.ms_preprocess;
             out.timing.network_ms = m.bev_r.ms_network;
             out.timing.decode_ms = m.bev_r.ms_decode + m.bev_r.ms_plan;
-        } else if (m.pro3d) {
+        } else if (m.pro3d || m.proj) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             p3d::CameraModel cam = frame.calib->impl().cam;
-            cam.img_w = m.pro3d->preprocess_config().src_w;
-            cam.img_h = m.pro3d->preprocess_config().src_h;
-            const cv::Mat* prior = nullptr;
-            cv::Mat prior_view;
-            if (frame.prior) {
-                prior_view = as_bgr(*frame.prior, m.prior_bgr_, frame.name + " (scene prior)");
-                prior = &prior_view;
-            }
             if (frame.prompts) {
                 m.prompts.clear();
                 for (const Box2D& b : *frame.prompts) m.prompts.push_back({b.x0, b.y0, b.x1, b.y1, b.class_id, b.score});
             }
             p3d::Pro3DFrameResult& r = m.p3d_r;
-            m.pro3d->run(bgr, prior, cam, frame.prompts ? &m.prompts : nullptr, r, frame.name);
+            if (m.proj) {
+                if (!frame.prompts) p3d::throw_input(frame.name, ": the proj-prior baseline needs 2D prompts (--prompts)");
+                if (frame.prior) p3d::throw_input(frame.name, ": the proj-prior baseline takes no scene prior");
+                m.proj->run(cam, m.prompts, bgr.cols, bgr.rows, r, frame.name);
+            } else {
+                cam.img_w = m.pro3d->preprocess_config().src_w;
+                cam.img_h = m.pro3d->preprocess_config().src_h;
+                const cv::Mat* prior = nullptr;
+                cv::Mat prior_view;
+                if (frame.prior) {
+                    prior_view = as_bgr(*frame.prior, m.prior_bgr_, frame.name + " (scene prior)");
+                    prior = &prior_view;
+                }
+                m.pro3d->run(bgr, prior, cam, frame.prompts ? &m.prompts : nullptr, r, frame.name);
+            }
             out.prompted = true;
             out.num_decoded = (int)r.boxes.size();
             for (size_t i = 0; i < r.exported.size(); ++i) {

@@ -46,13 +46,20 @@ class Error : public std::runtime_error {
 enum class Winograd { per_call, stored, off };  // off = direct summation order ("exact")
 enum class CalibFormat { dair, kitti, rope3d };
 enum class PixelFormat { bgr, rgb };            // 8-bit, 3 interleaved channels
-enum class ModelKind { bevheight, dino, pro3d };
+enum class ModelKind { bevheight, dino, pro3d, proj_prior };
+// Weights-free 3D models (Detector::open_baseline). proj_prior: the paper's "proj. w/ class
+// prior" (Table 1): each prompt's bottom-centre ray meets the ground plane, the box takes its
+// class's size and yaw prior (docs/pro3d.md "Baseline: proj. w/ class prior").
+enum class Baseline { proj_prior };
 
 struct Options {
     int threads = 0;                      // 0: keep the process setting
     Winograd winograd = Winograd::per_call;
     CalibFormat label_format = CalibFormat::dair;  // KITTI class map of the label output
     std::string detector2d;               // Pro3D: DINO weights for its own prompts (optional)
+    // Baselines: a JSON file of the baseline's config keys (proj_prior: "prior" {class: {w, l,
+    // h, yaw}}, "yaw_prior", "max_range", "score_threshold"); empty = the defaults.
+    std::string baseline_config;
 };
 
 // A camera's calibration: intrinsics, ego (virtual LiDAR) -> camera, ground plane.
@@ -143,6 +150,12 @@ class Detector {
     // Opens a weights file written by reference/export.py; throws Error{bad_input} naming the
     // file on anything wrong with it.
     static Detector open(const std::string& weights_path, const Options& opt = {});
+    // A weights-free baseline (kind() = ModelKind::proj_prior). It needs Frame::calib and
+    // Frame::prompts (no 2D detector: Options::detector2d is an error), takes no prior, and
+    // accepts any image size (the frame's size is the source size: prompts are clipped to it);
+    // source_width/height() are 0. Its Result is a Pro3D result (prompted, prompt links; every
+    // box is its own prompt's, as Pro3D's per-prompt mode).
+    static Detector open_baseline(Baseline b, const Options& opt = {});
     Detector(Detector&&) noexcept;
     Detector& operator=(Detector&&) noexcept;
     ~Detector();

@@ -1,4 +1,5 @@
-// pro3d detect: BEVHeight 3D detection for one frame (--image/--calib) or many (--list), writing
+// pro3d detect: BEVHeight / Pro3D 3D detection, or the weights-free proj-prior baseline
+// (--baseline, docs/pro3d.md), for one frame (--image/--calib) or many (--list), writing
 // per frame DIR/<image stem>.txt (KITTI label lines, BEVHeight's result2kitti format; written
 // even when empty) and DIR/<image stem>.json (ego + camera frame values). docs/bevheight-io.md.
 #include <algorithm>
@@ -81,11 +82,16 @@ void progress(size_t done, size_t total, double ms) {
 
 void add_detect_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("detect", "3D detection (BEVHeight or Pro3D weights): KITTI label + JSON per frame");
-    static std::string weights, image, calib, list, format = "dair", out, prompts, prior, det2d;
+    static std::string weights, image, calib, list, format = "dair", out, prompts, prior, det2d, baseline,
+        baseline_cfg;
     static double thresh2d = 0.3;
     static int threads = 0;
     static bool exact = false, quiet = false, exif_rotate = false;
-    sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt")->required();
+    sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt");
+    sub->add_option("--baseline", baseline,
+                    "weights-free baseline instead of --weights: proj-prior (2D prompt -> ground plane + class "
+                    "size/yaw prior, docs/pro3d.md)");
+    sub->add_option("--baseline-config", baseline_cfg, "JSON of the baseline's config keys (prior, yaw_prior, ...)");
     sub->add_option("--image", image, "image file (the model's source size, 1920x1080 for DAIR/Rope3D)");
     sub->add_option("--calib", calib,
                     "calibration: dair INTR.json[,L2C.json] | kitti CALIB.txt[,DENORM.txt] | rope3d CALIB.txt[,DENORM.txt]");
@@ -128,13 +134,22 @@ void add_detect_cmd(CLI::App& app) {
         opt.winograd = exact ? pro3d::Winograd::off : pro3d::Winograd::per_call;
         opt.label_format = afmt;
         opt.detector2d = det2d;
-        pro3d::Detector det = pro3d::Detector::open(weights, opt);
+        if (weights.empty() == baseline.empty())
+            throw_input("pro3d detect: give either --weights or --baseline proj-prior");
+        if (!baseline.empty() && baseline != "proj-prior")
+            throw_input("pro3d detect: --baseline '", baseline, "': the baselines are: proj-prior");
+        if (baseline.empty() && !baseline_cfg.empty()) throw_input("pro3d detect: --baseline-config needs --baseline");
+        opt.baseline_config = baseline_cfg;
+        pro3d::Detector det = baseline.empty() ? pro3d::Detector::open(weights, opt)
+                                               : pro3d::Detector::open_baseline(pro3d::Baseline::proj_prior, opt);
         if (det.kind() == pro3d::ModelKind::dino)
             throw_input(weights, ": a 2D (dino) model; use `pro3d detect2d`");
-        const bool is_pro3d = det.kind() == pro3d::ModelKind::pro3d;
+        if (det.kind() == pro3d::ModelKind::proj_prior && !prior.empty())
+            throw_input("pro3d detect: --baseline proj-prior takes no --prior");
+        const bool is_pro3d = det.kind() == pro3d::ModelKind::pro3d || det.kind() == pro3d::ModelKind::proj_prior;
         if (!is_pro3d && (!prompts.empty() || !prior.empty() || !det2d.empty()))
             throw_input(weights, ": --prompts, --prior and --detector2d need Pro3D weights (graph 'pro3d')");
-        if (is_pro3d) det.set_score_threshold_2d((float)thresh2d);
+        if (det.kind() == pro3d::ModelKind::pro3d) det.set_score_threshold_2d((float)thresh2d);
         cv::Mat prior_img;
         pro3d::Image prior_px;
         if (!prior.empty()) {

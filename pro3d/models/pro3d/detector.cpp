@@ -25,15 +25,14 @@ nlohmann::json meta_json(const TensorFile& f, const std::string& key) {
     }
 }
 
-// The DAIR (or Rope3D) KITTI map plus Pro3D's group and prompt class names.
-LabelExportConfig pro3d_export(CalibFormat fmt) {
+}  // namespace
+
+LabelExportConfig pro3d_label_export(CalibFormat fmt) {
     LabelExportConfig c = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
     for (const char* k : {"cyclist", "tricyclist", "motorcyclist", "barrowlist"}) c.class_map[k] = "Cyclist";
     c.class_map["vehicle"] = "Car";
     return c;
 }
-
-}  // namespace
 
 Pro3DDetector::Pro3DDetector(const std::string& path, CalibFormat fmt, bool exact, WinoWeights wino,
                              const std::string& det2d)
@@ -53,7 +52,7 @@ Pro3DDetector::Pro3DDetector(const std::string& path, CalibFormat fmt, bool exac
     pc.validate(path);
     pre_ = Preprocessor(pc);
     decoder_ = BoxDecoder(bc.decode());
-    export_ = pro3d_export(fmt);
+    export_ = pro3d_label_export(fmt);
     nlohmann::json ej = meta_json(file_, "label_export");
     if (!ej.empty()) export_ = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
     img_ = Tensor::empty({1, 3, pc.final_h, pc.final_w});

@@ -43,6 +43,10 @@ struct Pro3DFrameResult {
     double ms_preprocess = 0, ms_detect2d = 0, ms_network = 0, ms_decode = 0, ms_drift = 0;
 };
 
+// The DAIR (or Rope3D) KITTI map plus Pro3D's group and prompt class names (vehicle -> Car;
+// cyclist, tricyclist, motorcyclist, barrowlist -> Cyclist).
+LabelExportConfig pro3d_label_export(CalibFormat fmt);
+
 class Pro3DDetector {
   public:
     // weights: graph "pro3d". detector2d: optional DINO weights for the frame's own prompts.
