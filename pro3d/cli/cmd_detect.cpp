@@ -109,6 +109,11 @@ void add_detect_cmd(CLI::App& app) {
     sub->callback([] {
         apply_threads(threads);
         const CalibFormat fmt = parse_calib_format(format);
+        if (weights.empty() == baseline.empty())
+            throw_input("pro3d detect: give either --weights or --baseline proj-prior");
+        if (!baseline.empty() && baseline != "proj-prior")
+            throw_input("pro3d detect: --baseline '", baseline, "': the baselines are: proj-prior");
+        if (baseline.empty() && !baseline_cfg.empty()) throw_input("pro3d detect: --baseline-config needs --baseline");
         std::vector<FrameSpec> frames;
         if (!list.empty()) {
             if (!image.empty() || !calib.empty()) throw_input("pro3d detect: use either --list or --image/--calib");
@@ -134,11 +139,6 @@ void add_detect_cmd(CLI::App& app) {
         opt.winograd = exact ? pro3d::Winograd::off : pro3d::Winograd::per_call;
         opt.label_format = afmt;
         opt.detector2d = det2d;
-        if (weights.empty() == baseline.empty())
-            throw_input("pro3d detect: give either --weights or --baseline proj-prior");
-        if (!baseline.empty() && baseline != "proj-prior")
-            throw_input("pro3d detect: --baseline '", baseline, "': the baselines are: proj-prior");
-        if (baseline.empty() && !baseline_cfg.empty()) throw_input("pro3d detect: --baseline-config needs --baseline");
         opt.baseline_config = baseline_cfg;
         pro3d::Detector det = baseline.empty() ? pro3d::Detector::open(weights, opt)
                                                : pro3d::Detector::open_baseline(pro3d::Baseline::proj_prior, opt);
