@@ -154,7 +154,8 @@ class Detector {
     // Frame::prompts (no 2D detector: Options::detector2d is an error), takes no prior, and
     // accepts any image size (the frame's size is the source size: prompts are clipped to it);
     // source_width/height() are 0. Its Result is a Pro3D result (prompted, prompt links; every
-    // box is its own prompt's, as Pro3D's per-prompt mode).
+    // box is its own prompt's, as Pro3D's per-prompt mode; boxes in prompt order; a prompt whose
+    // ray misses the ground is in Result::unlifted). Error{bad_input} for a bad baseline_config.
     static Detector open_baseline(Baseline b, const Options& opt = {});
     Detector(Detector&&) noexcept;
     Detector& operator=(Detector&&) noexcept;
