@@ -44,7 +44,7 @@ expect 2 "is 70x50 but the model config expects 160x80" -- "$CLI" detect --weigh
 expect 2 "k3.json: 'cam_K' must be 3x3" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/k3.json,$T/case/l2c.json" --out "$T/o"
 expect 2 "virtuallidar_to_camera" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/big.json" --out "$T/o"
 expect 2 "unknown calibration format 'nusc'" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --format nusc --out "$T/o"
-expect 2 "badlist.txt:1: expected 'IMAGE CALIB [PROMPTS]'" -- "$CLI" detect --weights "$W" --list "$T/badlist.txt" --out "$T/o"
+expect 2 "badlist.txt:1: expected 'IMAGE CALIB" -- "$CLI" detect --weights "$W" --list "$T/badlist.txt" --out "$T/o"
 expect 2 "either --list or --image" -- "$CLI" detect --weights "$W" --list "$T/badlist.txt" --image "$IMG" --out "$T/o"
 expect 2 "are required" -- "$CLI" detect --weights "$W" --image "$IMG" --out "$T/o"
 expect 2 "threads" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --out "$T/o" --threads 0

@@ -67,7 +67,7 @@ expect 2 "score.json: prompt 0: score" -- "$CLI" detect "${RUN[@]}" --prompts "$
 expect 2 "notjson.json: not valid JSON" -- "$CLI" detect "${RUN[@]}" --prompts "$T/notjson.json"
 expect 2 "nosuch.json: cannot open the prompts file" -- "$CLI" detect "${RUN[@]}" --prompts "$T/nosuch.json"
 # the scene prior
-expect 2 "000007.png: scene prior is 80x42, the frame 160x84" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
+expect 2 "prior_small.png: scene prior is 80x42, the frame (.*000007.png) 160x84" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
     --calib "$C/intr.json,$C/l2c.json" --prior "$T/prior_small.png" --prompts "$T/ok.json" --out "$T/o"
 expect 2 "000007.png: this model was trained with a scene prior" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
     --calib "$C/intr.json,$C/l2c.json" --prompts "$T/ok.json" --out "$T/o"
