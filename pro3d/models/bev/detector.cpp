@@ -3,25 +3,12 @@
 #include <chrono>
 
 #include "engine/check.h"
+#include "pro3d/models/bev/frame_util.h"
 #include "weights_io/weight_store.h"
 
 namespace p3d {
 
 namespace {
-
-double ms_since(std::chrono::steady_clock::time_point t0) {
-    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
-nlohmann::json meta_json(const TensorFile& f, const std::string& key) {
-    auto it = f.metadata().find(key);
-    if (it == f.metadata().end()) return nlohmann::json::object();
-    try {
-        return nlohmann::json::parse(it->second);
-    } catch (const nlohmann::json::parse_error&) {
-        throw_input(f.path(), ": metadata '", key, "' is not valid JSON");
-    }
-}
 
 PreprocessConfig preprocess_of(const TensorFile& f) {
     nlohmann::json j = meta_json(f, "preprocess");
