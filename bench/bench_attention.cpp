@@ -177,11 +177,8 @@ int main(int argc, char** argv) {
 
     std::map<std::string, double> torch_ms;
     if (torch) {
-        // next to this source file (CMake compiles it by absolute path); P3D_SOURCE_DIR overrides
-        std::string script = std::string(__FILE__);
-        script = script.substr(0, script.rfind('/') + 1) + "bench_attention_torch.py";
-        if (const char* sd = std::getenv("P3D_SOURCE_DIR")) script = std::string(sd) + "/bench/bench_attention_torch.py";
-        std::string full = "/usr/bin/python3 " + script + " --threads " + std::to_string(threads) + " --reps " +
+        const std::string script = source_root() + "/bench/bench_attention_torch.py";
+        std::string full = reference_python() + " " + script + " --threads " + std::to_string(threads) + " --reps " +
                            std::to_string(reps) + " 2>/dev/null";
         FILE* p = popen(full.c_str(), "r");
         std::string outp;

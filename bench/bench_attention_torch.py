@@ -11,11 +11,10 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "reference"))
 
-import torch  # noqa: E402
+import torch
 
-from p3d_ref.attention import MSDeformAttn, ms_deform_attn_core_pytorch  # noqa: E402
+from p3d_ref.attention import MSDeformAttn, ms_deform_attn_core_pytorch
 
 LEVELS = [(108, 192), (54, 96), (27, 48), (14, 24)]
 

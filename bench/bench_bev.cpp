@@ -112,9 +112,8 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "bench_bev: bad --threads/--rounds/--reps/--warmup\n");
         return 2;
     }
-    const char* src = std::getenv("P3D_SOURCE_DIR");
-    const std::string root = src ? src : ".";
-    const std::string py = "/usr/bin/python3 " + root + "/bench/bench_bev_ref.py";
+    const std::string root = bench::source_root();
+    const std::string py = bench::reference_python() + " " + root + "/bench/bench_bev_ref.py";
     set_num_threads(threads);
     std::printf("bench_bev: %s, %d threads, %d rounds x (%d warm-up + %d reps), machine: %s\n", preset.c_str(), threads,
                 rounds, warmup, reps, bench::machine_line().c_str());

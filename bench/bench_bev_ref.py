@@ -20,13 +20,12 @@ import resource
 import sys
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "reference"))
 
-import torch  # noqa: E402
+import torch
 
-from p3d_ref import bev_geom, st  # noqa: E402
-from p3d_ref import bev_model as bm  # noqa: E402
-from p3d_ref.graphs import bev as gbev  # noqa: E402
+from p3d_ref import bev_geom, st
+from p3d_ref import bev_model as bm
+from p3d_ref.graphs import bev as gbev
 
 DAIR_CAMERA = {"cam_height": 6.0, "cam_pitch_deg": 12.0, "cam_yaw_deg": 3.0, "focal": 2180.0, "orig_scale": 1.25}
 

@@ -59,10 +59,9 @@ int main(int argc, char** argv) {
     }
     const std::string wpath = tmp + "/bench_dino_w.safetensors", xpath = tmp + "/bench_dino_x.safetensors";
     const std::string jpath = tmp + "/bench_dino_ref.json";
-    const char* src = std::getenv("P3D_SOURCE_DIR");
-    std::string script = std::string(src ? src : ".") + "/bench/bench_dino_ref.py";
+    const std::string script = bench::source_root() + "/bench/bench_dino_ref.py";
     std::ostringstream cmd;
-    cmd << "/usr/bin/python3 " << script << " --weights " << wpath << " --input " << xpath << " --h " << H << " --w "
+    cmd << bench::reference_python() << " " << script << " --weights " << wpath << " --input " << xpath << " --h " << H << " --w "
         << W << " --threads " << threads << " --reps " << reps << " --warmup " << ref_warmup << " --config '" << cfg << "'"
         << (ref ? "" : " --no-time") << " > " << jpath;
     std::printf("load average before: %s\nrunning the reference: %s\n", load_avg().c_str(), cmd.str().c_str());

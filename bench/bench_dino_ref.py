@@ -18,15 +18,13 @@ import statistics
 import sys
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "reference"))
 
-import torch  # noqa: E402
-import torch.nn as nn  # noqa: E402
+import torch
+import torch.nn as nn
 
-from p3d_ref import dino as D  # noqa: E402
-from p3d_ref import dino_transformer as DT  # noqa: E402
-from p3d_ref import st  # noqa: E402
+from p3d_ref import dino as D
+from p3d_ref import dino_transformer as DT
+from p3d_ref import st
 
 
 def stage_of(name):

@@ -96,8 +96,7 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "bench_pro3d: bad --threads/--reps/--warmup/--sample/--ks\n");
         return 2;
     }
-    const char* src = std::getenv("P3D_SOURCE_DIR");
-    const std::string root = src ? src : ".";
+    const std::string root = bench::source_root();
     set_num_threads(threads);
     std::printf("bench_pro3d: pro3d_r101, %d threads, %d warm-up + %d reps, %s\n", threads, warmup, reps,
                 bench::machine_line().c_str());
@@ -107,7 +106,7 @@ int main(int argc, char** argv) {
     if (!exists(dir + "/weights.safetensors") || !exists(dir + "/inputs.safetensors") || !exists(dir + "/flops.json")) {
         std::printf("preparing %s ...\n", dir.c_str());
         std::fflush(stdout);
-        const std::string cmd = "/usr/bin/python3 " + root + "/bench/bench_pro3d_ref.py prepare --dir " + dir;
+        const std::string cmd = bench::reference_python() + " " + root + "/bench/bench_pro3d_ref.py prepare --dir " + dir;
         if (std::system(cmd.c_str()) != 0) {
             std::fprintf(stderr, "bench_pro3d: %s failed\n", cmd.c_str());
             return 1;

@@ -10,22 +10,20 @@
       (DCN included when it derives from it), ConvTranspose2d and Linear, counted by forward hooks
       (bev.img_backbone, bev.img_neck, bev.height_net, pro3d.bev_encoder, bev.head).
 
-The reference package is found under $P3D_REF_ROOT/reference (default: this checkout)."""
+Run with PYTHONPATH=reference (the reference package p3d_ref); bench_pro3d sets it."""
 import argparse
 import json
 import os
 import sys
 
-ROOT = os.environ.get("P3D_REF_ROOT", os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-sys.path.insert(0, os.path.join(ROOT, "reference"))
 
-import torch  # noqa: E402
-import torch.nn as nn  # noqa: E402
+import torch
+import torch.nn as nn
 
-from p3d_ref import bev_model as bm  # noqa: E402
-from p3d_ref import pro3d_model as pm  # noqa: E402
-from p3d_ref import st  # noqa: E402
-from p3d_ref.graphs import bev as gbev  # noqa: E402
+from p3d_ref import bev_model as bm
+from p3d_ref import pro3d_model as pm
+from p3d_ref import st
+from p3d_ref.graphs import bev as gbev
 
 DAIR_CAMERA = {"cam_height": 6.0, "cam_pitch_deg": 12.0, "cam_yaw_deg": 3.0, "focal": 2180.0, "orig_scale": 1.25}
 

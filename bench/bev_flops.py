@@ -4,20 +4,19 @@
 (the deformable conv's MACs; its bilinear sampling is not counted). Stage names as bench_bev's.
 Prints one JSON line {"stages": {name: gflop}, "total_gflop": ...}. Used by docs/arm.md.
 
-  bench/bev_flops.py [--preset r101_256x256] [--threads 2]"""
+  PYTHONPATH=reference python3 bench/bev_flops.py [--preset r101_256x256] [--threads 2]"""
 import argparse
 import json
 import os
 import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "reference"))
 
-import torch  # noqa: E402
-from torch import nn  # noqa: E402
+import torch
+from torch import nn
 
-from p3d_ref import bev_geom  # noqa: E402
-from p3d_ref import bev_model as bm  # noqa: E402
-from p3d_ref.graphs import bev as gbev  # noqa: E402
+from p3d_ref import bev_geom
+from p3d_ref import bev_model as bm
+from p3d_ref.graphs import bev as gbev
 
 DAIR_CAMERA = {"cam_height": 6.0, "cam_pitch_deg": 12.0, "cam_yaw_deg": 3.0, "focal": 2180.0, "orig_scale": 1.25}
 

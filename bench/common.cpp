@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <cstdio>
 #include <fstream>
 #include <map>
@@ -197,5 +198,14 @@ bool parse_wino_weights(const std::string& v, WinoWeights& out) {
     else return false;
     return true;
 }
+
+std::string source_root() {
+    if (const char* sd = std::getenv("P3D_SOURCE_DIR"); sd && *sd) return sd;
+    std::string f = __FILE__;  // <root>/bench/common.cpp (CMake compiles it by absolute path)
+    const size_t b = f.rfind("/bench/");
+    return b == std::string::npos ? std::string(".") : f.substr(0, b);
+}
+
+std::string reference_python() { return "PYTHONPATH='" + source_root() + "/reference' /usr/bin/python3"; }
 
 }  // namespace p3d::bench

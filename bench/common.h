@@ -24,6 +24,10 @@ double median_ms(const std::function<void()>& fn, int warmup, int reps);
 double peak_rss_mb();
 // Prints "machine: <cpu model>, <n> cpus, load <1-min load>" (other engineers share the box).
 std::string machine_line();
+// The source tree: $P3D_SOURCE_DIR, else the checkout this bench was compiled from.
+std::string source_root();
+// The command prefix that runs the Python reference: "PYTHONPATH=<root>/reference /usr/bin/python3".
+std::string reference_python();
 // The value of --wino-weights ("per-call" or "stored"); false for anything else.
 bool parse_wino_weights(const std::string& v, WinoWeights& out);
 

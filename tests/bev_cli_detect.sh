@@ -8,7 +8,7 @@ CLI=${P3D_CLI:?}
 SRC=${P3D_SOURCE_DIR:-.}
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
-/usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T" >/dev/null
+PYTHONPATH="$SRC/reference" /usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T" >/dev/null
 "$CLI" detect --weights "$T/tiny.safetensors" --image "$T/000042.png" --calib "$T/intr.json,$T/l2c.json" \
     --out "$T/out" --threads 2 >/dev/null
 /usr/bin/python3 - "$T/expected.txt" "$T/out/000042.txt" "$T/out/000042.json" <<'PY'

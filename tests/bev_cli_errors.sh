@@ -22,7 +22,7 @@ expect() {
         fail=1
     fi
 }
-/usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T/case" >/dev/null
+PYTHONPATH="$SRC/reference" /usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T/case" >/dev/null
 W="$T/case/tiny.safetensors"
 IMG="$T/case/000042.png"
 CAL="$T/case/intr.json,$T/case/l2c.json"

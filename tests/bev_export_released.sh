@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "${P3D_SOURCE_DIR:-$(dirname "$0")/..}"
 CLI="${P3D_CLI:-build/pro3d}"
-PY=/usr/bin/python3
+PY="env PYTHONPATH=$PWD/reference /usr/bin/python3"
 T=$(mktemp -d -p "$([ -d /dev/shm ] && echo /dev/shm || echo /tmp)")
 trap 'rm -rf "$T"' EXIT
 fail() { echo "FAIL: $*"; exit 1; }

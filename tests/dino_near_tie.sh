@@ -38,16 +38,15 @@ echo "seed $found: --no-tie-align fails on topk_idx and the decoder, the encoder
 grep -q "note: top-k: [1-9][0-9]* of 300 slots re-ordered" "$tmp/align.txt" || bad "no re-ordering note: $(grep note "$tmp/align.txt")"
 
 perturb() {  # perturb TENSOR EXPR OUT
-$py - "$src/reference" "$tmp/g.safetensors" "$3" "$1" "$2" <<'PY'
+PYTHONPATH="$src/reference" $py - "$tmp/g.safetensors" "$3" "$1" "$2" <<'PY'
 import sys
-sys.path.insert(0, sys.argv[1])
 import numpy as np
 from p3d_ref import st
-t, m = st.load(sys.argv[2])
-w = np.array(t[sys.argv[4]], dtype=np.float32)
-exec(sys.argv[5])
-t[sys.argv[4]] = w
-st.save(sys.argv[3], t, m)
+t, m = st.load(sys.argv[1])
+w = np.array(t[sys.argv[3]], dtype=np.float32)
+exec(sys.argv[4])
+t[sys.argv[3]] = w
+st.save(sys.argv[2], t, m)
 PY
 }
 perturb transformer.tgt_embed.weight "w[0] += 0.05" "$tmp/bad_dec.safetensors"

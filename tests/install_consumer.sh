@@ -14,7 +14,7 @@ test -f "$T/prefix/include/pro3d/api/pro3d.h" && test -f "$T/prefix/lib/libpro3d
 test -f "$T/prefix/lib/cmake/Pro3D/Pro3DConfig.cmake" && test -f "$T/prefix/lib/cmake/Pro3D/Pro3DConfigVersion.cmake"
 cmake -S "$SRC/tests/consumer" -B "$T/build" -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH="$T/prefix" >/dev/null
 cmake --build "$T/build" -j2 >/dev/null
-/usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T/case" >/dev/null
+PYTHONPATH="$SRC/reference" /usr/bin/python3 "$SRC/tests/bevgeom/make_detect_case.py" "$T/case" >/dev/null
 /usr/bin/python3 - "$T/case/000042.png" "$T/frame.ppm" <<'PY'
 import sys
 from PIL import Image

@@ -12,8 +12,7 @@ import numpy as np
 import torch
 import torchvision
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "reference"))
-from p3d_ref import st  # noqa: E402
+from p3d_ref import st
 
 
 def build(depth, seed=0):

@@ -36,6 +36,7 @@ cmake -S "$SRC" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release >/dev/null
 cmake --build "$BUILD" -j2 --target bench_resnet bench_layers >&2
 
 echo "exporting weights to $WORK" >&2
+export PYTHONPATH="$SRC/reference"  # the reference package p3d_ref (export.py, run_torch.py)
 /usr/bin/python3 "$SRC/bench/compare/export.py" "$WORK" "$DEPTHS" "$SIZES" >&2
 
 exec /usr/bin/python3 "$SRC/bench/compare/compare.py" --engine "$BUILD/bench/bench_resnet" --work "$WORK" \

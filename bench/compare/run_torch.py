@@ -9,8 +9,7 @@ import time
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(__file__))
-from export import build, trunk  # noqa: E402
+from export import build, trunk
 
 
 def main():

@@ -17,13 +17,12 @@ import json
 import os
 import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import torch  # noqa: E402
+import torch
 
-from p3d_ref import bev_geom, export_bev, st  # noqa: E402
-from p3d_ref import bev_model as bm  # noqa: E402
-from p3d_ref.graphs import bev as gbev  # noqa: E402
+from p3d_ref import bev_geom, export_bev, st
+from p3d_ref import bev_model as bm
+from p3d_ref.graphs import bev as gbev
 
 EXPECTED_ENTRIES = {101: 1167, 50: 861}
 # released shapes, docs/bevheight.md (shapes that do not depend on the input resolution or BEV size)

@@ -8,19 +8,16 @@ import json
 import os
 import sys
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-REF = os.path.join(HERE, "..", "..", "reference")
-sys.path.insert(0, REF)
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import cv2
+import numpy as np
+import torch
 
-from p3d_ref import bev_geom as bg  # noqa: E402
-from p3d_ref import bev_model as bm  # noqa: E402
-from p3d_ref import export_bev  # noqa: E402
-from p3d_ref import st  # noqa: E402
-from p3d_ref.graphs import bev as gbev  # noqa: E402
+from p3d_ref import bev_geom as bg
+from p3d_ref import bev_model as bm
+from p3d_ref import export_bev
+from p3d_ref import st
+from p3d_ref.graphs import bev as gbev
 
 out = sys.argv[1]
 os.makedirs(out, exist_ok=True)
