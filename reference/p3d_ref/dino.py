@@ -2,7 +2,8 @@
 
 Module and parameter names equal IDEA-Research/DINO's (commit faa8520), so a released checkpoint
 loads with strict=True:
-  backbone.0.body.*            torchvision ResNet (FrozenBN buffers)
+  backbone.0.body.*            torchvision ResNet (FrozenBN buffers), config backbone "resnet"
+  backbone.0.net.*, backbone.0.simfp_{s}.*   ViT + SimpleFeaturePyramid (p3d_ref/vit.py), backbone "vit"
   input_proj.{l}.0 / .1        Conv2d + GroupNorm
   transformer.*                encoder, decoder (+ decoder.bbox_embed / class_embed duplicates),
                                level_embed, tgt_embed, enc_output(_norm), enc_out_{class,bbox}_embed
@@ -19,6 +20,7 @@ import torch.nn.functional as F
 
 from p3d_ref.dino_backbone import Backbone, Joiner, PositionEmbeddingSineHW, ResNetBody  # noqa: F401
 from p3d_ref.dino_transformer import MLP, DeformableTransformer, inverse_sigmoid
+from p3d_ref.vit import ViTBackbone, check_vit_config
 
 COCO91 = ["N/A", "person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck", "boat",
           "traffic light", "fire hydrant", "N/A", "stop sign", "parking meter", "bench", "bird", "cat", "dog",
@@ -40,6 +42,12 @@ DEFAULT_CONFIG = {
     "resize_short": 800, "resize_max": 1333,
     "mean": [0.485, 0.456, 0.406], "std": [0.229, 0.224, 0.225],
     "resize": "pil_bilinear",  # or "cv_linear" (cv2.resize INTER_LINEAR); see preprocess()
+    # "resnet" (backbone_depth / backbone_width / return_interm_indices) or "vit" (the vit_* keys:
+    # p3d_ref/vit.py; defaults = ViT-S/16 + SimpleFeaturePyramid (2, 1, 0.5) + max-pool p6)
+    "backbone": "resnet",
+    "vit_patch": 16, "vit_dim": 384, "vit_depth": 12, "vit_heads": 6, "vit_mlp_dim": 1536,
+    "vit_pretrain_grid": 14, "vit_use_cls_token": False, "vit_final_norm": False,
+    "vit_scale_factors": [2.0, 1.0, 0.5], "vit_top_block": "maxpool", "vit_sfp_channels": 256,
 }
 
 
@@ -53,7 +61,14 @@ def full_config(cfg):
         raise ValueError("d_model must be even and divisible by nheads and gn_groups")
     if c["resize"] not in ("pil_bilinear", "cv_linear"):
         raise ValueError("resize must be 'pil_bilinear' or 'cv_linear'")
-    if c["num_levels"] < len(c["return_interm_indices"]):
+    if c["backbone"] not in ("resnet", "vit"):
+        raise ValueError("backbone must be 'resnet' or 'vit'")
+    if c["backbone"] == "vit":
+        check_vit_config(c)
+        n_back = len(c["vit_scale_factors"]) + (1 if c["vit_top_block"] == "maxpool" else 0)
+        if c["num_levels"] < n_back:
+            raise ValueError("num_levels must be >= the number of pyramid levels")
+    elif c["num_levels"] < len(c["return_interm_indices"]):
         raise ValueError("num_levels must be >= len(return_interm_indices)")
     return c
 
@@ -65,7 +80,8 @@ class DINO(nn.Module):
         self.cfg = cfg
         d, L = cfg["d_model"], cfg["num_levels"]
         self.num_feature_levels = L
-        self.backbone = Joiner(Backbone(cfg), PositionEmbeddingSineHW(d // 2, cfg["pe_temperature"]))
+        body = ViTBackbone(cfg) if cfg["backbone"] == "vit" else Backbone(cfg)
+        self.backbone = Joiner(body, PositionEmbeddingSineHW(d // 2, cfg["pe_temperature"]))
         self.transformer = DeformableTransformer(cfg)
         chans = self.backbone.num_channels
         g = cfg["gn_groups"]
@@ -197,6 +213,8 @@ def random_init(model, seed, scale=1.0):
                     std *= 2.0
                 if "tgt_embed" in name or "level_embed" in name or "label_enc" in name:
                     std = 1.0
+                if name.endswith("pos_embed") or name.endswith("cls_token"):
+                    std = 0.5
                 p.copy_(torch.randn(p.shape, generator=g) * std)
         # offsets: a few pixels of spread, as in trained models
         for name, p in model.named_parameters():

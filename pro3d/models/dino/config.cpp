@@ -43,7 +43,50 @@ std::array<float, 3> get_rgb(const nlohmann::json& j, const char* key, const std
     return out;
 }
 
+bool get_bool(const nlohmann::json& j, const char* key, const std::string& src) {
+    const nlohmann::json& v = need(j, key, src);
+    if (!v.is_boolean()) throw_input(src, ": DINO config: '", key, "' must be true or false");
+    return v.get<bool>();
+}
+
 }  // namespace
+
+VitConfig VitConfig::from_json(const nlohmann::json& j, const std::string& src) {
+    if (!j.is_object()) throw_input(src, ": DINO config must be a JSON object");
+    VitConfig c;
+    c.patch = get_int(j, "vit_patch", src, 2, 64);
+    if (c.patch & (c.patch - 1)) throw_input(src, ": DINO config: 'vit_patch' = ", c.patch, " must be a power of two");
+    c.dim = get_int(j, "vit_dim", src, 4, 16384);
+    c.depth = get_int(j, "vit_depth", src, 0, 128);
+    c.heads = get_int(j, "vit_heads", src, 1, 1024);
+    c.mlp_dim = get_int(j, "vit_mlp_dim", src, 1, 1 << 18);
+    c.pretrain_grid = get_int(j, "vit_pretrain_grid", src, 1, 1024);
+    c.use_cls_token = get_bool(j, "vit_use_cls_token", src);
+    c.final_norm = get_bool(j, "vit_final_norm", src);
+    c.sfp_channels = get_int(j, "vit_sfp_channels", src, 1, 65536);
+    const nlohmann::json& tb = need(j, "vit_top_block", src);
+    if (!tb.is_string() || (tb.get<std::string>() != "maxpool" && tb.get<std::string>() != "none"))
+        throw_input(src, ": DINO config: 'vit_top_block' must be \"maxpool\" or \"none\"");
+    c.top_maxpool = tb.get<std::string>() == "maxpool";
+    const nlohmann::json& sf = need(j, "vit_scale_factors", src);
+    if (!sf.is_array() || sf.empty() || sf.size() > 4)
+        throw_input(src, ": DINO config: 'vit_scale_factors' must be a list of 1..4 numbers");
+    c.scale_factors.clear();
+    for (const auto& v : sf) {
+        const double x = v.is_number() ? v.get<double>() : -1.0;
+        if (x != 4.0 && x != 2.0 && x != 1.0 && x != 0.5)
+            throw_input(src, ": DINO config: 'vit_scale_factors' entries must be 4, 2, 1 or 0.5");
+        if (!c.scale_factors.empty() && x >= c.scale_factors.back())
+            throw_input(src, ": DINO config: 'vit_scale_factors' must be strictly decreasing");
+        c.scale_factors.push_back((float)x);
+    }
+    if (c.dim % c.heads) throw_input(src, ": DINO config: vit_dim ", c.dim, " is not divisible by vit_heads ", c.heads);
+    if (c.scale_factors.front() == 4.f && c.dim % 4)
+        throw_input(src, ": DINO config: vit_dim ", c.dim, " must be divisible by 4 for scale factor 4");
+    if (c.scale_factors.front() == 2.f && c.dim % 2)
+        throw_input(src, ": DINO config: vit_dim ", c.dim, " must be even for scale factor 2");
+    return c;
+}
 
 DinoConfig DinoConfig::from_json(const nlohmann::json& j, const std::string& src) {
     if (!j.is_object()) throw_input(src, ": DINO config must be a JSON object");
@@ -59,8 +102,16 @@ DinoConfig DinoConfig::from_json(const nlohmann::json& j, const std::string& src
     c.dim_feedforward = get_int(j, "dim_feedforward", src, 1, 1 << 20);
     c.num_queries = get_int(j, "num_queries", src, 1, 1 << 20);
     c.num_select = get_int(j, "num_select", src, 1, 1 << 24);
-    c.backbone_depth = get_int(j, "backbone_depth", src, 18, 152);
-    c.backbone_width = get_int(j, "backbone_width", src, 1, 4096);
+    if (j.contains("backbone")) {
+        const nlohmann::json& b = j["backbone"];
+        if (!b.is_string() || (b.get<std::string>() != "resnet" && b.get<std::string>() != "vit"))
+            throw_input(src, ": DINO config: 'backbone' must be \"resnet\" or \"vit\"");
+        c.backbone = b.get<std::string>();
+    }
+    const bool resnet = !c.is_vit();
+    if (c.is_vit()) c.vit = VitConfig::from_json(j, src);
+    if (resnet || j.contains("backbone_depth")) c.backbone_depth = get_int(j, "backbone_depth", src, 18, 152);
+    if (resnet || j.contains("backbone_width")) c.backbone_width = get_int(j, "backbone_width", src, 1, 4096);
     c.gn_groups = get_int(j, "gn_groups", src, 1, 65536);
     c.pe_temperature = get_float(j, "pe_temperature", src);
     c.dn_labelbook_size = get_int(j, "dn_labelbook_size", src, 0, 1 << 20);
@@ -74,24 +125,27 @@ DinoConfig DinoConfig::from_json(const nlohmann::json& j, const std::string& src
             throw_input(src, ": DINO config: 'resize' must be \"pil_bilinear\" or \"cv_linear\"");
         c.resize = r.get<std::string>();
     }
-    const nlohmann::json& ri = need(j, "return_interm_indices", src);
-    if (!ri.is_array() || ri.empty() || ri.size() > 4)
-        throw_input(src, ": DINO config: 'return_interm_indices' must be a list of 1..4 stage indices");
-    c.return_interm_indices.clear();
-    for (const auto& v : ri) {
-        if (!v.is_number_integer() || v.get<int64_t>() < 0 || v.get<int64_t>() > 3)
-            throw_input(src, ": DINO config: 'return_interm_indices' entries must be integers in [0, 3]");
-        int s = (int)v.get<int64_t>();
-        if (!c.return_interm_indices.empty() && s <= c.return_interm_indices.back())
-            throw_input(src, ": DINO config: 'return_interm_indices' must be strictly increasing");
-        c.return_interm_indices.push_back(s);
+    if (resnet || j.contains("return_interm_indices")) {
+        const nlohmann::json& ri = need(j, "return_interm_indices", src);
+        if (!ri.is_array() || ri.empty() || ri.size() > 4)
+            throw_input(src, ": DINO config: 'return_interm_indices' must be a list of 1..4 stage indices");
+        c.return_interm_indices.clear();
+        for (const auto& v : ri) {
+            if (!v.is_number_integer() || v.get<int64_t>() < 0 || v.get<int64_t>() > 3)
+                throw_input(src, ": DINO config: 'return_interm_indices' entries must be integers in [0, 3]");
+            int s = (int)v.get<int64_t>();
+            if (!c.return_interm_indices.empty() && s <= c.return_interm_indices.back())
+                throw_input(src, ": DINO config: 'return_interm_indices' must be strictly increasing");
+            c.return_interm_indices.push_back(s);
+        }
     }
     if (!(c.pe_temperature > 0)) throw_input(src, ": DINO config: 'pe_temperature' must be > 0");
     if (c.d_model % c.nheads) throw_input(src, ": DINO config: d_model ", c.d_model, " is not divisible by nheads ", c.nheads);
     if (c.d_model % 2) throw_input(src, ": DINO config: d_model ", c.d_model, " must be even (sine embedding)");
     if (c.d_model % c.gn_groups) throw_input(src, ": DINO config: d_model ", c.d_model, " is not divisible by gn_groups ", c.gn_groups);
-    if (c.num_levels < (int)c.return_interm_indices.size())
-        throw_input(src, ": DINO config: num_levels ", c.num_levels, " < number of backbone stages ", c.return_interm_indices.size());
+    if (c.num_levels < c.backbone_levels())
+        throw_input(src, ": DINO config: num_levels ", c.num_levels, " < number of backbone ",
+                    c.is_vit() ? "pyramid levels " : "stages ", c.backbone_levels());
     static const int depths[] = {18, 34, 50, 101, 152};
     bool ok = false;
     for (int d : depths) ok = ok || d == c.backbone_depth;

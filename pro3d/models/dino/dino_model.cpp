@@ -59,22 +59,28 @@ Conv2dGeom conv_geom(int cin, int cout, int k, int s, int p) {
 void DinoModel::load(WeightStore& ws, const DinoConfig& c) {
     cfg = c;
     const int64_t d = c.d_model, L = c.num_levels, C = c.num_classes;
-    ResNetConfig rc;
-    rc.depth = c.backbone_depth;
-    rc.base_width = c.backbone_width;
-    backbone.load(ws, "backbone.0.body", rc);
-
-    const int n_back = (int)c.return_interm_indices.size();
+    if (c.is_vit()) {
+        vit.load(ws, "backbone.0", c.vit);
+    } else {
+        ResNetConfig rc;
+        rc.depth = c.backbone_depth;
+        rc.base_width = c.backbone_width;
+        backbone.load(ws, "backbone.0.body", rc);
+    }
+    const int n_back = c.backbone_levels();
+    auto back_ch = [&](int l) {
+        return c.is_vit() ? vit.out_channels() : backbone.out_channels(c.return_interm_indices[(size_t)l]);
+    };
     proj_conv.assign((size_t)L, Conv2d{});
     proj_gn.assign((size_t)L, GroupNorm{});
     for (int l = 0; l < L; ++l) {
         const std::string p = "input_proj." + std::to_string(l);
         if (l < n_back) {
-            const int cin = backbone.out_channels(c.return_interm_indices[(size_t)l]);
+            const int cin = back_ch(l);
             proj_conv[(size_t)l].load(ws, p + ".0", conv_geom(cin, (int)d, 1, 1, 0), true);
         } else {
             // the first extra level convolves the raw last backbone map, later ones the previous level
-            const int cin = l == n_back ? backbone.out_channels(c.return_interm_indices.back()) : (int)d;
+            const int cin = l == n_back ? back_ch(n_back - 1) : (int)d;
             proj_conv[(size_t)l].load(ws, p + ".0", conv_geom(cin, (int)d, 3, 2, 1), true);
         }
         proj_gn[(size_t)l].load(ws, p + ".1", c.gn_groups, d, 1e-5f);
@@ -136,18 +142,20 @@ DinoOutput DinoModel::forward(const Tensor& x, Ctx& ctx, DinoTaps* taps, const T
     P3D_CHECK(x.ndim() == 4 && x.dim(0) == 1 && x.dim(1) == 3, "DINO expects one image [1, 3, H, W], got ",
               x.shape().to_string());
     const int64_t d = cfg.d_model, L = cfg.num_levels;
-    const int n_back = (int)cfg.return_interm_indices.size();
+    const int n_back = cfg.backbone_levels();
     P3D_CHECK(L <= MsdaLevels::kMax, "at most ", MsdaLevels::kMax, " levels");
     std::array<Tensor, MsdaLevels::kMax> srcs;  // [1, d, H_l, W_l] (no per-frame heap: fixed array)
     Tensor last_raw;
     {
         auto t = ctx.prof.scope("dino.backbone");
-        std::array<Tensor, 4> cs = backbone.forward(x, ctx);
-        for (int l = 0; l < n_back; ++l) {
-            const Tensor& f = cs[(size_t)cfg.return_interm_indices[(size_t)l]];
-            if (taps) (*taps)["backbone" + std::to_string(l)] = f;
-            srcs[(size_t)l] = f;
+        if (cfg.is_vit()) {
+            vit.forward(x, ctx, srcs.data());
+        } else {
+            std::array<Tensor, 4> cs = backbone.forward(x, ctx);
+            for (int l = 0; l < n_back; ++l) srcs[(size_t)l] = cs[(size_t)cfg.return_interm_indices[(size_t)l]];
         }
+        if (taps)
+            for (int l = 0; l < n_back; ++l) (*taps)["backbone" + std::to_string(l)] = srcs[(size_t)l];
         last_raw = srcs[(size_t)n_back - 1];
     }
     {

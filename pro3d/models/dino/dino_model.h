@@ -2,7 +2,8 @@
 // DINO 4-scale detector (IDEA-Research/DINO, inference), from an engine weights file written by
 // reference/export.py --dino or by make_golden (parameter names = the released state dict).
 // Graph (docs/dino.md, "Graph as implemented"):
-//   ResNet body -> C_s for s in return_interm_indices -> input_proj (1x1 conv + GN; extra levels:
+//   ResNet body -> C_s for s in return_interm_indices (or ViT + SimpleFeaturePyramid levels,
+//   vit.h) -> input_proj (1x1 conv + GN; extra levels:
 //   3x3 s2 conv + GN on raw C_last, then on the previous projection) -> tokens [N, d] + sine PE
 //   (T = pe_temperature) + level_embed -> encoder (post-norm MSDeformAttn + FFN) -> memory ->
 //   two-stage query selection (exact logit proposals, +inf at border proposals, zeroed memory,
@@ -23,6 +24,7 @@
 #include "layers/pos_embed.h"
 #include "layers/resnet.h"
 #include "pro3d/models/dino/config.h"
+#include "pro3d/models/dino/vit.h"
 #include "weights_io/weight_store.h"
 
 namespace p3d::dino {
@@ -56,7 +58,8 @@ using DinoTaps = std::map<std::string, Tensor>;
 
 struct DinoModel {
     DinoConfig cfg;
-    ResNet backbone;                 // backbone.0.body.*
+    ResNet backbone;                 // backbone.0.body.* (backbone "resnet")
+    VitBackbone vit;                 // backbone.0.{net,simfp_*}.* (backbone "vit", vit.h)
     std::vector<Conv2d> proj_conv;   // input_proj.{l}.0: [d, C_l, 1, 1] or [d, C_in, 3, 3] (s2)
     std::vector<GroupNorm> proj_gn;  // input_proj.{l}.1
     SinePosEmbed pe;

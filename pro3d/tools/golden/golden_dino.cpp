@@ -116,8 +116,22 @@ std::map<std::string, Tensor> run_dino(GoldenCase& c, Ctx& ctx) {
     return std::map<std::string, Tensor>(taps.begin(), taps.end());
 }
 
+// "dino_vit_backbone": the ViT + SimpleFeaturePyramid alone (weights under backbone.0.*);
+// outputs vit_pos, vit_out, p{l}.
+std::map<std::string, Tensor> run_vit_backbone(GoldenCase& c, Ctx& ctx) {
+    dino::VitBackbone b;
+    b.load(c.ws, "backbone.0", dino::VitConfig::from_json(c.config, c.file.path()));
+    std::map<std::string, Tensor> taps;
+    Tensor out[8];
+    b.forward(c.input("image"), ctx, out, &taps);
+    for (int l = 0; l < b.cfg.levels(); ++l) taps["p" + std::to_string(l)] = out[l];
+    return taps;
+}
+
 }  // namespace
 
-std::vector<GoldenGraph> golden_graphs_dino() { return {{"dino", run_dino}}; }
+std::vector<GoldenGraph> golden_graphs_dino() {
+    return {{"dino", run_dino}, {"dino_vit", run_dino}, {"dino_vit_backbone", run_vit_backbone}};
+}
 
 }  // namespace p3d

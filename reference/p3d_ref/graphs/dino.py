@@ -68,3 +68,44 @@ GRAPHS = {
     "dino": Graph(defaults=SMALL, run=run_dino, tolerance=TOL, input_shape="1,3,64,416",
                   doc="DINO detector, per-stage taps + final detections (config: dino.DEFAULT_CONFIG keys + orig_scale)"),
 }
+
+
+# ViT backbone (p3d_ref/vit.py): a tiny ViT (dim 64, depth 2, 2 heads, 4x4 pretrained table, so the
+# bicubic interpolation runs) + SimpleFeaturePyramid (2, 1, 0.5) + max-pool p6 -> 4 DINO levels.
+VIT_SMALL = {k: v for k, v in SMALL.items()
+             if k not in ("backbone_depth", "backbone_width", "return_interm_indices")}
+VIT_SMALL.update({"backbone": "vit", "vit_patch": 16, "vit_dim": 64, "vit_depth": 2, "vit_heads": 2,
+                  "vit_mlp_dim": 128, "vit_pretrain_grid": 4, "vit_use_cls_token": False,
+                  "vit_final_norm": False, "vit_scale_factors": [2.0, 1.0, 0.5], "vit_top_block": "maxpool",
+                  "vit_sfp_channels": 32})
+VIT_KEYS = [k for k in VIT_SMALL if k.startswith("vit_")]
+
+
+def run_vit_backbone(cfg, shape, seed):
+    """The ViT + pyramid alone (weights under backbone.0.*, as in the detector's file)."""
+    from p3d_ref import vit as V
+    full = D.full_config(dict(cfg, backbone="vit"))
+    body = V.ViTBackbone(full).eval()
+    wrap = torch.nn.Sequential(body)  # names backbone.0.* below
+    D.random_init(wrap, seed)
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(seed + 1))
+    taps = {}
+    mask = torch.zeros(shape[0], shape[2], shape[3], dtype=torch.bool)
+    feats = body(x, mask, taps)
+    out = {"vit_pos": taps["vit_pos"], "vit_out": taps["vit_out"]}
+    for l, (f, _) in enumerate(feats):
+        out[f"p{l}"] = f
+    weights = {"backbone." + k: v.clone() for k, v in wrap.state_dict().items()}
+    return weights, {"image": x}, out
+
+
+VIT_BACKBONE_DEFAULTS = {k: VIT_SMALL[k] for k in VIT_KEYS}
+VIT_TOL = {"atol": 1e-4, "rtol": 1e-4, "nmse": 1e-9}
+
+GRAPHS["dino_vit"] = Graph(defaults=VIT_SMALL, run=run_dino, tolerance=TOL, input_shape="1,3,64,416",
+                           doc="DINO detector with the ViT backbone (config: dino.DEFAULT_CONFIG keys without "
+                               "the ResNet ones + orig_scale; backbone must stay 'vit')")
+GRAPHS["dino_vit_backbone"] = Graph(defaults=VIT_BACKBONE_DEFAULTS, run=run_vit_backbone, tolerance=VIT_TOL,
+                                    input_shape="1,3,64,96",
+                                    doc="ViT + SimpleFeaturePyramid alone: vit_pos (interpolated table), "
+                                        "vit_out (last block, NCHW), p{l} (pyramid levels)")
