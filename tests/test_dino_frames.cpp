@@ -11,8 +11,9 @@
 
 using namespace p3d;
 
-TEST_CASE("dino: no heap allocation after the first frame", "[dino][alloc]") {
-    TensorFile f = TensorFile::open("tests/golden/dino_small.safetensors");
+static void check_no_alloc(const char* path) {
+    INFO(path);
+    TensorFile f = TensorFile::open(path);
     WeightStore ws(f);
     dino::DinoModel m;
     m.load(ws, dino::DinoConfig::from_json(nlohmann::json::parse(f.meta("config")), f.path()));
@@ -35,4 +36,12 @@ TEST_CASE("dino: no heap allocation after the first frame", "[dino][alloc]") {
         INFO("threads " << threads);
         CHECK(alloc_count == 0);
     }
+}
+
+TEST_CASE("dino: no heap allocation after the first frame", "[dino][alloc]") {
+    check_no_alloc("tests/golden/dino_small.safetensors");
+}
+
+TEST_CASE("dino ViT backbone: no heap allocation after the first frame", "[dino][vit][alloc]") {
+    check_no_alloc("tests/golden/dino_vit_small.safetensors");
 }

@@ -11,6 +11,7 @@
 #include "pro3d/models/dino/config.h"
 #include "pro3d/models/dino/dino_ops.h"
 #include "pro3d/models/dino/preprocess.h"
+#include "pro3d/models/dino/vit.h"
 
 using namespace p3d;
 using namespace p3d::dino;
@@ -177,4 +178,79 @@ TEST_CASE("DinoConfig validates every key", "[dino][io]") {
     CHECK(DinoConfig::from_json(with("resize", "cv_linear"), "x").resize == "cv_linear");
     nlohmann::json names = with("class_names", nlohmann::json::array({"a", "b", "c", "d", "e", "f", "g"}));
     CHECK(DinoConfig::from_json(names, "x").class_name(6) == "g");
+}
+
+static nlohmann::json good_vit_cfg() {
+    nlohmann::json j = good_cfg();
+    j.erase("backbone_depth");
+    j.erase("backbone_width");
+    j.erase("return_interm_indices");
+    j.update(nlohmann::json::parse(R"({"backbone": "vit", "vit_patch": 16, "vit_dim": 64, "vit_depth": 2,
+      "vit_heads": 2, "vit_mlp_dim": 128, "vit_pretrain_grid": 4, "vit_use_cls_token": false,
+      "vit_final_norm": false, "vit_scale_factors": [2.0, 1.0, 0.5], "vit_top_block": "maxpool",
+      "vit_sfp_channels": 32})"));
+    return j;
+}
+
+TEST_CASE("DinoConfig: the ViT backbone keys", "[dino][io]") {
+    DinoConfig c = DinoConfig::from_json(good_vit_cfg(), "w.safetensors");
+    CHECK(c.is_vit());
+    CHECK(c.backbone_levels() == 4);
+    CHECK(DinoConfig::from_json(good_cfg(), "w.safetensors").backbone == "resnet");  // optional key
+    auto expect = [](nlohmann::json j, const std::string& msg) {
+        try {
+            DinoConfig::from_json(j, "w.safetensors");
+            FAIL("accepted a bad config, expected: " << msg);
+        } catch (const InputError& e) {
+            INFO(e.what());
+            CHECK(std::string(e.what()).find("w.safetensors: DINO config") == 0);
+            CHECK(std::string(e.what()).find(msg) != std::string::npos);
+        }
+    };
+    auto with = [](const char* k, nlohmann::json v) {
+        nlohmann::json j = good_vit_cfg();
+        j[k] = v;
+        return j;
+    };
+    nlohmann::json j = good_vit_cfg();
+    j.erase("vit_dim");
+    expect(j, "missing key 'vit_dim'");
+    expect(with("backbone", "swin"), "'backbone' must be");
+    expect(with("vit_heads", 3), "vit_dim 64 is not divisible by vit_heads 3");
+    expect(with("vit_patch", 12), "must be a power of two");
+    expect(with("vit_scale_factors", nlohmann::json::array({1.0, 2.0})), "strictly decreasing");
+    expect(with("vit_scale_factors", nlohmann::json::array({3.0})), "entries must be 4, 2, 1 or 0.5");
+    expect(with("vit_scale_factors", nlohmann::json::array()), "list of 1..4 numbers");
+    expect(with("vit_top_block", "p6"), "'vit_top_block' must be");
+    expect(with("vit_use_cls_token", 1), "'vit_use_cls_token' must be true or false");
+    expect(with("num_levels", 3), "num_levels 3 < number of backbone pyramid levels 4");
+    nlohmann::json x4 = with("vit_scale_factors", nlohmann::json::array({4.0, 1.0}));
+    x4["vit_dim"] = 66;
+    x4["vit_heads"] = 1;
+    expect(x4, "divisible by 4 for scale factor 4");
+}
+
+TEST_CASE("pos_bicubic_f32 equals its naive twin (up, down, non-square, 1x1)", "[kernel][dino]") {
+    std::mt19937 rng(3);
+    std::normal_distribution<float> nd(0.f, 1.f);
+    for (int64_t G : {1, 3, 14}) {
+        const int64_t D = 5;
+        std::vector<float> t((size_t)(G * G * D));
+        for (auto& v : t) v = nd(rng);
+        for (auto hw : {std::pair<int64_t, int64_t>{1, 1}, {2, 7}, {54, 96}, {G, G + 1}, {13, 3}}) {
+            const int64_t n = hw.first * hw.second * D;
+            std::vector<float> a((size_t)n), b((size_t)n);
+            pos_bicubic_f32(G, D, t.data(), hw.first, hw.second, a.data());
+            pos_bicubic_f32_ref(G, D, t.data(), hw.first, hw.second, b.data());
+            double worst = 0;
+            for (int64_t i = 0; i < n; ++i) worst = std::max(worst, (double)std::fabs(a[(size_t)i] - b[(size_t)i]));
+            INFO("G " << G << " out " << hw.first << "x" << hw.second);
+            CHECK(worst < 1e-5);
+        }
+    }
+    // same grid: the cubic weights at fraction 0 are (0, 1, 0, 0): the table itself
+    std::vector<float> t(3 * 3 * 2), o(t.size());
+    for (size_t i = 0; i < t.size(); ++i) t[i] = (float)i;
+    pos_bicubic_f32_ref(3, 2, t.data(), 3, 3, o.data());
+    for (size_t i = 0; i < t.size(); ++i) CHECK(o[i] == Approx(t[i]).margin(1e-12));
 }

@@ -14,6 +14,47 @@ _DEPTHS = {18: ("basic", [2, 2, 2, 2]), 34: ("basic", [3, 4, 6, 3]), 50: ("bottl
            101: ("bottleneck", [3, 4, 23, 3])}
 
 
+def vit_shapes(c, out):
+    """The ViT backbone's keys (docs/dino.md "ViT backbone": backbone.0.net.* as timm/detectron2 name
+    a ViT, backbone.0.simfp_{s}.* as detectron2's SimpleFeaturePyramid); returns the pyramid widths."""
+    D, G, M, C = c["vit_dim"], c["vit_pretrain_grid"], c["vit_mlp_dim"], c["vit_sfp_channels"]
+    n = "backbone.0.net"
+    out[n + ".patch_embed.proj.weight"] = (D, 3, c["vit_patch"], c["vit_patch"])
+    out[n + ".patch_embed.proj.bias"] = (D,)
+    out[n + ".pos_embed"] = (1, 1 + G * G, D)
+    if c["vit_use_cls_token"]:
+        out[n + ".cls_token"] = (1, 1, D)
+    for i in range(c["vit_depth"]):
+        p = f"{n}.blocks.{i}"
+        for k, shp in ((".norm1.weight", (D,)), (".norm1.bias", (D,)), (".attn.qkv.weight", (3 * D, D)),
+                       (".attn.qkv.bias", (3 * D,)), (".attn.proj.weight", (D, D)), (".attn.proj.bias", (D,)),
+                       (".norm2.weight", (D,)), (".norm2.bias", (D,)), (".mlp.fc1.weight", (M, D)),
+                       (".mlp.fc1.bias", (M,)), (".mlp.fc2.weight", (D, M)), (".mlp.fc2.bias", (D,))):
+            out[p + k] = shp
+    if c["vit_final_norm"]:
+        out[n + ".norm.weight"] = (D,)
+        out[n + ".norm.bias"] = (D,)
+    stage = {4.0: 2, 2.0: 3, 1.0: 4, 0.5: 5}  # log2(16 / scale)
+    for sc in c["vit_scale_factors"]:
+        p = f"backbone.0.simfp_{stage[float(sc)]}"
+        j, od = 0, D
+        if sc == 4.0:
+            out[p + ".0.weight"] = (D, D // 2, 2, 2); out[p + ".0.bias"] = (D // 2,)
+            out[p + ".1.weight"] = (D // 2,); out[p + ".1.bias"] = (D // 2,)
+            out[p + ".3.weight"] = (D // 2, D // 4, 2, 2); out[p + ".3.bias"] = (D // 4,)
+            j, od = 4, D // 4
+        elif sc == 2.0:
+            out[p + ".0.weight"] = (D, D // 2, 2, 2); out[p + ".0.bias"] = (D // 2,)
+            j, od = 1, D // 2
+        elif sc == 0.5:
+            j = 1
+        out[f"{p}.{j}.weight"] = (C, od, 1, 1)
+        out[f"{p}.{j}.norm.weight"] = (C,); out[f"{p}.{j}.norm.bias"] = (C,)
+        out[f"{p}.{j + 1}.weight"] = (C, C, 3, 3)
+        out[f"{p}.{j + 1}.norm.weight"] = (C,); out[f"{p}.{j + 1}.norm.bias"] = (C,)
+    return [C] * (len(c["vit_scale_factors"]) + (1 if c["vit_top_block"] == "maxpool" else 0))
+
+
 def released_shapes(cfg):
     from p3d_ref import dino as D
     c = D.full_config(cfg)
@@ -43,31 +84,34 @@ def released_shapes(cfg):
         lin(p + ".value_proj", d, d)
         lin(p + ".output_proj", d, d)
 
-    b = "backbone.0.body"
-    w = c["backbone_width"]
-    kind, blocks = _DEPTHS[c["backbone_depth"]]
-    exp = 4 if kind == "bottleneck" else 1
-    out[b + ".conv1.weight"] = (w, 3, 7, 7)
-    bn(b + ".bn1", w)
-    cin = w
-    stage_out = []
-    for s, n in enumerate(blocks):
-        planes = w * 2 ** s
-        for k in range(n):
-            p = f"{b}.layer{s + 1}.{k}"
-            if kind == "bottleneck":
-                out[p + ".conv1.weight"] = (planes, cin, 1, 1); bn(p + ".bn1", planes)
-                out[p + ".conv2.weight"] = (planes, planes, 3, 3); bn(p + ".bn2", planes)
-                out[p + ".conv3.weight"] = (planes * 4, planes, 1, 1); bn(p + ".bn3", planes * 4)
-            else:
-                out[p + ".conv1.weight"] = (planes, cin, 3, 3); bn(p + ".bn1", planes)
-                out[p + ".conv2.weight"] = (planes, planes, 3, 3); bn(p + ".bn2", planes)
-            if k == 0 and (s > 0 or cin != planes * exp):
-                out[p + ".downsample.0.weight"] = (planes * exp, cin, 1, 1)
-                bn(p + ".downsample.1", planes * exp)
-            cin = planes * exp
-        stage_out.append(cin)
-    chans = [stage_out[i] for i in c["return_interm_indices"]]
+    if c["backbone"] == "vit":
+        chans = vit_shapes(c, out)
+    else:
+        b = "backbone.0.body"
+        w = c["backbone_width"]
+        kind, blocks = _DEPTHS[c["backbone_depth"]]
+        exp = 4 if kind == "bottleneck" else 1
+        out[b + ".conv1.weight"] = (w, 3, 7, 7)
+        bn(b + ".bn1", w)
+        cin = w
+        stage_out = []
+        for s, n in enumerate(blocks):
+            planes = w * 2 ** s
+            for k in range(n):
+                p = f"{b}.layer{s + 1}.{k}"
+                if kind == "bottleneck":
+                    out[p + ".conv1.weight"] = (planes, cin, 1, 1); bn(p + ".bn1", planes)
+                    out[p + ".conv2.weight"] = (planes, planes, 3, 3); bn(p + ".bn2", planes)
+                    out[p + ".conv3.weight"] = (planes * 4, planes, 1, 1); bn(p + ".bn3", planes * 4)
+                else:
+                    out[p + ".conv1.weight"] = (planes, cin, 3, 3); bn(p + ".bn1", planes)
+                    out[p + ".conv2.weight"] = (planes, planes, 3, 3); bn(p + ".bn2", planes)
+                if k == 0 and (s > 0 or cin != planes * exp):
+                    out[p + ".downsample.0.weight"] = (planes * exp, cin, 1, 1)
+                    bn(p + ".downsample.1", planes * exp)
+                cin = planes * exp
+            stage_out.append(cin)
+        chans = [stage_out[i] for i in c["return_interm_indices"]]
     for l in range(L):
         if l < len(chans):
             out[f"input_proj.{l}.0.weight"] = (d, chans[l], 1, 1)
@@ -123,6 +167,8 @@ def released_state_dict(cfg, seed):
             v = torch.randn(shp, generator=g) / max(fan, 1) ** 0.5
         if "sampling_offsets.bias" in k:
             v = 2 * torch.randn(shp, generator=g)
+        if k.endswith("pos_embed") or k.endswith("cls_token"):
+            v = 0.5 * torch.randn(shp, generator=g)
         if k.endswith("tgt_embed.weight") or k.endswith("level_embed"):
             v = torch.randn(shp, generator=g)
         sd[k] = v

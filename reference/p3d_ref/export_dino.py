@@ -17,8 +17,34 @@ from p3d_ref import dino as D
 from p3d_ref import st
 
 
+def infer_vit(sd, cfg):
+    """ViT backbone sizes from the shapes (heads cannot be told apart: default 6 / --config)."""
+    n = "backbone.0.net."
+    D, _, p, _ = map(int, sd[n + "patch_embed.proj.weight"].shape)
+    cfg.update({"backbone": "vit", "vit_dim": D, "vit_patch": p})
+    if n + "pos_embed" in sd:
+        cfg["vit_pretrain_grid"] = int(round((int(sd[n + "pos_embed"].shape[1]) - 1) ** 0.5))
+    cfg["vit_use_cls_token"] = n + "cls_token" in sd
+    cfg["vit_final_norm"] = n + "norm.weight" in sd
+    blocks = {int(m.group(1)) for k in sd for m in [re.match(r"backbone\.0\.net\.blocks\.(\d+)\.", k)] if m}
+    cfg["vit_depth"] = max(blocks) + 1 if blocks else 0
+    if n + "blocks.0.mlp.fc1.weight" in sd:
+        cfg["vit_mlp_dim"] = int(sd[n + "blocks.0.mlp.fc1.weight"].shape[0])
+    stages = sorted({int(m.group(1)) for k in sd for m in [re.match(r"backbone\.0\.simfp_(\d+)\.", k)] if m})
+    cfg["vit_scale_factors"] = [float(p) / 2 ** s for s in stages]
+    c1 = [k for k in sd if re.match(r"backbone\.0\.simfp_\d+\.\d+\.norm\.weight$", k)]
+    if c1:
+        cfg["vit_sfp_channels"] = int(sd[c1[0]].shape[0])
+    n_proj1 = 0
+    while f"input_proj.{n_proj1}.0.weight" in sd and sd[f"input_proj.{n_proj1}.0.weight"].shape[-1] == 1:
+        n_proj1 += 1
+    cfg["vit_top_block"] = "maxpool" if n_proj1 > len(stages) else "none"
+
+
 def infer_config(sd):
     cfg = {}
+    if "backbone.0.net.patch_embed.proj.weight" in sd:
+        infer_vit(sd, cfg)
     def has(k):
         return k in sd
     if has("class_embed.0.weight"):
@@ -39,6 +65,8 @@ def infer_config(sd):
         cfg["dn_labelbook_size"] = int(sd["label_enc.weight"].shape[0]) - 1
     if has("backbone.0.body.conv1.weight"):
         cfg["backbone_width"] = int(sd["backbone.0.body.conv1.weight"].shape[0])
+    if cfg.get("backbone") == "vit":
+        return cfg
     layers = []
     for i in range(1, 5):
         blocks = {int(m.group(1)) for k in sd for m in [re.match(rf"backbone\.0\.body\.layer{i}\.(\d+)\.", k)] if m}
