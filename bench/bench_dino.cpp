@@ -1,9 +1,12 @@
-// bench_dino: DINO-R50 4-scale (random weights) at 864x1536 by default, per stage (backbone,
+// bench_dino: DINO 4-scale (random weights) at 864x1536 by default, two cases: "r50" (ResNet-50)
+// and "vit_s16" (ViT-S/16 + SimpleFeaturePyramid, config {"backbone": "vit"}), per stage (backbone,
 // neck, encoder, query selection, decoder, post-process): median ms, GFLOP, GFLOP/s, for the
 // engine and - in the same run - the PyTorch reference (bench/bench_dino_ref.py, which also
 // writes the weights and the input), and the reference/engine time ratio.
-// Usage: bench_dino [--h 864] [--w 1536] [--threads 2] [--reps 2] [--config JSON] [--no-ref]
-//                   [--ref-warmup 1] [--tmp DIR]
+// Usage: bench_dino [--case all|r50|vit_s16] [--h 864] [--w 1536] [--threads 2] [--reps 2]
+//                   [--config JSON] [--no-ref] [--no-ref-flops] [--ref-warmup 1] [--tmp DIR]
+// (--config is merged over each case's config; --no-ref-flops with --no-ref: no reference forward
+// at all, GFLOP reported as 0)
 // (the reference counts FLOPs with hooks during its first run; --ref-warmup 0 saves a forward on
 // a slow machine, the engine always runs one warm-up frame)
 // The machine is shared: note the load average printed with the figures.
@@ -31,45 +34,31 @@ static std::string load_avg() {
     return a + " " + b + " " + c;
 }
 
-int main(int argc, char** argv) {
+struct BenchOpts {
     int H = 864, W = 1536, threads = 2, reps = 2, ref_warmup = 1;
-    bool ref = true;
-    std::string cfg = "{}", tmp = "/tmp";
-    for (int i = 1; i < argc; ++i) {
-        std::string a = argv[i];
-        auto next = [&]() -> std::string {
-            if (i + 1 >= argc) {
-                std::fprintf(stderr, "bench_dino: %s needs a value\n", a.c_str());
-                std::exit(2);
-            }
-            return argv[++i];
-        };
-        if (a == "--h") H = std::atoi(next().c_str());
-        else if (a == "--w") W = std::atoi(next().c_str());
-        else if (a == "--threads") threads = std::atoi(next().c_str());
-        else if (a == "--reps") reps = std::atoi(next().c_str());
-        else if (a == "--ref-warmup") ref_warmup = std::atoi(next().c_str());
-        else if (a == "--config") cfg = next();
-        else if (a == "--tmp") tmp = next();
-        else if (a == "--no-ref") ref = false;
-        else {
-            std::fprintf(stderr, "bench_dino: unknown argument %s\n", a.c_str());
-            return 2;
-        }
-    }
-    const std::string wpath = tmp + "/bench_dino_w.safetensors", xpath = tmp + "/bench_dino_x.safetensors";
-    const std::string jpath = tmp + "/bench_dino_ref.json";
+    bool ref = true, ref_flops = true;
+    std::string tmp = "/tmp";
+};
+
+// One case: the reference script writes weights + input (and times itself), then the engine runs.
+static nlohmann::json run_case(const std::string& name, const std::string& cfg, const BenchOpts& o) {
+    const int H = o.H, W = o.W, threads = o.threads, reps = o.reps, ref_warmup = o.ref_warmup;
+    const bool ref = o.ref, ref_flops = o.ref_flops;
+    const std::string& tmp = o.tmp;
+    const std::string wpath = tmp + "/bench_dino_" + name + "_w.safetensors";
+    const std::string xpath = tmp + "/bench_dino_" + name + "_x.safetensors";
+    const std::string jpath = tmp + "/bench_dino_" + name + "_ref.json";
     const char* src = std::getenv("P3D_SOURCE_DIR");
     std::string script = std::string(src ? src : ".") + "/bench/bench_dino_ref.py";
     std::ostringstream cmd;
     cmd << "/usr/bin/python3 " << script << " --weights " << wpath << " --input " << xpath << " --h " << H << " --w "
         << W << " --threads " << threads << " --reps " << reps << " --warmup " << ref_warmup << " --config '" << cfg << "'"
-        << (ref ? "" : " --no-time") << " > " << jpath;
+        << (ref ? "" : " --no-time") << (ref || ref_flops ? "" : " --no-flops") << " > " << jpath;
     std::printf("load average before: %s\nrunning the reference: %s\n", load_avg().c_str(), cmd.str().c_str());
     std::fflush(stdout);
     if (std::system(cmd.str().c_str()) != 0) {
         std::fprintf(stderr, "bench_dino: the reference script failed\n");
-        return 1;
+        std::exit(1);
     }
     nlohmann::json rj;
     {
@@ -104,14 +93,14 @@ int main(int argc, char** argv) {
         return v.empty() ? 0.0 : v[v.size() / 2];
     };
     const char* stages[] = {"backbone", "neck", "encoder", "query_select", "decoder", "post_process"};
-    std::printf("\nDINO %dx%d, %d threads, %d reps (median); load average after: %s\n", H, W, threads, reps,
+    std::printf("\nDINO %s %dx%d, %d threads, %d reps (median); load average after: %s\n", name.c_str(), H, W, threads, reps,
                 load_avg().c_str());
     std::printf("%-14s %9s %9s %10s %10s %10s %7s\n", "stage", "GFLOP", "eng ms", "eng GF/s", "ref ms", "ref GF/s",
                 "ref/eng");
     double tot_gf = 0, tot_e = 0, tot_r = 0;
     nlohmann::json out;
     for (const char* s : stages) {
-        const double gf = rj["stages"][s]["gflop"].get<double>();
+        const double gf = rj["stages"][s].value("gflop", 0.0);
         const double e = median(per[std::string("dino.") + s]);
         const double r = ref ? rj["stages"][s]["ms"].get<double>() : 0.0;
         tot_gf += gf;
@@ -131,7 +120,59 @@ int main(int argc, char** argv) {
                 tr > 0 ? tot_gf / tr * 1e3 : 0.0, tr / te);
     std::printf("arena peak %.1f MB, peak RSS %.1f MB\n", ctx.arena.peak_in_use() / 1048576.0, bench::peak_rss_mb());
     out["total"] = {{"gflop", tot_gf}, {"engine_ms", te}, {"ref_ms", tr}, {"ratio", tr / te}};
-    out["threads"] = threads;
-    std::printf("%s\n", out.dump().c_str());
+    return out;
+}
+
+int main(int argc, char** argv) {
+    int H = 864, W = 1536, threads = 2, reps = 2, ref_warmup = 1;
+    bool ref = true, ref_flops = true;
+    std::string cfg = "{}", tmp = "/tmp", which = "all";
+    for (int i = 1; i < argc; ++i) {
+        std::string a = argv[i];
+        auto next = [&]() -> std::string {
+            if (i + 1 >= argc) {
+                std::fprintf(stderr, "bench_dino: %s needs a value\n", a.c_str());
+                std::exit(2);
+            }
+            return argv[++i];
+        };
+        if (a == "--h") H = std::atoi(next().c_str());
+        else if (a == "--w") W = std::atoi(next().c_str());
+        else if (a == "--threads") threads = std::atoi(next().c_str());
+        else if (a == "--reps") reps = std::atoi(next().c_str());
+        else if (a == "--ref-warmup") ref_warmup = std::atoi(next().c_str());
+        else if (a == "--config") cfg = next();
+        else if (a == "--tmp") tmp = next();
+        else if (a == "--no-ref") ref = false;
+        else if (a == "--no-ref-flops") ref_flops = false;
+        else if (a == "--case") which = next();
+        else {
+            std::fprintf(stderr, "bench_dino: unknown argument %s\n", a.c_str());
+            return 2;
+        }
+    }
+    if (which != "all" && which != "r50" && which != "vit_s16") {
+        std::fprintf(stderr, "bench_dino: --case must be all, r50 or vit_s16\n");
+        return 2;
+    }
+    nlohmann::json extra;
+    try {
+        extra = nlohmann::json::parse(cfg);
+    } catch (const std::exception&) {
+        std::fprintf(stderr, "bench_dino: --config is not JSON\n");
+        return 2;
+    }
+    BenchOpts o;
+    o.H = H, o.W = W, o.threads = threads, o.reps = reps, o.ref_warmup = ref_warmup, o.ref = ref, o.ref_flops = ref_flops;
+    o.tmp = tmp;
+    nlohmann::json all;
+    for (const char* c : {"r50", "vit_s16"}) {
+        if (which != "all" && which != c) continue;
+        nlohmann::json j = std::string(c) == "vit_s16" ? nlohmann::json{{"backbone", "vit"}} : nlohmann::json::object();
+        j.update(extra);
+        all[c] = run_case(c, j.dump(), o);
+    }
+    all["threads"] = threads;
+    std::printf("%s\n", all.dump().c_str());
     return 0;
 }

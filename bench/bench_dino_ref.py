@@ -5,12 +5,16 @@ image tensor, times the reference per stage on the same input, counts FLOPs per 
 one JSON line: {"stages": {name: {"ms": median, "gflop": ...}}, "total_ms": ..., "threads": N}.
 
   bench_dino_ref.py --weights W.safetensors --input X.safetensors [--config JSON] [--h 864] [--w 1536]
-                    [--threads 2] [--reps 2] [--seed 0] [--no-time]
+                    [--threads 2] [--reps 2] [--seed 0] [--no-time] [--no-flops]
+
+--config {"backbone": "vit"} is the ViT-S/16 DINO (p3d_ref/vit.py defaults); --no-time --no-flops
+only writes the files (no reference forward at all: FLOPs reported as 0).
 
 Stages (as the engine's profiler names them): backbone (ResNet body), neck (input_proj + sine PE),
 encoder, query_select (flatten + proposals + enc heads + top-k), decoder, post_process.
 FLOPs = 2 x MACs of convs, linears, MHA (4 Q d^2 + 2 Q^2 d) and the deformable sampling
-(Lq M L P Dh x 5); the reference's enc bbox MLP runs on all N tokens (the engine: Q), counted as run."""
+(Lq M L P Dh x 5), the ViT's attention (2 x 2 N^2 D: QK^T and AV; its qkv / proj are Linears),
+ConvTranspose2d (input numel x cout x k^2); the reference's enc bbox MLP runs on all N tokens (the engine: Q), counted as run."""
 import argparse
 import json
 import os
@@ -27,6 +31,7 @@ import torch.nn as nn  # noqa: E402
 from p3d_ref import dino as D  # noqa: E402
 from p3d_ref import dino_transformer as DT  # noqa: E402
 from p3d_ref import st  # noqa: E402
+from p3d_ref import vit as V  # noqa: E402
 
 
 def stage_of(name):
@@ -52,6 +57,12 @@ def flop_hooks(model, flops):
         elif isinstance(m, nn.Linear):
             hooks.append(m.register_forward_hook(lambda mod, i, o, s=s: flops.__setitem__(
                 s, flops[s] + 2.0 * o.numel() * mod.in_features)))
+        elif isinstance(m, nn.ConvTranspose2d):
+            hooks.append(m.register_forward_hook(lambda mod, i, o, s=s: flops.__setitem__(
+                s, flops[s] + 2.0 * i[0].numel() * mod.out_channels // mod.groups * mod.kernel_size[0] * mod.kernel_size[1])))
+        elif isinstance(m, V.Attention):
+            hooks.append(m.register_forward_hook(lambda mod, i, o, s=s: flops.__setitem__(
+                s, flops[s] + 2.0 * 2 * i[0].shape[1] ** 2 * i[0].shape[2])))
         elif isinstance(m, nn.MultiheadAttention):
             hooks.append(m.register_forward_hook(lambda mod, i, o, s=s: flops.__setitem__(
                 s, flops[s] + 2.0 * (4 * i[0].shape[0] * mod.embed_dim ** 2 + 2 * i[0].shape[0] ** 2 * mod.embed_dim))))
@@ -116,6 +127,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--no-time", action="store_true", help="only write the files and count FLOPs")
+    ap.add_argument("--no-flops", action="store_true", help="with --no-time: no reference forward at all")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     model = D.DINO(json.loads(a.config)).eval()
@@ -131,14 +143,14 @@ def main():
     total = None
     runs = []
     with torch.no_grad():
-        for i in range(a.warmup + (0 if a.no_time else a.reps)):
+        for i in range(0 if a.no_time and a.no_flops else a.warmup + (0 if a.no_time else a.reps)):
             r = timed_forward(model, x)
             if i == 0:
                 for h in hooks:
                     h.remove()
             if i >= a.warmup:
                 runs.append(r)
-        if not runs and a.no_time and a.warmup == 0:
+        if not runs and a.no_time and a.warmup == 0 and not a.no_flops:
             timed_forward(model, x)
             for h in hooks:
                 h.remove()
