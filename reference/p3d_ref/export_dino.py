@@ -3,8 +3,11 @@
 The state dict (raw, or {"model": ...} as released, optional "module." prefix) is loaded into
 the reference model with strict=True, so a key or shape that does not fit the config fails here
 with PyTorch's message. Sizes that the state dict determines (classes, queries, d_model, layers,
-FFN width, levels, backbone depth/width) are inferred from it; --config overrides any key
-(heads and points cannot be told apart from the shapes: defaults 8 / 4).
+FFN width, levels, backbone depth/width; with backbone.0.net.* keys the ViT backbone: backbone
+"vit", vit_dim / patch / depth / mlp_dim / pretrain_grid, cls token, final norm, the pyramid's
+scale factors from its simfp_{s} stage numbers, its width, and the max-pool top block when there
+are more 1x1 input projections than pyramid branches) are inferred from it; --config overrides
+any key (heads and points cannot be told apart from the shapes: defaults 8 / 4, vit_heads 6).
 Written tensors: the model's state dict with the duplicated shared heads removed
 (transformer.decoder.{bbox,class}_embed.* and {bbox,class}_embed.{1..}: the engine reads index 0).
 label_enc.weight (DN only) is kept, so the file is a faithful copy; the engine skips it."""

@@ -1,12 +1,14 @@
 // ViT backbone + SimpleFeaturePyramid (vit.h): loading, the token trunk and the pyramid.
 #include "pro3d/models/dino/vit.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "engine/check.h"
 #include "engine/kernels/activations.h"
-#include "engine/kernels/attention.h"
+#include "engine/kernels/gemm.h"
 #include "engine/kernels/select.h"
+#include "engine/kernels/softmax.h"
 #include "engine/parallel.h"
 #include "layers/eltwise.h"
 #include "layers/pool.h"
@@ -76,6 +78,34 @@ void add_inplace(Tensor& x, const Tensor& y) {
     parallel_for_range(x.numel(), 1 << 14, [&](int64_t s, int64_t e) {
         for (int64_t i = s; i < e; ++i) a[i] += b[i];
     });
+}
+
+// Global multi-head self-attention on packed rows qkv [T, 3D] ([q | k | v], heads head-major):
+// o[i, h] = softmax_j(<q_i,h * scale, k_j,h>) v_j,h, per head and block of kRows queries as two
+// GEMMs (scores [rows, T] in `s`, row stride ls) around a row softmax. q is scaled in place first
+// (the reference's (q * dh^-1/2) @ k^T). Each output element comes from one GEMM call with a fixed
+// k order: bit-identical for any thread count.
+constexpr int64_t kRows = 512;
+void global_attention(int64_t T, int64_t D, int64_t heads, float* qkv, float* o, float* s, int64_t ls) {
+    const int64_t dh = D / heads, ld = 3 * D;
+    const float scale = (float)(1.0 / std::sqrt((double)dh));
+    parallel_for_range(T, 64, [&](int64_t r0, int64_t r1) {
+        for (int64_t r = r0; r < r1; ++r)
+            for (int64_t c = 0; c < D; ++c) qkv[r * ld + c] *= scale;
+    });
+    for (int64_t h = 0; h < heads; ++h) {
+        const float* q = qkv + h * dh;
+        const float* k = qkv + D + h * dh;
+        const float* v = qkv + 2 * D + h * dh;
+        for (int64_t i0 = 0; i0 < T; i0 += kRows) {
+            const int64_t m = std::min(kRows, T - i0);
+            gemm_f32(m, T, dh, q + i0 * ld, ld, false, k, ld, true, 0.f, s, ls);
+            parallel_for_range(m, 8, [&](int64_t a, int64_t b) {
+                for (int64_t r = a; r < b; ++r) softmax_row_inplace_f32(T, s + r * ls);
+            });
+            gemm_f32(m, dh, T, s, ls, false, v, ld, false, 0.f, o + i0 * D + h * dh, D);
+        }
+    }
 }
 
 }  // namespace
@@ -193,26 +223,14 @@ void VitBackbone::forward(const Tensor& x, Ctx& ctx, Tensor* out, std::map<std::
             for (int64_t c = 0; c < D; ++c) tok.data()[c] = cls_token.data()[c] + pos_embed.data()[c];
         if (taps) (*taps)["vit_pos"] = pos.clone().reshape({1, N, D});
     }
-    MhaShape s;
-    s.heads = cfg.heads;
-    s.lq = s.lk = T;
-    s.dh = D / cfg.heads;
-    s.q_sb = s.k_sb = s.v_sb = T * 3 * D;
-    s.q_st = s.k_st = s.v_st = 3 * D;
-    s.o_sb = T * D;
-    s.o_st = D;
-    s.scale = (float)(1.0 / std::sqrt((double)s.dh));
-    const int threads = num_threads();
+    const int64_t ls = gemm_unaliased_ld(T);
+    Tensor scores = ctx.arena.alloc({std::min(kRows, T) * ls});  // one query block's scores
     for (const VitBlock& b : blocks) {
         {
             auto t = ctx.prof.scope("dino.vit.attn");
             Tensor qkv = b.qkv.forward(b.norm1.forward(tok, ctx), ctx);  // [T, 3D]
             Tensor o = ctx.arena.alloc({T, D});
-            {
-                Tensor scratch = ctx.arena.alloc({(int64_t)mha_scratch_floats(s, threads)});
-                mha_f32(s, qkv.data(), qkv.data() + D, qkv.data() + 2 * D, nullptr, nullptr, o.data(), scratch.data(),
-                        threads);
-            }
+            global_attention(T, D, cfg.heads, qkv.data(), o.data(), scores.data(), ls);
             qkv = Tensor();
             add_inplace(tok, b.proj.forward(o, ctx));
         }
@@ -227,6 +245,7 @@ void VitBackbone::forward(const Tensor& x, Ctx& ctx, Tensor* out, std::map<std::
     Tensor feat = ctx.arena.alloc({1, D, gh, gw});
     transpose_f32(N, D, tok.data() + cls * D, feat.data());
     tok = Tensor();
+    scores = Tensor();
     if (taps) (*taps)["vit_out"] = feat;
     auto t = ctx.prof.scope("dino.vit.pyramid");
     for (size_t i = 0; i < sfp.size(); ++i) {
