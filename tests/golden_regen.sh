@@ -61,7 +61,9 @@ grep -q "^make_golden: config key 'groups'" "$TMP/badcfg.log" || fail "make_gold
 # 3. The reference ResNets have torchvision's parameter names and shapes.
 (cd "$SRC/reference" && $PY -m p3d_ref.resnet) || fail "reference ResNet names differ from torchvision"
 
-# 4. Fresh goldens: configs / shapes / seeds not among the bundled ones (one Python process).
+# 4. Fresh goldens: configs / shapes / seeds not among the bundled ones (one Python process);
+# layers graphs and two ViT DINO ones (a x4 + x1 pyramid with two DINO extra levels, cls token and
+# final norm; patch 8).
 mkdir -p "$TMP/fresh"
 PYTHONPATH="$SRC/reference" $PY - "$TMP/fresh" <<'PYEOF' || fail "making fresh goldens failed"
 import sys
@@ -80,6 +82,9 @@ FRESH = [
     ("bottleneck_s2", "layers_bottleneck", {"planes": 3, "stride": 2, "downsample": True, "bn_eps": 0.001}, "2,5,7,8", 51),
     ("resnet50_w2", "layers_resnet", {"depth": 50, "base_width": 2, "stem_channels": 5}, "1,3,37,45", 52),
     ("resnet18_trunk", "layers_resnet", {"depth": 18, "base_width": 3, "num_stages": 2, "maxpool": False, "bn_eps": 0.001}, "1,7,20,24", 53),
+    ("dino_vit_x4_none", "dino_vit", {"vit_scale_factors": [4.0, 1.0], "vit_top_block": "none", "vit_use_cls_token": True,
+                                      "vit_final_norm": True, "vit_heads": 4, "vit_pretrain_grid": 6}, "1,3,48,160", 54),
+    ("vit_p8", "dino_vit_backbone", {"vit_patch": 8, "vit_scale_factors": [1.0, 0.5]}, "1,3,40,56", 55),
 ]
 for name, graph, cfg, shape, seed in FRESH:
     make_golden.make(graph, cfg, shape, seed, f"{sys.argv[1]}/{name}.safetensors")
@@ -88,7 +93,7 @@ if ! "$CLI" golden "$TMP"/fresh/*.safetensors > "$TMP/fresh.log" 2>&1; then
     cat "$TMP/fresh.log"
     fail "pro3d golden failed on fresh goldens"
 fi
-grep -q "^13 passed, 0 failed$" "$TMP/fresh.log" || fail "expected 13 fresh goldens to pass: $(tail -1 "$TMP/fresh.log")"
+grep -q "^15 passed, 0 failed$" "$TMP/fresh.log" || fail "expected 15 fresh goldens to pass: $(tail -1 "$TMP/fresh.log")"
 
 if [ $fails -eq 0 ]; then echo "golden_regen: all checks passed"; exit 0; fi
 echo "golden_regen: $fails check(s) failed"
