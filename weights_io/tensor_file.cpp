@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "weights_io/atomic_file.h"
 #include "weights_io/mapped_file.h"
 
 namespace p3d {
@@ -210,13 +211,25 @@ const std::string& TensorFile::meta(const std::string& key) const {
 }
 
 void TensorFile::release_pages(const TensorInfo& t) const {
+    if (!data_section_) return;
     static const uintptr_t page = (uintptr_t)sysconf(_SC_PAGESIZE);
     const uintptr_t b = reinterpret_cast<uintptr_t>(data_section_ + t.begin) / page * page;
     const uintptr_t e = (reinterpret_cast<uintptr_t>(data_section_ + t.end) + page - 1) / page * page;
     if (e > b) madvise(reinterpret_cast<void*>(b), e - b, MADV_DONTNEED);  // advisory: failure is harmless
 }
 
+void TensorFile::unmap() {
+    if (!map_) return;
+    if (map_->changed_since_open())
+        throw_input(path_, ": changed while it was being loaded (an in-place write; update weights by writing a new "
+                    "file and renaming it over the old one, docs/reliability.md)");
+    map_->release();
+    map_.reset();
+    data_section_ = nullptr;
+}
+
 Tensor TensorFile::read_f32(const TensorInfo& t) const {
+    P3D_CHECK(data_section_ != nullptr, path_, ": read after unmap()");
     Tensor out = Tensor::empty(t.to_shape());
     const uint8_t* src = data_section_ + t.begin;
     const int64_t n = t.numel();
@@ -244,6 +257,7 @@ Tensor TensorFile::read_f32(const TensorInfo& t) const {
 }
 
 std::vector<int64_t> TensorFile::read_i64(const TensorInfo& t) const {
+    P3D_CHECK(data_section_ != nullptr, path_, ": read after unmap()");
     std::vector<int64_t> v((size_t)t.numel());
     const uint8_t* src = data_section_ + t.begin;
     if (t.dtype == DType::I64) {
@@ -295,14 +309,12 @@ void TensorWriter::save(const std::string& path) const {
     if (!meta_.empty()) h["__metadata__"] = meta_;
     std::string hs = h.dump();
     while ((8 + hs.size()) % 64) hs.push_back(' ');  // data section starts 64-byte aligned
-    std::ofstream os(path, std::ios::binary | std::ios::trunc);
-    if (!os) throw_input(path, ": cannot open for writing");
-    uint8_t len[8];
-    for (int i = 0; i < 8; ++i) len[i] = (uint8_t)((uint64_t)hs.size() >> (8 * i));
-    os.write(reinterpret_cast<const char*>(len), 8);
-    os.write(hs.data(), (std::streamsize)hs.size());
-    for (const Item& it : items_) os.write(reinterpret_cast<const char*>(it.bytes.data()), (std::streamsize)it.bytes.size());
-    if (!os) throw_input(path, ": write failed");
+    std::string buf;
+    buf.reserve(8 + hs.size() + off);
+    for (int i = 0; i < 8; ++i) buf.push_back((char)(uint8_t)((uint64_t)hs.size() >> (8 * i)));
+    buf += hs;
+    for (const Item& it : items_) buf.append(reinterpret_cast<const char*>(it.bytes.data()), it.bytes.size());
+    write_file_atomic(path, buf);
 }
 
 }  // namespace p3d

@@ -48,6 +48,13 @@ class TensorFile {
     // if touched again): a model that keeps packed copies then does not also hold the file in its
     // resident set while it loads.
     void release_pages(const TensorInfo& t) const;
+    // Ends the load: throws InputError if the file was written in place since open() (the
+    // tensors read may mix old and new bytes), then unmaps it. Metadata and the tensor list
+    // stay; read_f32 / read_i64 afterwards are a contract error. A model that copied all its
+    // weights calls it so that a later in-place overwrite or truncation of the file cannot
+    // touch (or SIGBUS) the running process (docs/reliability.md "Weights updates").
+    void unmap();
+    bool mapped() const { return data_section_ != nullptr; }
 
   private:
     std::string path_;

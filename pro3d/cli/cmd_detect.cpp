@@ -2,6 +2,9 @@
 // (--baseline, docs/pro3d.md), for one frame (--image/--calib) or many (--list), writing
 // per frame DIR/<image stem>.txt (KITTI label lines, BEVHeight's result2kitti format; written
 // even when empty) and DIR/<image stem>.json (ego + camera frame values). docs/bevheight-io.md.
+// Outputs are written durably (temporary name, fsync, rename); --resume skips list frames whose
+// outputs are complete. --video / --watch: a stream of frames, one JSON line each
+// (cmd_detect_stream.cpp, docs/reliability.md).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -11,11 +14,15 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "engine/check.h"
 #include "pro3d/api/pro3d.h"
 #include "pro3d/models/bev/preprocess.h"
 #include "pro3d/models/data/camera.h"
 #include "pro3d/cli/cli.h"
+#include "pro3d/cli/detect_stream.h"
+#include "weights_io/atomic_file.h"
 
 namespace p3d::cli {
 
@@ -64,9 +71,20 @@ std::vector<FrameSpec> read_list(const std::string& path) {
     return frames;
 }
 
-void write_file(const std::string& path, const std::string& text) {
-    std::ofstream f(path, std::ios::binary);
-    if (!f || !(f << text)) throw_input(path, ": cannot write output file");
+void write_file(const std::string& path, const std::string& text) { write_file_atomic(path, text); }
+
+// --resume: a frame is complete when both outputs exist (each is renamed into place whole) and the
+// JSON names the same image.
+bool outputs_complete(const std::string& txt, const std::string& json, const std::string& image) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(txt, ec) || !std::filesystem::is_regular_file(json, ec)) return false;
+    std::ifstream f(json);
+    try {
+        nlohmann::json j = nlohmann::json::parse(f);
+        return j.is_object() && j.value("image", std::string()) == image;
+    } catch (const nlohmann::json::exception&) {
+        return false;
+    }
 }
 
 void progress(size_t done, size_t total, double ms) {
@@ -86,7 +104,8 @@ void add_detect_cmd(CLI::App& app) {
         baseline_cfg;
     static double thresh2d = 0.3;
     static int threads = 0;
-    static bool exact = false, quiet = false, exif_rotate = false;
+    static bool exact = false, quiet = false, exif_rotate = false, resume = false;
+    static StreamSpec stream;
     sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt");
     sub->add_option("--baseline", baseline,
                     "weights-free baseline instead of --weights: proj-prior (2D prompt -> ground plane + class "
@@ -101,7 +120,21 @@ void add_detect_cmd(CLI::App& app) {
     sub->add_option("--detector2d", det2d, "Pro3D: DINO weights that make the prompts when none are given");
     sub->add_option("--score-thresh-2d", thresh2d, "Pro3D: 2D detections kept as prompts (default 0.3)");
     sub->add_option("--format", format, "calibration format: dair | kitti | rope3d");
-    sub->add_option("--out", out, "output folder")->required();
+    sub->add_option("--out", out, "output folder (--image / --list)");
+    sub->add_flag("--resume", resume, "--list: skip frames whose outputs in --out are complete (a restarted run)");
+    sub->add_option("--video", stream.video,
+                    "stream: a video file, a device (0, /dev/video0) or a URL (rtsp://, http://); one JSON line per frame");
+    sub->add_option("--watch", stream.watch,
+                    "stream: a folder; new image files are detected in name order, each once; one JSON line per frame");
+    sub->add_option("--jsonl", stream.jsonl, "stream: append the JSON lines to this file (default: stdout)");
+    sub->add_option("--max-latency-ms", stream.max_latency_ms,
+                    "stream: skip frames this far behind the stream clock (video) or older than this (watched "
+                    "file's mtime); 0 = off (default)")
+        ->check(CLI::NonNegativeNumber);
+    sub->add_option("--poll-ms", stream.poll_ms, "--watch: folder scan period in ms (default 200)")
+        ->check(CLI::Range(1, 60000));
+    sub->add_option("--max-frames", stream.max_frames, "stream: stop after this many frames (default: no limit)")
+        ->check(CLI::NonNegativeNumber);
     add_threads_option(sub, threads);
     sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
     sub->add_flag("-q,--quiet", quiet, "no progress bar");
@@ -114,8 +147,29 @@ void add_detect_cmd(CLI::App& app) {
         if (!baseline.empty() && baseline != "proj-prior")
             throw_input("pro3d detect: --baseline '", baseline, "': the baselines are: proj-prior");
         if (baseline.empty() && !baseline_cfg.empty()) throw_input("pro3d detect: --baseline-config needs --baseline");
+        const bool streaming = !stream.video.empty() || !stream.watch.empty();
+        if (streaming) {
+            if (!stream.video.empty() && !stream.watch.empty())
+                throw_input("pro3d detect: give either --video or --watch");
+            if (!list.empty() || !image.empty() || !out.empty() || resume)
+                throw_input("pro3d detect: --video / --watch write JSON lines (--jsonl); they take no --image, "
+                            "--list, --out or --resume");
+            if (calib.empty()) throw_input("pro3d detect: --video / --watch need --calib (one fixed camera)");
+            if (!prompts.empty())
+                throw_input("pro3d detect: --video / --watch take no --prompts (per-frame prompts come from "
+                            "--detector2d)");
+            if (!baseline.empty())
+                throw_input("pro3d detect: --baseline proj-prior needs per-frame --prompts; not available with "
+                            "--video / --watch");
+        } else {
+            if (out.empty()) throw_input("pro3d detect: --out is required (or --video / --watch)");
+            if (!stream.jsonl.empty() || stream.max_latency_ms > 0 || stream.max_frames > 0)
+                throw_input("pro3d detect: --jsonl, --max-latency-ms and --max-frames need --video or --watch");
+            if (resume && list.empty()) throw_input("pro3d detect: --resume needs --list");
+        }
         std::vector<FrameSpec> frames;
-        if (!list.empty()) {
+        if (streaming) {
+        } else if (!list.empty()) {
             if (!image.empty() || !calib.empty()) throw_input("pro3d detect: use either --list or --image/--calib");
             frames = read_list(list);
         } else {
@@ -124,13 +178,16 @@ void add_detect_cmd(CLI::App& app) {
         }
         namespace fs = std::filesystem;
         std::error_code ec;
-        fs::create_directories(out, ec);
-        if (!fs::is_directory(out, ec)) throw_input(out, ": cannot create output folder");
+        if (!streaming) {
+            fs::create_directories(out, ec);
+            if (!fs::is_directory(out, ec)) throw_input(out, ": cannot create output folder");
+        }
         // Validate every frame's inputs up front: a bad list entry fails before minutes of work.
         const pro3d::CalibFormat afmt = fmt == CalibFormat::kitti    ? pro3d::CalibFormat::kitti
                                         : fmt == CalibFormat::rope3d ? pro3d::CalibFormat::rope3d
                                                                      : pro3d::CalibFormat::dair;
         std::vector<pro3d::Calibration> cams;
+        if (streaming) cams.push_back(pro3d::Calibration::load(calib, afmt));
         for (const FrameSpec& f : frames) {
             if (!fs::exists(f.image, ec)) throw_input(f.image, ": image file not found");
             cams.push_back(pro3d::Calibration::load(f.calib, afmt));
@@ -156,10 +213,25 @@ void add_detect_cmd(CLI::App& app) {
             prior_img = read_image_bgr(prior);
             prior_px = {prior_img.data, prior_img.cols, prior_img.rows, prior_img.step[0], pro3d::PixelFormat::bgr};
         }
+        if (streaming) {
+            stream.calib = calib;
+            stream.prior = prior;
+            stream.exif_rotate = exif_rotate;
+            exit_code = run_stream(det, cams[0], prior.empty() ? nullptr : &prior_px, stream);
+            return;
+        }
         std::vector<pro3d::Box2D> frame_prompts;
         std::vector<double> times;
         pro3d::Result r;
+        size_t skipped = 0;
         for (size_t i = 0; i < frames.size(); ++i) {
+            const std::string stem = fs::path(frames[i].image).stem().string();
+            const std::string txt_path = (fs::path(out) / (stem + ".txt")).string();
+            const std::string json_path = (fs::path(out) / (stem + ".json")).string();
+            if (resume && outputs_complete(txt_path, json_path, frames[i].image)) {
+                ++skipped;
+                continue;
+            }
             auto t0 = std::chrono::steady_clock::now();
             cv::Mat img = read_image_bgr(frames[i].image, exif_rotate);
             pro3d::Frame fr;
@@ -176,15 +248,20 @@ void add_detect_cmd(CLI::App& app) {
             if (r.drift_warning)
                 std::fprintf(stderr, "pro3d detect: warning: %s: camera moved %.1f px from its scene prior; the prior and the calibration may no longer hold\n",
                              frames[i].image.c_str(), r.drift_px);
-            const std::string stem = fs::path(frames[i].image).stem().string();
-            write_file((fs::path(out) / (stem + ".txt")).string(), r.kitti_labels());
+            write_file(txt_path, r.kitti_labels());
             std::vector<std::pair<std::string, std::string>> extra = {{"image", frames[i].image},
                                                                        {"calib", frames[i].calib}};
             if (!frames[i].prompts.empty()) extra.push_back({"prompts_file", frames[i].prompts});
             if (!prior.empty()) extra.push_back({"prior", prior});
-            write_file((fs::path(out) / (stem + ".json")).string(), r.json(extra));
+            write_file(json_path, r.json(extra));
             times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
             if (!quiet && frames.size() > 1) progress(i + 1, frames.size(), times.back());
+        }
+        if (resume) std::printf("%zu frame(s) skipped as complete (--resume)\n", skipped);
+        if (times.empty()) {
+            std::printf("0 frame(s) run\n");
+            exit_code = 0;
+            return;
         }
         std::vector<double> s = times;
         std::sort(s.begin(), s.end());
@@ -192,7 +269,7 @@ void add_detect_cmd(CLI::App& app) {
         for (double t : times) sum += t;
         std::printf("%zu frame(s), %zu box(es) in the last; per frame ms: mean %.1f  median %.1f  min %.1f  max %.1f"
                     "  (first frame %.1f, includes plan build and warm-up)\n",
-                    frames.size(), r.boxes.size(), sum / times.size(), s[s.size() / 2], s.front(), s.back(), times[0]);
+                    times.size(), r.boxes.size(), sum / times.size(), s[s.size() / 2], s.front(), s.back(), times[0]);
         std::printf("last frame: preprocess %.1f ms, network %.1f ms, decode+export %.1f ms\n", r.timing.preprocess_ms,
                     r.timing.network_ms, r.timing.decode_ms);
         exit_code = 0;

@@ -16,6 +16,7 @@
 #include "pro3d/api/pro3d.h"
 #include "pro3d/models/dino/preprocess.h"
 #include "weights_io/tensor_file.h"
+#include "weights_io/atomic_file.h"
 
 namespace p3d::cli {
 
@@ -61,10 +62,7 @@ void add_detect2d_cmd(CLI::App& app) {
         for (const pro3d::Box2D& d : r.detections2d)
             j["detections"].push_back({{"box", {d.x0, d.y0, d.x1, d.y1}}, {"class_id", d.class_id},
                                        {"class_name", names[(size_t)d.class_id]}, {"score", d.score}});
-        std::ofstream os(out);
-        if (!os) throw_input(out, ": cannot write the output file");
-        os << j.dump(1) << "\n";
-        if (!os) throw_input(out, ": write failed");
+        write_file_atomic(out, j.dump(1) + "\n");
         if (profile) std::fputs(det.profile_table().c_str(), stderr);
         std::printf("%s: %zu detections -> %s\n", image.c_str(), j["detections"].size(), out.c_str());
     });

@@ -171,13 +171,7 @@ void add_draw_cmd(CLI::App& app) {
                     cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(230, 230, 230), 1);
         cv::Mat canvas;
         cv::hconcat(img, bev, canvas);
-        bool ok = false;
-        try {
-            ok = cv::imwrite(out, canvas);
-        } catch (const cv::Exception&) {
-            ok = false;
-        }
-        if (!ok) throw_input(out, ": cannot write image (unknown extension or folder missing)");
+        write_image_file(out, canvas);
         std::printf("%s: %zu ground-truth and %zu predicted boxes\n", out.c_str(), gt.size(), pr.size());
         exit_code = 0;
     });

@@ -7,6 +7,7 @@
 #include "engine/check.h"
 #include "pro3d/cli/cli.h"
 #include "pro3d/tools/eval/eval_io.h"
+#include "weights_io/atomic_file.h"
 
 namespace p3d::cli {
 
@@ -40,10 +41,7 @@ void add_eval_cmd(CLI::App& app) {
             std::fputs(eval::format_coco(c).c_str(), stdout);
         }
         if (!json_out.empty()) {
-            std::ofstream f(json_out);
-            if (!f) throw_input(json_out, ": cannot create JSON file");
-            f << eval::metrics_json(r, c).dump(2) << "\n";
-            if (!f) throw_input(json_out, ": write error");
+            write_file_atomic(json_out, eval::metrics_json(r, c).dump(2) + "\n");
         }
         if (!plot_dir.empty())
             for (const std::string& p : eval::plot_pr_curves(r, m, s, plot_dir)) std::printf("wrote %s\n", p.c_str());

@@ -5,6 +5,7 @@ data_offsets} plus "__metadata__" (str -> str). Data starts 64-byte aligned (hea
 spaces), offsets are contiguous in insertion order, so files are readable by the safetensors
 library too."""
 import json
+import os
 import struct
 
 import numpy as np
@@ -52,11 +53,33 @@ def save(path, tensors, metadata=None):
         header["__metadata__"] = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in metadata.items()}
     hs = json.dumps(header, separators=(",", ":")).encode()
     hs += b" " * ((-(8 + len(hs))) % 64)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(hs)))
-        f.write(hs)
-        for b in blobs:
-            f.write(b)
+    write_atomic(path, [struct.pack("<Q", len(hs)), hs, *blobs])
+
+
+def write_atomic(path, chunks):
+    """Writes the byte strings `chunks` to `path` durably: a temporary file in the same folder,
+    fsync'd, renamed over `path`, then the folder fsync'd. A reader (or the engine) sees the old
+    file or the complete new one, never a prefix (docs/reliability.md "Durable outputs")."""
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp.{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            for c in chunks:
+                f.write(c)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems refuse fsync on a folder
+    finally:
+        os.close(fd)
 
 
 def load(path):

@@ -38,6 +38,7 @@ BevDetector::BevDetector(const std::string& path, CalibFormat fmt, bool exact, W
     export_ = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
     if (!ej.empty()) export_ = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
     img_ = Tensor::empty({1, 3, pc.final_h, pc.final_w});
+    file_.unmap();  // every weight is copied: the file may change from here on
 }
 
 void BevDetector::run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where) {

@@ -8,6 +8,7 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
+#include "weights_io/atomic_file.h"
 
 namespace p3d {
 
@@ -90,6 +91,19 @@ cv::Mat read_image_bgr(const std::string& path, bool exif_rotate) {
     }
     if (m.empty()) throw_input(path, ": cannot decode image (not a supported image file)");
     return m;
+}
+
+void write_image_file(const std::string& path, const cv::Mat& img) {
+    const std::string ext = std::filesystem::path(path).extension().string();
+    std::vector<uchar> buf;
+    bool ok = false;
+    try {
+        ok = !ext.empty() && cv::imencode(ext, img, buf);
+    } catch (const cv::Exception&) {
+        ok = false;
+    }
+    if (!ok) throw_input(path, ": cannot encode an image with extension '", ext, "'");
+    write_file_atomic(path, buf.data(), buf.size());
 }
 
 Preprocessor::Preprocessor(const PreprocessConfig& cfg) : cfg_(cfg), aug_(test_time_aug(cfg)) {

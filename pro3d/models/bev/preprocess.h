@@ -55,6 +55,9 @@ ImageAug test_time_aug(const PreprocessConfig& cfg);
 // JPEG's EXIF Orientation tag (cv::imread's default); false (default) = pixels as stored, as
 // PIL's Image.open(...).convert("RGB") in BEVHeight's pipeline.
 cv::Mat read_image_bgr(const std::string& path, bool exif_rotate = false);
+// Encodes by the path's extension (.png, .jpg, ...) and writes durably (weights_io/atomic_file.h);
+// InputError naming the file for an unknown extension or a failed write.
+void write_image_file(const std::string& path, const cv::Mat& img);
 
 // Keeps its intermediate images, so after the first frame it does not allocate.
 class Preprocessor {

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "weights_io/atomic_file.h"
 
 // No fused multiply-add: SynRoad writes these numbers and promises the same bytes for any -march.
 #pragma GCC optimize("fp-contract=off")
@@ -77,12 +78,7 @@ std::string read_text_file(const std::string& path) {
     return os.str();
 }
 
-void write_text_file(const std::string& path, const std::string& text) {
-    std::ofstream f(path, std::ios::binary);
-    if (!f) throw_input(path, ": cannot create file");
-    f.write(text.data(), (std::streamsize)text.size());
-    if (!f) throw_input(path, ": write error");
-}
+void write_text_file(const std::string& path, const std::string& text) { write_file_atomic(path, text); }
 
 // ---------------------------------------------------------------------------------------------
 // KITTI text labels

@@ -82,6 +82,7 @@ void write_split(const std::string& path, const Split& s);
 std::string fmt_num(double v);
 // Whole file into a string; InputError naming the file when it cannot be read.
 std::string read_text_file(const std::string& path);
+// Durable: temporary file in the same folder, fsync, rename into place (weights_io/atomic_file.h).
 void write_text_file(const std::string& path, const std::string& text);
 
 }  // namespace p3d

@@ -15,6 +15,7 @@ DinoDetector::DinoDetector(const std::string& path, WinoWeights wino, bool exact
     cfg_ = DinoConfig::from_json(ws.config(), path);
     model_.load(ws, cfg_);
     ws.check_all_used();
+    file_.unmap();  // every weight is copied: the file may change from here on
 }
 
 void DinoDetector::run(const cv::Mat& bgr, float thresh, std::vector<Detection2D>& out, const std::string& where) {

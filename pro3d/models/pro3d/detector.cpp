@@ -52,6 +52,7 @@ Pro3DDetector::Pro3DDetector(const std::string& path, CalibFormat fmt, bool exac
         if (mapped == 0)
             throw_input(det2d, ": none of the 2D detector's classes is a prompt class of ", path);
     }
+    file_.unmap();  // every weight is copied: the file may change from here on
 }
 
 void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraModel& cam,

@@ -10,6 +10,7 @@
 
 #include "engine/check.h"
 #include "pro3d/models/data/camera.h"
+#include "pro3d/models/bev/preprocess.h"
 
 namespace p3d::eval {
 
@@ -229,7 +230,7 @@ std::vector<std::string> plot_pr_curves(const KittiResult& r, Metric m, Set s, c
         std::string path = (fs::path(dir) / ("pr_" + r.classes[c] + "_" + metric_name(m) + "_" +
                                             (s == kStrict ? "strict" : "loose") + ".png"))
                                .string();
-        if (!cv::imwrite(path, img)) throw_input(path, ": cannot write PNG");
+        write_image_file(path, img);
         written.push_back(path);
     }
     return written;

@@ -14,6 +14,7 @@
 #include "engine/check.h"
 #include "engine/parallel.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/atomic_file.h"
 
 namespace p3d::prior {
 
@@ -156,14 +157,7 @@ void write_image_atomic(const std::string& path, const cv::Mat& img) {
         ok = false;
     }
     if (!ok) throw_input(path, ": cannot encode an image with extension '", ext, "' (use .png)");
-    const std::string tmp = path + ".tmp";
-    write_text_file(tmp, std::string(buf.begin(), buf.end()));
-    std::error_code ec;
-    fs::rename(tmp, path, ec);
-    if (ec) {
-        fs::remove(tmp, ec);
-        throw_input(path, ": cannot rename the temporary output into place");
-    }
+    write_file_atomic(path, buf.data(), buf.size());
 }
 
 }  // namespace p3d::prior
