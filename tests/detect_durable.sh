@@ -53,7 +53,7 @@ PYTHONPATH="$SRC/reference" $PY - "$W" "$T/other.safetensors" <<'PY'
 import sys
 from p3d_ref import st
 t, m = st.load(sys.argv[1])
-st.save(sys.argv[2], {k: (v * 0.9 if v.dtype.kind == "f" else v) for k, v in t.items()}, m)
+st.save(sys.argv[2], {k: (v * 0.9 if k.endswith(".weight") and v.ndim == 4 else v) for k, v in t.items()}, m)  # conv weights
 PY
 cp "$W" "$T/model.safetensors"
 M="$T/model.safetensors"

@@ -28,7 +28,6 @@ MappedFile::MappedFile(const std::string& path) : path_(path) {
     }
     size_ = (size_t)st.st_size;
     mtime_ns_ = ns_of(st.st_mtim);
-    ctime_ns_ = ns_of(st.st_ctim);
     if (size_ > 0) {
         void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE, fd, 0);
         if (p == MAP_FAILED) {
@@ -44,7 +43,8 @@ bool MappedFile::changed_since_open() const {
     if (fd_ < 0) return false;
     struct stat st {};
     if (::fstat(fd_, &st) != 0) return true;
-    return (size_t)st.st_size != size_ || ns_of(st.st_mtim) != mtime_ns_ || ns_of(st.st_ctim) != ctime_ns_;
+    // not ctime: a rename over the path unlinks the opened inode, which moves its ctime
+    return (size_t)st.st_size != size_ || ns_of(st.st_mtim) != mtime_ns_;
 }
 
 void MappedFile::release() {
