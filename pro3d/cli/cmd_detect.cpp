@@ -71,7 +71,9 @@ std::vector<FrameSpec> read_list(const std::string& path) {
     return frames;
 }
 
-void write_file(const std::string& path, const std::string& text) { write_file_atomic(path, text); }
+void write_file(const std::string& path, const std::string& text) {
+    write_file_atomic(path, text, "cannot write output file");
+}
 
 // --resume: a frame is complete when both outputs exist (each is renamed into place whole) and the
 // JSON names the same image.

@@ -62,7 +62,7 @@ void add_detect2d_cmd(CLI::App& app) {
         for (const pro3d::Box2D& d : r.detections2d)
             j["detections"].push_back({{"box", {d.x0, d.y0, d.x1, d.y1}}, {"class_id", d.class_id},
                                        {"class_name", names[(size_t)d.class_id]}, {"score", d.score}});
-        write_file_atomic(out, j.dump(1) + "\n");
+        write_file_atomic(out, j.dump(1) + "\n", "cannot write the output file");
         if (profile) std::fputs(det.profile_table().c_str(), stderr);
         std::printf("%s: %zu detections -> %s\n", image.c_str(), j["detections"].size(), out.c_str());
     });

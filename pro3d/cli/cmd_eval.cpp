@@ -41,7 +41,7 @@ void add_eval_cmd(CLI::App& app) {
             std::fputs(eval::format_coco(c).c_str(), stdout);
         }
         if (!json_out.empty()) {
-            write_file_atomic(json_out, eval::metrics_json(r, c).dump(2) + "\n");
+            write_file_atomic(json_out, eval::metrics_json(r, c).dump(2) + "\n", "cannot create JSON file");
         }
         if (!plot_dir.empty())
             for (const std::string& p : eval::plot_pr_curves(r, m, s, plot_dir)) std::printf("wrote %s\n", p.c_str());

@@ -102,8 +102,8 @@ void write_image_file(const std::string& path, const cv::Mat& img) {
     } catch (const cv::Exception&) {
         ok = false;
     }
-    if (!ok) throw_input(path, ": cannot encode an image with extension '", ext, "'");
-    write_file_atomic(path, buf.data(), buf.size());
+    if (!ok) throw_input(path, ": cannot write image: cannot encode the extension '", ext, "'");
+    write_file_atomic(path, buf.data(), buf.size(), "cannot write image");
 }
 
 Preprocessor::Preprocessor(const PreprocessConfig& cfg) : cfg_(cfg), aug_(test_time_aug(cfg)) {

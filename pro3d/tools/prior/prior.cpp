@@ -157,7 +157,7 @@ void write_image_atomic(const std::string& path, const cv::Mat& img) {
         ok = false;
     }
     if (!ok) throw_input(path, ": cannot encode an image with extension '", ext, "' (use .png)");
-    write_file_atomic(path, buf.data(), buf.size());
+    write_file_atomic(path, buf.data(), buf.size(), "cannot write the prior image");
 }
 
 }  // namespace p3d::prior
