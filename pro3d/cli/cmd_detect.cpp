@@ -169,8 +169,9 @@ void add_detect_cmd(CLI::App& app) {
                 throw_input("pro3d detect: --jsonl, --max-latency-ms and --max-frames need --video or --watch");
             if (resume && list.empty()) throw_input("pro3d detect: --resume needs --list");
         }
-        std::vector<FrameSpec> frames;
+        std::vector<FrameSpec> frames;  // stays empty for a stream: its frames come from the source
         if (streaming) {
+            // nothing to read up front
         } else if (!list.empty()) {
             if (!image.empty() || !calib.empty()) throw_input("pro3d detect: use either --list or --image/--calib");
             frames = read_list(list);
