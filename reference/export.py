@@ -5,6 +5,7 @@ model config as JSON in the metadata key "config", the graph name in "graph").
   export.py --ckpt BEVHEIGHT.ckpt [--config JSON] --out W.safetensors   BEVHeight Lightning checkpoint
   export.py --dino DINO.pth       [--config JSON] --out W.safetensors   DINO state dict
   export.py --pro3d PRO3D.ckpt    [--config JSON] --out W.safetensors   Pro3D checkpoint or state dict
+  --preprocess JSON adds the engine's preprocessing metadata (src_dim of the frames, ...).
 """
 import argparse
 import json
@@ -17,6 +18,8 @@ def main():
     g.add_argument("--dino", help="DINO state dict (.pth)")
     g.add_argument("--pro3d", help="Pro3D Lightning checkpoint or state dict (names of docs/pro3d.md)")
     ap.add_argument("--config", default="{}", help="JSON merged over the model's default config")
+    ap.add_argument("--preprocess", help="JSON written as the 'preprocess' metadata (e.g. {\"src_dim\": [H, W]} "
+                    "for frames that are not 1920x1080; reference/train.py writes RUN/preprocess.json)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     try:
@@ -25,12 +28,21 @@ def main():
         raise SystemExit(f"export: --config is not valid JSON: {e}")
     if not isinstance(cfg, dict):
         raise SystemExit("export: --config must be a JSON object")
+    meta = {}
+    if a.preprocess:
+        try:
+            pre = json.loads(a.preprocess)
+        except json.JSONDecodeError as e:
+            raise SystemExit(f"export: --preprocess is not valid JSON: {e}")
+        if not isinstance(pre, dict):
+            raise SystemExit("export: --preprocess must be a JSON object")
+        meta["preprocess"] = json.dumps(pre, sort_keys=True)
     if a.ckpt:
         from p3d_ref import export_bev
-        export_bev.export(a.ckpt, cfg, a.out)
+        export_bev.export(a.ckpt, cfg, a.out, meta)
     elif a.pro3d:
         from p3d_ref import export_pro3d
-        export_pro3d.export(a.pro3d, cfg, a.out)
+        export_pro3d.export(a.pro3d, cfg, a.out, meta)
     else:
         from p3d_ref import export_dino
         export_dino.export(a.dino, cfg, a.out)

@@ -88,8 +88,9 @@ def build(ckpt_path, cfg):
     return model, full
 
 
-def export(ckpt_path, cfg, out):
+def export(ckpt_path, cfg, out, meta=None):
+    """meta: extra metadata entries (str -> str), e.g. preprocess."""
     model, full = build(ckpt_path, cfg)
     tensors = dict(model.state_dict())
-    st.save(out, tensors, {"graph": "bevheight", "config": json.dumps(full, sort_keys=True)})
+    st.save(out, tensors, {"graph": "bevheight", "config": json.dumps(full, sort_keys=True), **(meta or {})})
     return out

@@ -66,7 +66,8 @@ def build(ckpt_path, cfg):
     return model, full
 
 
-def export(ckpt_path, cfg, out):
+def export(ckpt_path, cfg, out, meta=None):
+    """meta: extra metadata entries (str -> str), e.g. preprocess."""
     model, full = build(ckpt_path, cfg)
-    st.save(out, dict(model.state_dict()), {"graph": "pro3d", "config": json.dumps(full, sort_keys=True)})
+    st.save(out, dict(model.state_dict()), {"graph": "pro3d", "config": json.dumps(full, sort_keys=True), **(meta or {})})
     return out

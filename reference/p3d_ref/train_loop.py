@@ -169,7 +169,8 @@ def run(a, kind, cfg):
     log = open(os.path.join(a.out, "log.jsonl"), "a") if master else None
     if master:
         with open(os.path.join(a.out, "model_config.json"), "w") as fh:
-            json.dump(cfg, fh, sort_keys=True)
+            # every key given, so the preset only names the model family for export.py --config
+            json.dump(dict(cfg, preset="r101_256x256" if kind == "bev" else "pro3d_r101"), fh, sort_keys=True)
         with open(os.path.join(a.out, "preprocess.json"), "w") as fh:
             json.dump({"src_dim": list(tset.src_hw)}, fh)
     bar = Progress(not a.quiet and master)
