@@ -188,7 +188,11 @@ def run(a, kind, cfg):
             opt.zero_grad(set_to_none=True)
             parts = np.zeros(3)
             for k in range(a.accum):
-                lo = base + (D.rank * a.accum + k) * a.batch
+                micro = D.rank * a.accum + k  # global micro-batch index of this step
+                lo = base + micro * a.batch
+                # dropout draws from a seed of (seed, step, micro-batch): the same for any split of
+                # the global batch over ranks / accumulation, and after a resume
+                torch.manual_seed((a.seed * 1000003 + state["step"]) * 1024 + micro)
                 batch = td.collate([tset.sample(i, ep) for i in idx[lo:lo + a.batch]])
                 targets = tt.batch_targets(batch["gt_boxes"], batch["gt_labels"], cfg)
                 ctx = net.no_sync() if (D.world > 1 and k < a.accum - 1) else _null()
