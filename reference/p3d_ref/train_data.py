@@ -294,6 +294,8 @@ class TrainSet:
     def _image(self, path, what):
         img = self.cache.get(path)
         if img is None:
+            if not os.path.isfile(path):
+                raise DataError(f"{path}: {what} not found")
             img = read_image(path)
             if img.shape[:2] != tuple(self.src_hw):
                 raise DataError(f"{path}: {what} is {img.shape[1]}x{img.shape[0]}, the frames are "
