@@ -22,7 +22,7 @@ def parse(argv):
     from p3d_ref import train_models as tm
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="DAIR-V2X-I-layout folder (pro3d synth --out)")
-    ap.add_argument("--config", default="pro3d_tiny", choices=sorted(tm.CONFIGS), help="model config")
+    ap.add_argument("--config", default="pro3d_tiny", choices=sorted(tm.CONFIGS) + ["dino_tiny"], help="model config")
     ap.add_argument("--set", default="{}", help="JSON of model-config keys merged over --config")
     ap.add_argument("--grouping", default="function", choices=sorted(tm.GROUPINGS), help="Pro3D head tasks")
     ap.add_argument("--fusion", choices=["joint", "per_prompt"], help="Pro3D fusion mode (default: the config's)")
@@ -40,10 +40,10 @@ def parse(argv):
     ap.add_argument("--max-steps", type=int, default=0, help="stop after this many optimiser steps (0 = all)")
     ap.add_argument("--batch", type=int, default=2, help="samples per process and micro-batch (>= 2)")
     ap.add_argument("--accum", type=int, default=1, help="micro-batches per optimiser step")
-    ap.add_argument("--lr", type=float, default=8e-4, help="AdamW lr (Pro3D paper: 8e-4)")
-    ap.add_argument("--wd", type=float, default=1e-7)
-    ap.add_argument("--milestones", default="19,23", help="MultiStepLR epochs (gamma 0.1)")
-    ap.add_argument("--clip", type=float, default=5.0)
+    ap.add_argument("--lr", type=float, help="AdamW lr (default 8e-4, the Pro3D paper's; DINO 1e-4, backbone / 10)")
+    ap.add_argument("--wd", type=float, help="weight decay (default 1e-7; DINO 1e-4)")
+    ap.add_argument("--milestones", help="MultiStepLR epochs, gamma 0.1 (default 19,23; DINO: StepLR 11)")
+    ap.add_argument("--clip", type=float, help="gradient-norm clip (default 5; DINO 0.1)")
     ap.add_argument("--heatmap-bias-init", type=float, default=None, help="e.g. -2.19 (default: none, parity)")
     ap.add_argument("--train-stem", action="store_true", help="train conv1 + bn1 (default frozen)")
     ap.add_argument("--seed", type=int, default=0)
@@ -52,6 +52,10 @@ def parse(argv):
     ap.add_argument("--resume", help="checkpoint to resume from (RUN/last.pt)")
     ap.add_argument("-q", "--quiet", action="store_true")
     a = ap.parse_args(argv)
+    dino = a.config == "dino_tiny"
+    for k, v3d, v2d in (("lr", 8e-4, 1e-4), ("wd", 1e-7, 1e-4), ("milestones", "19,23", "11"), ("clip", 5.0, 0.1)):
+        if getattr(a, k) is None:
+            setattr(a, k, v2d if dino else v3d)
     try:
         a.milestones = [int(x) for x in a.milestones.split(",") if x.strip()]
         over = json.loads(a.set)
@@ -63,6 +67,12 @@ def parse(argv):
         die("train: --batch must be >= 2 (HeightNet's BatchNorm1d, training.md §4)")
     if a.accum < 1 or a.epochs < 1:
         die("train: --accum and --epochs must be >= 1")
+    if dino:
+        from p3d_ref import train_dino
+        try:
+            return a, "dino", train_dino.make_config(over)
+        except ValueError as e:
+            die(f"train: config: {e}")
     if a.config.startswith("pro3d"):
         if a.fusion:
             over.setdefault("fusion_mode", a.fusion)
@@ -80,7 +90,11 @@ def main(argv=None):
     from p3d_ref import train_data as td
     from p3d_ref import train_loop
     try:
-        train_loop.run(a, kind, cfg)
+        if kind == "dino":
+            from p3d_ref import train_dino_loop
+            train_dino_loop.run(a, cfg)
+        else:
+            train_loop.run(a, kind, cfg)
     except td.DataError as e:
         print(f"train: {e}", file=sys.stderr)
         return 2

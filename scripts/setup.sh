@@ -5,7 +5,7 @@
 set -euo pipefail
 PKGS=(build-essential cmake pkg-config libopencv-dev nlohmann-json3-dev
       libcli11-dev catch2 ccache
-      python3 python3-numpy python3-opencv python3-torch python3-torchvision python3-pil libjemalloc2)
+      python3 python3-numpy python3-opencv python3-torch python3-torchvision python3-pil python3-scipy libjemalloc2)
 # `setup.sh arm`: instead, the aarch64 cross toolchain and qemu that only scripts/test_arm.sh uses.
 ARM_PKGS=(g++-aarch64-linux-gnu libstdc++-12-dev-arm64-cross libgomp1-arm64-cross qemu-user)
 if [ "${1:-}" = "arm" ]; then PKGS=("${ARM_PKGS[@]}"); fi
