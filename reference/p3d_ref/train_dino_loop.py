@@ -1,10 +1,11 @@
 """DINO training loop of reference/train.py --config dino_tiny: deterministic order and noise
 (DN noise from a generator seeded by (seed, step)), AdamW 1e-4 / backbone 1e-5, wd 1e-4,
 clip 0.1, StepLR (lr drop at --milestones[0], gamma 0.1), resumable last.pt, JSON-lines log.
-One process (no DDP for DINO yet)."""
+One process (no DDP for DINO yet). Step records carry `time`, seconds since the start."""
 import json
 import os
 import random
+import time
 
 import numpy as np
 import torch
@@ -44,6 +45,7 @@ def run(a, cfg):
     ckpt = os.path.join(a.out, "last.pt")
     max_steps = a.max_steps or spe * a.epochs
     argd = dict(vars(a))
+    t_start = time.time()
     while state["epoch"] < a.epochs and state["step"] < max_steps:
         ep = state["epoch"]
         idx = tl.order(len(tset), a.seed, ep)
@@ -67,7 +69,7 @@ def run(a, cfg):
             state["step"] += 1
             state["step_in_epoch"] += 1
             log.write(json.dumps(dict(step=state["step"], epoch=ep, loss=tot, grad_norm=gn,
-                                      lr=opt.param_groups[0]["lr"], **parts)) + "\n")
+                                      lr=opt.param_groups[0]["lr"], time=round(time.time() - t_start, 3), **parts)) + "\n")
             log.flush()
             bar.show(ep, a.epochs, state["step_in_epoch"], spe,
                      dict(loss=tot, ce=parts["ce"], bbox=parts["bbox"], giou=parts["giou"]))

@@ -211,7 +211,7 @@ def run(a, kind, cfg):
             sums += parts
             nsum += 1
             rec = dict(step=state["step"], epoch=ep, loss=parts[0], hm=parts[1], bbox=parts[2], grad_norm=gn,
-                       lr=opt.param_groups[0]["lr"])
+                       lr=opt.param_groups[0]["lr"], time=round(time.time() - t_start, 3))
             if master:
                 log.write(json.dumps(rec) + "\n")
                 log.flush()
