@@ -1,6 +1,7 @@
 """training.md §7.3-1 target checks with hand-computed values (no network): CenterPoint targets of
 one car on the 0.4 m grid, out-of-range and x in (-cell, 0) cases, two objects in one cell, the
-Gaussian focal loss of a known cell, and DINO's denoising groups / mask / slot indices."""
+Gaussian focal loss of a known cell, DINO's denoising groups / mask / slot indices, and the
+virtual-camera prompt warp against the image warp."""
 import math
 
 import numpy as np
@@ -53,4 +54,16 @@ idx = tdn.dn_indices(targets, meta)
 assert idx[0][0][:8].tolist() == [0, 1, 2, 3, 4, 5, 6, 14] and idx[1][0][:4].tolist() == [0, 1, 2, 14]
 # image 1 has 3 GT: its slots 3..6 of every copy are padding (content 0)
 assert content[1, 3:7].abs().sum() == 0 and content[1, 0].abs().sum() > 0
+# virtual-camera augmentation: the prompt warp follows the image warp (a white rectangle's hull)
+from p3d_ref import train_data as td
+img = np.zeros((180, 320, 3), np.uint8)
+img[60:100, 150:230] = 255
+K = np.array([[300.0, 0, 161.3], [0, 300.0, 88.7], [0, 0, 1]])
+for params in ((1.15, 6.0, 1.5), (0.85, -5.0, -2.0)):
+    out, K2, T2, warp = td.recam(img, K, np.eye(4), params)
+    ys, xs = np.nonzero(out[..., 0] > 127)
+    got = [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+    pred = td.warp_boxes([[150, 60, 230, 100]], warp, (320, 180))[0]
+    assert max(abs(a - b) for a, b in zip(got, pred)) < 1.5, (params, got, pred)
+    assert abs(K2[0, 0] - 300 * params[0]) < 1e-9 and K2[0, 2] == K[0, 2]
 print("targets_check: ok")
