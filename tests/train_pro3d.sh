@@ -88,6 +88,9 @@ train --data "$T/d" --out "$T/g" --epochs 1 --grouping appearance --prior "$PRIO
 o=$(train --data "$T/d" --out "$T/x" --prior "$T/nowhere/cam{camera}.png" --val-split '' 2>&1); rc=$?
 [ $rc -eq 2 ] && [ "$(printf '%s\n' "$o" | wc -l)" -eq 1 ] && printf '%s' "$o" | grep -q "scene prior not found" \
   || fail "missing prior ($rc): $o"
+o=$(train --data "$T/d" --out "$T/x" --prior "$T/cam{cam}.png" --val-split '' 2>&1); rc=$?
+[ $rc -eq 2 ] && [ "$(printf '%s\n' "$o" | wc -l)" -eq 1 ] && printf '%s' "$o" | grep -q "bad template" \
+  || fail "bad prior template ($rc): $o"
 o=$(train --data "$T/d" --out "$T/x" --val-split '' 2>&1); rc=$?
 [ $rc -eq 2 ] && printf '%s' "$o" | grep -q -- "--prior: the model uses a scene prior" || fail "no --prior ($rc): $o"
 

@@ -113,6 +113,9 @@ def read_dataset(root, split):
         info = by_id.get(str(fid))
         if info is None:
             raise DataError(f"{os.path.join(root, 'data_info.json')}: frame '{fid}' of split '{split}' is not listed")
+        for k in ("calib_camera_intrinsic_path", "calib_virtuallidar_to_camera_path"):
+            if not isinstance(info.get(k), str):
+                raise DataError(f"{os.path.join(root, 'data_info.json')}: frame '{fid}' has no '{k}'")
         img = os.path.join(root, info["image_path"])
         if not os.path.isfile(img):
             raise DataError(f"{img}: image missing (frame '{fid}')")
@@ -304,7 +307,11 @@ class TrainSet:
         return img
 
     def prior_path(self, f):
-        return self.opts["prior"].format(camera=f["camera"], tod="night" if f["night"] else "day")
+        try:
+            return self.opts["prior"].format(camera=f["camera"], tod="night" if f["night"] else "day")
+        except (KeyError, IndexError, ValueError) as e:
+            raise DataError(f"--prior '{self.opts['prior']}': bad template ({type(e).__name__}: {e}); "
+                            "use {camera} and {tod}") from None
 
     def _prompts(self, f, objs, rng, wh):
         """Prompt boxes (original pixels) and prompt classes for the GT objects objs."""
