@@ -2,7 +2,8 @@
 # reference/train.py --config dino_tiny (2D detector) on a tiny SynRoad set: the losses at step 1
 # are as training.md §7.3 predicts (loss_ce ~ 1.1 with the -log(99) prior), finite and falling on
 # an overfit of 2 frames; same seed -> identical losses (DN noise included); 2 steps + resume ==
-# 4 steps; a label class outside the class map -> one line, exit 2.
+# 4 steps; the exported checkpoint run by `pro3d detect2d` gives the reference's detections; a label
+# class outside the class map -> one line, exit 2.
 set -u
 CLI=${P3D_CLI:?P3D_CLI not set}
 SRC=${P3D_SOURCE_DIR:-.}
@@ -38,6 +39,13 @@ steps "$T/a/log.jsonl" > "$T/a.txt"; steps "$T/b/log.jsonl" > "$T/b.txt"; steps 
 [ "$(wc -l < "$T/a.txt")" -eq 4 ] || fail "run a: $(wc -l < "$T/a.txt") steps"
 cmp -s "$T/a.txt" "$T/b.txt" || fail "same seed, different losses"
 cmp -s "$T/a.txt" "$T/c.txt" || fail "resume differs: $(paste -d'|' "$T/a.txt" "$T/c.txt" | tail -2)"
+# export + engine: pro3d detect2d on a frame == the reference model + post_process
+$PY "$SRC/reference/export.py" --dino "$T/a/dino.pth" --config "$(cat "$T/a/model_config.json")" \
+    --out "$T/a/w.safetensors" >/dev/null || fail "export"
+"$CLI" detect2d --weights "$T/a/w.safetensors" --image "$T/d/image/000002.jpg" --out "$T/det.json" --threads 2 \
+    >/dev/null 2>&1 || fail "pro3d detect2d"
+$PY "$SRC/tests/train/dino_engine_check.py" "$T/a/dino.pth" "$T/a/model_config.json" "$T/d/image/000002.jpg" \
+    "$T/det.json" >/dev/null || fail "engine vs reference detections"
 cp -r "$T/d" "$T/cls"; sed -i 's/"type":"Car"/"type":"Spaceship"/' "$T/cls/label/camera/000000.json"
 o=$(train --data "$T/cls" --out "$T/x" 2>&1); rc=$?
 [ $rc -eq 2 ] && [ "$(printf '%s\n' "$o" | wc -l)" -eq 1 ] && printf '%s' "$o" | grep -q "class 'spaceship' is not in the class map" \

@@ -82,6 +82,7 @@ def run(a, cfg):
             sched.step()
             tl.save_ckpt(ckpt, model, opt, sched, state, "dino", cfg, argd)
     tl.save_ckpt(ckpt, model, opt, sched, state, "dino", cfg, argd)
+    torch.save({"model": model.state_dict()}, os.path.join(a.out, "dino.pth"))  # export.py --dino
     log.close()
     bar.end()
     return state
