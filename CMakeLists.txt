@@ -19,6 +19,11 @@ set(P3D_ARCH "native" CACHE STRING "Target ISA: native | avx2 | generic")
 set_property(CACHE P3D_ARCH PROPERTY STRINGS native avx2 generic)
 option(P3D_BUILD_TESTS "Build the Catch2 tests" ON)
 option(P3D_BUILD_BENCH "Build the benchmarks" ON)
+# P3D_FUZZ=ON: only the libFuzzer harnesses of tests/fuzz (clang++; own build dir, scripts/fuzz.sh).
+option(P3D_FUZZ "Build only the libFuzzer harnesses (tests/fuzz, clang++)" OFF)
+# P3D_SANITIZE: e.g. address,undefined or thread: every target built with -fsanitize=..., -O1 -g
+# (scripts/test_sanitize.sh; docs/reliability.md "Sanitizers").
+set(P3D_SANITIZE "" CACHE STRING "Sanitizers for every target (address,undefined | thread), empty = none")
 
 # ---- ARM / engine-only builds (docs/arm.md; cmake/engine_only.cmake) ----
 # P3D_ARCH=armv8.2 | armv8 (aarch64, with cmake/toolchain-aarch64.cmake) imply P3D_ENGINE_ONLY:
@@ -59,6 +64,15 @@ target_include_directories(p3d_flags INTERFACE $<BUILD_INTERFACE:${CMAKE_SOURCE_
   $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/include>)
 configure_file(pro3d/api/version.h.in ${CMAKE_BINARY_DIR}/include/pro3d/api/version.h @ONLY)
 target_link_libraries(p3d_flags INTERFACE OpenMP::OpenMP_CXX)
+if(P3D_SANITIZE)
+  target_compile_options(p3d_flags INTERFACE -fsanitize=${P3D_SANITIZE} -fno-sanitize-recover=all -O1 -g
+    -fno-omit-frame-pointer)
+  target_link_options(p3d_flags INTERFACE -fsanitize=${P3D_SANITIZE})
+endif()
+if(P3D_FUZZ)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 # Libraries, one per folder; dependencies run one way (tests/check_layering.sh enforces the
 # includes): engine <- weights_io ; engine <- layers <- models <- api ; models <- tools <- cli.

@@ -45,6 +45,11 @@ target_compile_options(p3d_flags INTERFACE ${P3D_ARCH_FLAGS} -fno-math-errno -Wa
   -Wno-unused-parameter $<$<CONFIG:Release>:-O3>)
 target_include_directories(p3d_flags INTERFACE ${CMAKE_SOURCE_DIR})
 target_link_libraries(p3d_flags INTERFACE OpenMP::OpenMP_CXX)
+if(P3D_SANITIZE)  # scripts/test_sanitize.sh (the TSan build is engine-only)
+  target_compile_options(p3d_flags INTERFACE -fsanitize=${P3D_SANITIZE} -fno-sanitize-recover=all -O1 -g
+    -fno-omit-frame-pointer)
+  target_link_options(p3d_flags INTERFACE -fsanitize=${P3D_SANITIZE})
+endif()
 
 file(GLOB P3D_ENGINE_SRC CONFIGURE_DEPENDS engine/*.cpp engine/kernels/*.cpp)
 add_library(p3d_engine STATIC ${P3D_ENGINE_SRC})

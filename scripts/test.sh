@@ -2,14 +2,19 @@
 # Sets up (Debian packages), builds in Release and runs every test (ctest). Safe to re-run.
 # Then builds the portable variants (P3D_ARCH=avx2 and generic = plain x86-64, scalar kernels)
 # and runs their C++ tests too (P3D_TEST_PORTABLE=0 skips that part), then the aarch64
-# cross-build of the engine-only tests under qemu (scripts/test_arm.sh; P3D_TEST_ARM=0 skips it).
+# cross-build of the engine-only tests under qemu (scripts/test_arm.sh; P3D_TEST_ARM=0 skips it),
+# then the sanitizer builds and the fuzz harnesses (scripts/test_sanitize.sh; P3D_TEST_SANITIZE=0
+# skips it). With the sanitizers on, their ASan + UBSan build is P3D_ARCH=avx2 and runs every C++
+# test, so it takes the place of the plain avx2 build (docs/reliability.md "Sanitizers").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 bash scripts/build.sh build native
 (cd build && ctest --output-on-failure -j"$(nproc)" --timeout 1500)
 if [ "${P3D_TEST_PORTABLE:-1}" = "1" ]; then
-  for arch in avx2 generic; do
+  archs="avx2 generic"
+  [ "${P3D_TEST_SANITIZE:-1}" = "1" ] && archs="generic"  # avx2: the ASan + UBSan build below
+  for arch in $archs; do
     echo "== portable build: P3D_ARCH=$arch =="
     bash scripts/build.sh "build-$arch" "$arch"
     # The script tests (Python reference, CLI) do not depend on the ISA and ran above.
@@ -19,4 +24,8 @@ fi
 if [ "${P3D_TEST_ARM:-1}" = "1" ]; then
   echo "== aarch64 cross build under qemu: scripts/test_arm.sh =="
   bash scripts/test_arm.sh build-arm
+fi
+if [ "${P3D_TEST_SANITIZE:-1}" = "1" ]; then
+  echo "== sanitizers and fuzz harnesses: scripts/test_sanitize.sh =="
+  bash scripts/test_sanitize.sh
 fi

@@ -49,6 +49,23 @@ expect 2 "either --list or --image" -- "$CLI" detect --weights "$W" --list "$T/b
 expect 2 "are required" -- "$CLI" detect --weights "$W" --image "$IMG" --out "$T/o"
 expect 2 "threads" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --out "$T/o" --threads 0
 expect 2 "bogus" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" --out "$T/o" --bogus
+# limits (docs/reliability.md "Limits"): image size from the header, text file size, list frames
+/usr/bin/python3 - "$T" <<'PY'
+import struct, sys, zlib
+t = sys.argv[1]
+def png(w, h):
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+open(t + "/huge.png", "wb").write(png(20000, 20000))
+open(t + "/wide.png", "wb").write(png(16385, 1))
+with open(t + "/many.txt", "w") as f:
+    f.write("a.png b.json\n" * 100001)
+PY
+expect 2 "huge.png: PNG image of 20000x20000 pixels exceeds the limit" -- "$CLI" detect --weights "$W" --image "$T/huge.png" --calib "$CAL" --out "$T/o"
+expect 2 "wide.png: PNG image of 16385x1 pixels exceeds the limit of 16384 pixels a side" -- "$CLI" draw --image "$T/wide.png" --calib "$CAL" --labels "$T/case/expected.txt" --out "$T/x.png"
+expect 2 "many.txt:100001: more than the limit of 100000 frames" -- "$CLI" detect --weights "$W" --list "$T/many.txt" --out "$T/o"
+head -c $((16 * 1024 * 1024 + 1)) /dev/zero | tr '\0' ' ' >"$T/bigcal.json"
+expect 2 "bigcal.json: file is 16777217 bytes, more than the limit of 16777216 bytes" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/bigcal.json,$T/case/l2c.json" --out "$T/o"
 # draw
 expect 2 "bad.png: cannot decode image" -- "$CLI" draw --image "$T/bad.png" --calib "$DAIR" --labels "$T/badlabel.txt" --out "$T/x.png"
 expect 2 "k3.json" -- "$CLI" draw --image "$IMG" --calib "$T/k3.json,$C/dair_l2c.json" --labels "$T/badlabel.txt" --out "$T/x.png"

@@ -93,11 +93,11 @@ expect2() {  # expect2 NAME PATTERN CMD...
   else ok; fi
 }
 W="$tmp/w.safetensors"
-expect2 "missing image" "cannot open the image" "$cli" detect2d --weights "$W" --image "$tmp/nope.png" --out "$tmp/o.json"
+expect2 "missing image" "nope.png: image file not found" "$cli" detect2d --weights "$W" --image "$tmp/nope.png" --out "$tmp/o.json"
 head -c 300 "$tmp/img.png" >"$tmp/trunc.png"
-expect2 "truncated image" "trunc.png: not a readable image" "$cli" detect2d --weights "$W" --image "$tmp/trunc.png" --out "$tmp/o.json"
+expect2 "truncated image" "trunc.png: cannot decode image" "$cli" detect2d --weights "$W" --image "$tmp/trunc.png" --out "$tmp/o.json"
 echo "not an image" >"$tmp/text.jpg"
-expect2 "text as image" "text.jpg: not a readable image" "$cli" detect2d --weights "$W" --image "$tmp/text.jpg" --out "$tmp/o.json"
+expect2 "text as image" "text.jpg: cannot decode image" "$cli" detect2d --weights "$W" --image "$tmp/text.jpg" --out "$tmp/o.json"
 expect2 "missing weights" "nope.safetensors" "$cli" detect2d --weights "$tmp/nope.safetensors" --image "$tmp/img.png" --out "$tmp/o.json"
 head -c 1000 "$W" >"$tmp/trunc.safetensors"
 expect2 "truncated weights" "trunc.safetensors" "$cli" detect2d --weights "$tmp/trunc.safetensors" --image "$tmp/img.png" --out "$tmp/o.json"

@@ -49,6 +49,9 @@ expect_err "$D/pred_one" "$D/dair_bad" "label/camera/000000.json: object 0: miss
 expect_err "$D/pred" "$D/no_such_gt" "no_such_gt: ground-truth folder not found"
 mkdir -p "$T/p" && cp "$D/pred/000000.txt" "$T/p/000007.txt"
 expect_err "$T/p" "$D/gt" "000007.txt: ground-truth label missing for prediction 000007"
+# label files are limited to 16 MiB (docs/reliability.md "Limits"), checked before reading
+mkdir -p "$T/big" && head -c $((16 * 1024 * 1024 + 1)) /dev/zero | tr '\0' '\n' >"$T/big/000000.txt"
+expect_err "$T/big" "$D/gt" "big/000000.txt: file is 16777217 bytes, more than the limit of 16777216 bytes"
 o=$("$CLI" eval --gt "$D/gt" --pred "$D/pred" --metric 4d 2>&1); [ $? -eq 2 ] || fail "bad --metric"
 
 if [ $fails -eq 0 ]; then echo "eval_cli: all checks passed"; exit 0; fi

@@ -65,6 +65,8 @@ expect 2 "clsid.json: prompt 0: class id 9 outside \[0, 9)" -- "$CLI" detect "${
 expect 2 "clsneg.json: prompt 0: class id -1 outside" -- "$CLI" detect "${RUN[@]}" --prompts "$T/clsneg.json"
 expect 2 "score.json: prompt 0: score" -- "$CLI" detect "${RUN[@]}" --prompts "$T/score.json"
 expect 2 "notjson.json: not valid JSON" -- "$CLI" detect "${RUN[@]}" --prompts "$T/notjson.json"
+head -c $((16 * 1024 * 1024 + 1)) /dev/zero | tr '\0' ' ' >"$T/huge.json"
+expect 2 "huge.json: file is 16777217 bytes, more than the limit of 16777216 bytes" -- "$CLI" detect "${RUN[@]}" --prompts "$T/huge.json"
 expect 2 "nosuch.json: cannot open the prompts file" -- "$CLI" detect "${RUN[@]}" --prompts "$T/nosuch.json"
 # the scene prior
 expect 2 "prior_small.png: scene prior is 80x42, the frame (.*000007.png) 160x84" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \

@@ -105,6 +105,13 @@ TEST_CASE("bev config: malformed values name the key", "[bev][io]") {
         {json{{"img_neck_strides", {0.25, 0.5, 1, 4}}}, "config key 'img_neck_strides'"},
         {json{{"score_threshold", 1.5}}, "config key 'score_threshold'"},
         {json::array(), "config must be a JSON object"},
+        // found by tests/fuzz (fuzz_config): a bound of more cells than an int holds was an
+        // out-of-range float -> int conversion; an integer beyond int wrapped into the valid range
+        {json{{"x_bound", {0, 1e300, 1e-300}}}, "config key 'x_bound': needs lo < hi, step > 0 and 1..4096 cells"},
+        {json{{"y_bound", {-1e308, 1e308, 1}}}, "config key 'y_bound': needs lo < hi"},
+        {json{{"final_h", 4294967552ll}}, "config key 'final_h': 4294967552 is out of range"},
+        {json{{"bev_blocks", {2, 2}}, {"bev_strides", {1, 4294967298ll}}}, "config key 'bev_strides': 4294967298 is out of range"},
+        {json{{"bev_blocks", std::vector<int>(17, 1)}, {"bev_strides", std::vector<int>(17, 2)}}, "config key 'bev_blocks': at most 16 stages"},
     };
     for (const Bad& b : cases) {
         const std::string err = input_error(b.j);

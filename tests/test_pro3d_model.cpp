@@ -182,6 +182,8 @@ TEST_CASE("pro3d config: every bad value names its key; to_json round-trips", "[
     CHECK(fails_on({{"fusion_heads", 7}}, "fusion_heads"));
     CHECK(fails_on({{"fusion_mlp", 0}}, "fusion_mlp"));
     CHECK(fails_on({{"fusion_downsample", -2}}, "fusion_downsample"));
+    CHECK(fails_on({{"fusion_heads", 4294967298ll}}, "fusion_heads"));  // wrapped to 2 before the range check
+    CHECK(fails_on({{"fusion_mlp", 18446744073709551615ull}}, "fusion_mlp"));
     CHECK(fails_on({{"bev_conv_out", 1.5}}, "bev_conv_out"));
     CHECK(fails_on({{"link_iou", 1.5}}, "link_iou"));
     CHECK(fails_on({{"prompt_classes", {"car", "car"}}}, "prompt_classes"));

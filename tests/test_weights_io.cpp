@@ -66,6 +66,10 @@ static std::vector<BadCase> bad_cases() {
         {"short.st", "", "", 0, 5, "shorter than the 8-byte header length"},
         {"hlen_past_end.st", "{}", "", 1000, -1, "runs past the end of the file"},
         {"hlen_cap.st", "{}", "", (int64_t)(200ull << 20), -1, "exceeds the cap"},
+        // the header limit is 16 MiB (TensorFile::kMaxHeaderBytes): 16 MiB + 1 is refused from the length field
+        {"hlen_cap_16m.st", "{}", "", (int64_t)((16ull << 20) + 1), -1, "exceeds the cap of 16777216 bytes"},
+        // one tensor is limited to 2^31 elements (TensorFile::kMaxTensorElements), checked before its range
+        {"too_many_elements.st", R"({"a":{"dtype":"F16","shape":[65536,32769],"data_offsets":[0,16]}})", d16, -1, -1, "tensor 'a': 2147549184 elements, more than the limit of 2147483648"},
         {"not_json.st", "{\"a\": [1,", d16, -1, -1, "header is not valid JSON"},
         {"not_object.st", "[1,2,3]", "", -1, -1, "header is not a JSON object"},
         {"missing_dtype.st", R"({"a":{"shape":[4],"data_offsets":[0,16]}})", d16, -1, -1, "tensor 'a': missing field 'dtype'"},
@@ -103,6 +107,37 @@ TEST_CASE("malformed weight files fail with a message naming file, tensor and pr
         CHECK(msg.find(path) != std::string::npos);
         CHECK(msg.find(c.expect) != std::string::npos);
     }
+}
+
+TEST_CASE("TensorFile::from_bytes applies the same checks as open", "[io]") {
+    for (const BadCase& c : bad_cases()) {
+        std::string path = write_raw(c.file, c.header, c.data, c.hlen, c.trunc);
+        std::ifstream is(path, std::ios::binary);
+        std::string bytes((std::istreambuf_iterator<char>(is)), std::istreambuf_iterator<char>());
+        std::string msg;
+        try {
+            TensorFile::from_bytes("mem:" + std::string(c.file), reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size());
+        } catch (const InputError& e) {
+            msg = e.what();
+        }
+        INFO(c.file << ": got '" << msg << "'");
+        CHECK(msg.find(std::string("mem:") + c.file) == 0);
+        CHECK(msg.find(c.expect) != std::string::npos);
+    }
+    // and the same result on a good file
+    TensorWriter w;
+    const float v[3] = {1.f, 2.f, -3.f};
+    w.add_f32("x", {3}, v);
+    w.set_meta("graph", "g");
+    const std::string path = (corpus_dir() / "good.st").string();
+    w.save(path);
+    std::ifstream is(path, std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(is)), std::istreambuf_iterator<char>());
+    TensorFile f = TensorFile::from_bytes("mem", reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size());
+    REQUIRE(f.find("x"));
+    Tensor x = f.read_f32(*f.find("x"));
+    CHECK(x.data()[2] == -3.f);
+    CHECK(f.meta("graph") == "g");
 }
 
 TEST_CASE("the CLI exits 2 with one line on every malformed file", "[io][cli]") {

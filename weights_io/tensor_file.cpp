@@ -93,8 +93,21 @@ TensorFile TensorFile::open(const std::string& path) {
     TensorFile f;
     f.path_ = path;
     f.map_ = std::make_shared<MappedFile>(path);
-    const uint8_t* p = f.map_->data();
-    const uint64_t size = f.map_->size();
+    f.parse(f.map_->data(), f.map_->size());
+    return f;
+}
+
+TensorFile TensorFile::from_bytes(const std::string& where, const uint8_t* data, size_t size) {
+    TensorFile f;
+    f.path_ = where;
+    f.mem_ = std::make_shared<std::vector<uint8_t>>(data, data + size);
+    f.parse(f.mem_->data(), f.mem_->size());
+    return f;
+}
+
+void TensorFile::parse(const uint8_t* p, const uint64_t size) {
+    TensorFile& f = *this;
+    const std::string& path = path_;
     if (size < 8) throw_input(path, ": file is ", size, " bytes, shorter than the 8-byte header length");
     const uint64_t hlen = read_u64le(p);
     if (hlen > kMaxHeaderBytes)
@@ -161,6 +174,7 @@ TensorFile TensorFile::open(const std::string& path) {
             numel *= (uint64_t)dv;
             t.shape.push_back(dv);
         }
+        if (numel > kMaxTensorElements) bad(numel, " elements, more than the limit of ", kMaxTensorElements);
         const json& off = v["data_offsets"];
         if (!off.is_array() || off.size() != 2 || !off[0].is_number_unsigned() || !off[1].is_number_unsigned())
             bad("data_offsets must be two non-negative integers");
@@ -195,7 +209,6 @@ TensorFile TensorFile::open(const std::string& path) {
     }
     if (pos != data_size)
         throw_input(path, ": data section has ", data_size - pos, " trailing bytes after the last tensor");
-    return f;
 }
 
 const TensorInfo* TensorFile::find(const std::string& name) const {

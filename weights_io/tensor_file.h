@@ -32,9 +32,14 @@ struct TensorInfo {
 
 class TensorFile {
   public:
-    static constexpr uint64_t kMaxHeaderBytes = 100ull << 20;  // 100 MiB
+    // Limits (docs/reliability.md "Limits"): the JSON header, and one tensor (elements; its bytes
+    // must also lie inside the file, so reading it allocates at most 2x its stored bytes).
+    static constexpr uint64_t kMaxHeaderBytes = 16ull << 20;  // 16 MiB
+    static constexpr uint64_t kMaxTensorElements = 1ull << 31;
 
     static TensorFile open(const std::string& path);
+    // The same checks over bytes in memory (a copy is kept); `where` names them in errors.
+    static TensorFile from_bytes(const std::string& where, const uint8_t* data, size_t size);
     const std::string& path() const { return path_; }
     const std::vector<TensorInfo>& tensors() const { return infos_; }
     const TensorInfo* find(const std::string& name) const;
@@ -50,8 +55,10 @@ class TensorFile {
     void release_pages(const TensorInfo& t) const;
 
   private:
+    void parse(const uint8_t* p, uint64_t size);
     std::string path_;
     std::shared_ptr<MappedFile> map_;
+    std::shared_ptr<std::vector<uint8_t>> mem_;  // from_bytes
     const uint8_t* data_section_ = nullptr;
     std::vector<TensorInfo> infos_;
     std::map<std::string, size_t> index_;

@@ -15,6 +15,8 @@
 #include "pro3d/api/pro3d.h"
 #include "pro3d/models/bev/preprocess.h"
 #include "pro3d/models/data/camera.h"
+#include "pro3d/models/data/labels.h"
+#include "pro3d/models/data/limits.h"
 #include "pro3d/cli/cli.h"
 
 namespace p3d::cli {
@@ -31,8 +33,11 @@ std::vector<FrameSpec> read_list(const std::string& path) {
     namespace fs = std::filesystem;
     std::error_code ec;
     if (!fs::exists(path, ec)) throw_input(path, ": list file not found");
-    std::ifstream f(path);
-    if (!f) throw_input(path, ": cannot open list file");
+    {
+        std::ifstream f(path);
+        if (!f) throw_input(path, ": cannot open list file");
+    }
+    std::istringstream f(read_text_file(path, kMaxListFileBytes));  // size-capped (limits.h)
     const fs::path base = fs::path(path).parent_path();
     auto resolve = [&](const std::string& p) {
         std::string out;
@@ -58,6 +63,8 @@ std::vector<FrameSpec> read_list(const std::string& path) {
         if (!(ls >> img)) continue;
         if (!(ls >> cal) || ((ls >> pr) && (ls >> extra)))
             throw_input(path, ":", n, ": expected 'IMAGE CALIB [PROMPTS]'");
+        if (frames.size() >= (size_t)kMaxListFrames)
+            throw_input(path, ":", n, ": more than the limit of ", kMaxListFrames, " frames in a list");
         frames.push_back({resolve(img), resolve(cal), path + ":" + std::to_string(n), pr.empty() ? "" : resolve(pr)});
     }
     if (frames.empty()) throw_input(path, ": list file has no frames");

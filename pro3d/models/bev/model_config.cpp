@@ -1,5 +1,6 @@
 // BevHeightConfig: presets, JSON parsing with validation, and the geometry half's views.
 #include <cmath>
+#include <limits>
 #include <set>
 
 #include "engine/check.h"
@@ -23,11 +24,17 @@ struct Reader {
         if (!std::isfinite(d)) bad(key, "not a finite number");
         return d;
     }
-    void get(const std::string& key, int& out) const {
-        if (!j.contains(key)) return;
-        const json& v = j[key];
+    // An integer that fits an int (a larger one would otherwise wrap into the valid range).
+    int integer(const json& v, const std::string& key) const {
         if (!v.is_number_integer()) bad(key, "expected an integer, got " + v.dump());
-        out = v.get<int>();
+        if (v.is_number_unsigned() ? v.get<uint64_t>() > (uint64_t)std::numeric_limits<int>::max()
+                                   : (v.get<int64_t>() > std::numeric_limits<int>::max() ||
+                                      v.get<int64_t>() < std::numeric_limits<int>::min()))
+            bad(key, v.dump() + " is out of range");
+        return (int)v.get<int64_t>();
+    }
+    void get(const std::string& key, int& out) const {
+        if (j.contains(key)) out = integer(j[key], key);
     }
     void get(const std::string& key, double& out) const {
         if (j.contains(key)) out = num(j[key], key);
@@ -51,10 +58,7 @@ struct Reader {
         const json& v = j[key];
         if (!v.is_array() || v.empty()) bad(key, "expected a non-empty array of integers, got " + v.dump());
         out.clear();
-        for (const json& e : v) {
-            if (!e.is_number_integer()) bad(key, "expected integers, got " + e.dump());
-            out.push_back(e.get<int>());
-        }
+        for (const json& e : v) out.push_back(integer(e, key));
     }
     void get(const std::string& key, std::vector<std::vector<std::string>>& out) const {
         if (!j.contains(key)) return;
@@ -83,7 +87,14 @@ const std::set<std::string>& known_keys() {
     return k;
 }
 
-int count_of(const std::array<double, 3>& b) { return (int)((b[1] - b[0]) / b[2]); }
+// Cells of a [lo, hi, step] bound, truncated as int((hi - lo) / step) in the reference. Saturated:
+// a quotient beyond +-1e9 (or NaN) gives INT_MAX / INT_MIN, which the range check refuses, instead
+// of an out-of-range float -> int conversion.
+int count_of(const std::array<double, 3>& b) {
+    const double n = (b[1] - b[0]) / b[2];
+    if (!(n > -1e9 && n < 1e9)) return n > 0 ? std::numeric_limits<int>::max() : std::numeric_limits<int>::min();
+    return (int)n;
+}
 
 }  // namespace
 
@@ -185,6 +196,7 @@ BevHeightConfig BevHeightConfig::from_json(const nlohmann::json& j, const std::s
     pos("context_channels", c.context_channels, 8192);
     pos("dcn_groups", c.dcn_groups, 1024);
     if (c.height_mid % c.dcn_groups) r.bad("dcn_groups", "must divide height_mid");
+    if (c.bev_blocks.size() > 16) r.bad("bev_blocks", "at most 16 stages");
     if (c.bev_blocks.size() != c.bev_strides.size()) r.bad("bev_strides", "needs one stride per bev_blocks entry");
     for (int b : c.bev_blocks) pos("bev_blocks", b, 64);
     for (int s : c.bev_strides)

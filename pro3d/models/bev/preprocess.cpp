@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
+#include "pro3d/models/data/image_io.h"
 #include "engine/parallel.h"
 
 namespace p3d {
@@ -79,17 +80,7 @@ ImageAug test_time_aug(const PreprocessConfig& c) {
 }
 
 cv::Mat read_image_bgr(const std::string& path, bool exif_rotate) {
-    std::error_code ec;
-    if (!std::filesystem::exists(path, ec)) throw_input(path, ": image file not found");
-    if (std::filesystem::is_directory(path, ec)) throw_input(path, ": is a directory, expected an image");
-    cv::Mat m;
-    try {
-        m = cv::imread(path, exif_rotate ? cv::IMREAD_COLOR : cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
-    } catch (const cv::Exception&) {
-        m.release();
-    }
-    if (m.empty()) throw_input(path, ": cannot decode image (not a supported image file)");
-    return m;
+    return read_image_file_bgr(path, exif_rotate);  // header size check before decoding (limits.h)
 }
 
 Preprocessor::Preprocessor(const PreprocessConfig& cfg) : cfg_(cfg), aug_(test_time_aug(cfg)) {

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "pro3d/models/data/labels.h"
 
 namespace p3d {
 
@@ -100,15 +101,10 @@ static std::string read_text(const std::string& path) {
     std::error_code ec;
     if (!std::filesystem::exists(path, ec)) throw_input(path, ": file not found");
     if (std::filesystem::is_directory(path, ec)) throw_input(path, ": is a directory, expected a file");
-    std::ifstream f(path, std::ios::binary);
-    if (!f) throw_input(path, ": cannot open file");
-    std::ostringstream ss;
-    ss << f.rdbuf();
-    return ss.str();
+    return read_text_file(path);  // size-capped (limits.h)
 }
 
-static nlohmann::json read_json(const std::string& path) {
-    std::string s = read_text(path);
+static nlohmann::json parse_json(const std::string& s, const std::string& path) {
     try {
         return nlohmann::json::parse(s);
     } catch (const nlohmann::json::parse_error& e) {
@@ -166,11 +162,17 @@ static std::vector<double> json_matrix(const nlohmann::json& obj, const std::str
 }
 
 CameraModel read_dair_camera(const std::string& intr_path, const std::string& l2c_path) {
-    nlohmann::json ji = read_json(intr_path);
+    const std::string intr = read_text(intr_path);
+    return parse_dair_camera(intr, intr_path, read_text(l2c_path), l2c_path);
+}
+
+CameraModel parse_dair_camera(const std::string& intr_text, const std::string& intr_path, const std::string& l2c_text,
+                              const std::string& l2c_path) {
+    nlohmann::json ji = parse_json(intr_text, intr_path);
     std::vector<double> k = json_matrix(ji, intr_path, "cam_K", 9, "3x3");
     Mat3 K;
     std::copy(k.begin(), k.end(), K.begin());
-    nlohmann::json je = read_json(l2c_path);
+    nlohmann::json je = parse_json(l2c_text, l2c_path);
     if (je.is_object() && !je.contains("rotation") && je.contains("transform")) je = je["transform"];
     std::vector<double> r = json_matrix(je, l2c_path, "rotation", 9, "3x3");
     std::vector<double> t = json_matrix(je, l2c_path, "translation", 3, "3x1");
@@ -184,8 +186,7 @@ CameraModel read_dair_camera(const std::string& intr_path, const std::string& l2
 }
 
 // "KEY: n n n ..." lines -> map (numbers validated on use).
-static std::map<std::string, std::vector<double>> read_kv_numbers(const std::string& path) {
-    std::string text = read_text(path);
+static std::map<std::string, std::vector<double>> parse_kv_numbers(const std::string& text, const std::string& path) {
     std::map<std::string, std::vector<double>> kv;
     std::istringstream in(text);
     std::string line;
@@ -222,8 +223,9 @@ static const std::vector<double>& kv_get(const std::map<std::string, std::vector
     return it->second;
 }
 
-std::array<double, 4> read_denorm_file(const std::string& path) {
-    std::string text = read_text(path);
+std::array<double, 4> read_denorm_file(const std::string& path) { return parse_denorm(read_text(path), path); }
+
+std::array<double, 4> parse_denorm(const std::string& text, const std::string& path) {
     std::istringstream in(text);
     std::string line;
     while (std::getline(in, line) && line.find_first_not_of(" \t\r") == std::string::npos) {
@@ -247,7 +249,15 @@ static Mat3 k_from_p2(const std::vector<double>& p) {
 }
 
 CameraModel read_kitti_camera(const std::string& calib, const std::string& denorm_path) {
-    auto kv = read_kv_numbers(calib);
+    const std::string text = read_text(calib);
+    if (denorm_path.empty()) return parse_kitti_camera(text, calib, nullptr, "");
+    const std::string dn = read_text(denorm_path);
+    return parse_kitti_camera(text, calib, &dn, denorm_path);
+}
+
+CameraModel parse_kitti_camera(const std::string& calib_text, const std::string& calib, const std::string* denorm_text,
+                               const std::string& denorm_path) {
+    auto kv = parse_kv_numbers(calib_text, calib);
     const auto& p2 = kv_get(kv, calib, "P2", 12, "3x4");
     const auto& tr = kv_get(kv, calib, "Tr_velo_to_cam", 12, "3x4");
     Mat3 K = k_from_p2(p2);
@@ -262,8 +272,8 @@ CameraModel read_kitti_camera(const std::string& calib, const std::string& denor
         R0 = mat4_from_rt({r0[0], r0[1], r0[2], r0[3], r0[4], r0[5], r0[6], r0[7], r0[8]}, {0, 0, 0});
     }
     Mat4 l2c = mat4_mul(mat4_from_rt(mat3_identity(), t0), mat4_mul(R0, T));
-    if (denorm_path.empty()) return make_camera(K, l2c, nullptr, calib);
-    std::array<double, 4> dn = read_denorm_file(denorm_path);
+    if (!denorm_text) return make_camera(K, l2c, nullptr, calib);
+    std::array<double, 4> dn = parse_denorm(*denorm_text, denorm_path);
     return make_camera(K, l2c, &dn, denorm_path);
 }
 
@@ -282,12 +292,18 @@ CameraModel make_rope3d_camera(const Mat3& K, const std::array<double, 4>& dn, c
 }
 
 CameraModel read_rope3d_camera(const std::string& calib, const std::string& denorm_path) {
-    auto kv = read_kv_numbers(calib);
+    const std::string text = read_text(calib);
+    return parse_rope3d_camera(text, calib, read_text(denorm_path), denorm_path);
+}
+
+CameraModel parse_rope3d_camera(const std::string& calib_text, const std::string& calib, const std::string& denorm_text,
+                                const std::string& denorm_path) {
+    auto kv = parse_kv_numbers(calib_text, calib);
     const auto& p2 = kv_get(kv, calib, "P2", 12, "3x4");
     Mat3 K = k_from_p2(p2);  // BEVHeight's load_calib keeps P2[:3, :3] only
     if (!(K[0] > 0 && K[4] > 0) || std::fabs(mat3_det(K)) < 1e-9 || K[6] != 0 || K[7] != 0 || K[8] != 1)
         make_camera(K, mat4_identity(), nullptr, calib);
-    return make_rope3d_camera(K, read_denorm_file(denorm_path), denorm_path);
+    return make_rope3d_camera(K, parse_denorm(denorm_text, denorm_path), denorm_path);
 }
 
 static std::vector<std::string> split_commas(const std::string& s) {

@@ -57,6 +57,16 @@ CameraModel make_rope3d_camera(const Mat3& K, const std::array<double, 4>& denor
 // Reads a 4-number ground plane file ("a b c d" on the first line).
 std::array<double, 4> read_denorm_file(const std::string& path);
 
+// The readers above from the files' text (`..._path` names each in errors; the fuzz harnesses and
+// tests call these). A null `denorm_text` = no ground-plane file.
+CameraModel parse_dair_camera(const std::string& intr_text, const std::string& intr_path, const std::string& l2c_text,
+                              const std::string& l2c_path);
+CameraModel parse_kitti_camera(const std::string& calib_text, const std::string& calib_path,
+                               const std::string* denorm_text, const std::string& denorm_path);
+CameraModel parse_rope3d_camera(const std::string& calib_text, const std::string& calib_path,
+                                const std::string& denorm_text, const std::string& denorm_path);
+std::array<double, 4> parse_denorm(const std::string& text, const std::string& path);
+
 // CLI form of --calib (docs/bevheight-io.md):
 //   dair:   "INTR.json,L2C.json", or the path of calib/camera_intrinsic/ID.json (the sibling
 //           ../virtuallidar_to_camera/ID.json is used)

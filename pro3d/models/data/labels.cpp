@@ -5,6 +5,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -68,13 +69,23 @@ std::string fmt_num(double v) {
     return s;
 }
 
-std::string read_text_file(const std::string& path) {
+std::string read_text_file(const std::string& path, uint64_t max_bytes) {
     std::ifstream f(path, std::ios::binary);
     if (!f) throw_input(path, ": cannot open file");
-    std::ostringstream os;
-    os << f.rdbuf();
+    std::error_code ec;
+    const std::uintmax_t size = std::filesystem::file_size(path, ec);  // fails for pipes: read with the cap
+    if (!ec && size > max_bytes)
+        throw_input(path, ": file is ", size, " bytes, more than the limit of ", max_bytes, " bytes");
+    std::string out;
+    if (!ec) out.reserve((size_t)size);
+    char buf[65536];
+    while (f) {
+        f.read(buf, sizeof buf);
+        out.append(buf, (size_t)f.gcount());
+        if (out.size() > max_bytes) throw_input(path, ": more than the limit of ", max_bytes, " bytes");
+    }
     if (f.bad()) throw_input(path, ": read error");
-    return os.str();
+    return out;
 }
 
 void write_text_file(const std::string& path, const std::string& text) {
@@ -87,8 +98,9 @@ void write_text_file(const std::string& path, const std::string& text) {
 // ---------------------------------------------------------------------------------------------
 // KITTI text labels
 
-std::vector<KittiObject> read_kitti_label(const std::string& path) {
-    std::string text = read_text_file(path);
+std::vector<KittiObject> read_kitti_label(const std::string& path) { return parse_kitti_label(read_text_file(path), path); }
+
+std::vector<KittiObject> parse_kitti_label(const std::string& text, const std::string& path) {
     std::vector<KittiObject> out;
     std::istringstream is(text);
     std::string line;
@@ -175,8 +187,7 @@ void write_kitti_label(const std::string& path, const std::vector<KittiObject>& 
 
 namespace {
 
-json parse_json_file(const std::string& path) {
-    std::string text = read_text_file(path);
+json parse_json_text(const std::string& text, const std::string& path) {
     try {
         return json::parse(text);
     } catch (const json::parse_error& e) {
@@ -226,8 +237,10 @@ json jnum(double v) {
 
 }  // namespace
 
-std::vector<DairObject> read_dair_label(const std::string& path) {
-    json j = parse_json_file(path);
+std::vector<DairObject> read_dair_label(const std::string& path) { return parse_dair_label(read_text_file(path), path); }
+
+std::vector<DairObject> parse_dair_label(const std::string& text, const std::string& path) {
+    json j = parse_json_text(text, path);
     if (!j.is_array()) throw_input(path, ": expected a JSON list of objects");
     std::vector<DairObject> out;
     for (size_t i = 0; i < j.size(); ++i) {
@@ -348,8 +361,10 @@ std::vector<KittiObject> dair_to_kitti(const std::vector<DairObject>& objs, cons
 // ---------------------------------------------------------------------------------------------
 // split
 
-Split read_split(const std::string& path) {
-    json j = parse_json_file(path);
+Split read_split(const std::string& path) { return parse_split(read_text_file(path), path); }
+
+Split parse_split(const std::string& text, const std::string& path) {
+    json j = parse_json_text(text, path);
     if (!j.is_object()) throw_input(path, ": expected a JSON object with train/val/test lists");
     Split s;
     auto get = [&](const char* key, std::vector<std::string>& dst) {

@@ -3,8 +3,11 @@
 // JSON, the DAIR split JSON, and BEVHeight's dair2kitti conversion (docs/eval.md, "Inputs").
 // Readers validate everything and throw InputError "<file>:<line>: <problem>" on bad input.
 #include <array>
+#include <cstdint>
 #include <string>
 #include <vector>
+
+#include "pro3d/models/data/limits.h"
 
 namespace p3d {
 
@@ -30,6 +33,8 @@ std::string merged_class(const std::string& type);
 // Reads one label file. Blank lines are skipped; every other line needs 15 or 16 columns of finite
 // numbers after a known type. Errors name the file and the 1-based line.
 std::vector<KittiObject> read_kitti_label(const std::string& path);
+// The same from the file's text; `where` names it in errors.
+std::vector<KittiObject> parse_kitti_label(const std::string& text, const std::string& where);
 // Writes lines with shortest round-trip numbers; the score column only when `with_score`.
 void write_kitti_label(const std::string& path, const std::vector<KittiObject>& objs, bool with_score);
 std::string format_kitti_line(const KittiObject& o, bool with_score);
@@ -47,6 +52,7 @@ struct DairObject {
 };
 
 std::vector<DairObject> read_dair_label(const std::string& path);
+std::vector<DairObject> parse_dair_label(const std::string& text, const std::string& where);
 void write_dair_label(const std::string& path, const std::vector<DairObject>& objs);
 
 // Rigid transform virtual-LiDAR -> camera: X_cam = R X_lidar + t.
@@ -76,12 +82,14 @@ struct Split {
     std::vector<std::string> train, val, test;
 };
 Split read_split(const std::string& path);
+Split parse_split(const std::string& text, const std::string& where);
 void write_split(const std::string& path, const Split& s);
 
 // Shortest round-trip decimal text of a double (Python-like: "1.0", not "1").
 std::string fmt_num(double v);
-// Whole file into a string; InputError naming the file when it cannot be read.
-std::string read_text_file(const std::string& path);
+// Whole file into a string; InputError naming the file when it cannot be read or holds more than
+// `max_bytes` (pro3d/models/data/limits.h; checked before the file is read into memory).
+std::string read_text_file(const std::string& path, uint64_t max_bytes = kMaxTextFileBytes);
 void write_text_file(const std::string& path, const std::string& text);
 
 }  // namespace p3d

@@ -7,36 +7,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include "engine/check.h"
+#include "pro3d/models/data/image_io.h"
 #include "pro3d/models/data/pil_resize.h"
 
 namespace p3d::dino {
-
-namespace {
-
-// cv::imread with the codec libraries' own stderr chatter (libpng "Read Error", libjpeg warnings)
-// silenced, so a bad image gives exactly our one-line error.
-cv::Mat imread_quiet(const std::string& path, bool exif_rotate) {
-    std::fflush(stderr);
-    const int saved = ::dup(2);
-    const int null_fd = ::open("/dev/null", O_WRONLY);
-    if (saved >= 0 && null_fd >= 0) ::dup2(null_fd, 2);
-    cv::Mat img;
-    try {
-        img = cv::imread(path, exif_rotate ? cv::IMREAD_COLOR : cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
-    } catch (const cv::Exception&) {
-        img = cv::Mat();
-    }
-    if (saved >= 0 && null_fd >= 0) ::dup2(saved, 2);
-    if (null_fd >= 0) ::close(null_fd);
-    if (saved >= 0) ::close(saved);
-    return img;
-}
-
-}  // namespace
 
 void dino_resize_hw(int h, int w, int size, int max_size, int& oh, int& ow) {
     if (max_size > 0) {
@@ -57,13 +32,7 @@ void dino_resize_hw(int h, int w, int size, int max_size, int& oh, int& ow) {
 }
 
 cv::Mat read_image_quiet(const std::string& path, bool exif_rotate) {
-    {
-        std::ifstream f(path, std::ios::binary);
-        if (!f) throw_input(path, ": cannot open the image file");
-    }
-    cv::Mat img = imread_quiet(path, exif_rotate);
-    if (img.empty()) throw_input(path, ": not a readable image (OpenCV could not decode it)");
-    return img;
+    return read_image_file_bgr(path, exif_rotate);  // header size check before decoding, stderr silenced
 }
 
 DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& ctx, bool exif_rotate) {

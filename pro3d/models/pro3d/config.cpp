@@ -33,8 +33,10 @@ struct Reader {
     void get(const char* key, int& out) const {
         if (!j.contains(key)) return;
         if (!j[key].is_number_integer()) bad(key, "expected an integer, got " + j[key].dump());
-        out = j[key].get<int>();
-        if (out < 1 || out > (1 << 20)) bad(key, std::to_string(out) + " is not a positive integer <= 2^20");
+        // range-checked before narrowing (a larger value would otherwise wrap into [1, 2^20])
+        const bool neg = !j[key].is_number_unsigned() && j[key].get<int64_t>() < 1;
+        if (neg || j[key].get<uint64_t>() > (1u << 20)) bad(key, j[key].dump() + " is not a positive integer <= 2^20");
+        out = (int)j[key].get<int64_t>();
     }
     void get(const char* key, double& out) const {
         if (!j.contains(key)) return;

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "engine/check.h"
+#include "pro3d/models/data/labels.h"
 
 namespace p3d {
 
@@ -71,13 +72,14 @@ ProjPriorConfig ProjPriorConfig::from_json(const nlohmann::json& j, const std::s
 }
 
 ProjPriorConfig ProjPriorConfig::from_file(const std::string& path) {
-    std::ifstream f(path);
-    if (!f) throw_input(path, ": cannot open baseline config");
-    std::stringstream ss;
-    ss << f.rdbuf();
+    {
+        std::ifstream f(path);
+        if (!f) throw_input(path, ": cannot open baseline config");
+    }
+    const std::string text = read_text_file(path);  // size-capped (limits.h)
     nlohmann::json j;
     try {
-        j = nlohmann::json::parse(ss.str());
+        j = nlohmann::json::parse(text);
     } catch (const nlohmann::json::parse_error& e) {
         throw_input(path, ": not valid JSON: ", e.what());
     }

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "pro3d/models/data/labels.h"
 
 namespace p3d {
 
@@ -94,15 +95,11 @@ std::vector<Prompt2D> parse_prompts_json(const std::string& text, const std::str
 
 std::vector<Prompt2D> read_prompts_json(const std::string& path, const std::vector<std::string>& classes, int img_w,
                                         int img_h) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f) throw_input(path, ": cannot open the prompts file");
-    f.seekg(0, std::ios::end);
-    const std::streamoff size = f.tellg();
-    if (size > (std::streamoff)(16 << 20)) throw_input(path, ": prompts file larger than 16 MiB");
-    f.seekg(0);
-    std::stringstream ss;
-    ss << f.rdbuf();
-    return parse_prompts_json(ss.str(), path, classes, img_w, img_h);
+    {
+        std::ifstream f(path, std::ios::binary);
+        if (!f) throw_input(path, ": cannot open the prompts file");
+    }
+    return parse_prompts_json(read_text_file(path), path, classes, img_w, img_h);  // size-capped (limits.h)
 }
 
 }  // namespace p3d

@@ -14,6 +14,7 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
+#include "pro3d/models/data/image_io.h"
 #include "pro3d/models/data/labels.h"
 
 namespace p3d::prior {
@@ -51,15 +52,7 @@ struct QuietStderr {
 };
 
 cv::Mat decode(const std::string& path) {
-    std::string bytes = read_text_file(path);
-    cv::Mat img;
-    try {
-        img = cv::imdecode(cv::Mat(1, (int)bytes.size(), CV_8U, bytes.data()), cv::IMREAD_COLOR);
-    } catch (const cv::Exception&) {
-        img.release();
-    }
-    if (img.empty()) throw_input(path, ": cannot decode the image");
-    return img;
+    return read_image_file_bgr(path, true);  // header size check before decoding (limits.h)
 }
 
 std::vector<Box> boxes_from_json(const std::string& path, double min_score) {
