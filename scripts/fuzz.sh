@@ -2,24 +2,28 @@
 # Builds the libFuzzer harnesses (tests/fuzz, clang++ with ASan + UBSan) in BUILD_DIR and runs
 # each over its seed corpus, one at a time, under nice.
 #   scripts/fuzz.sh [-t SECONDS | -n RUNS] [-b BUILD_DIR] [NAME...]
-#   -t: run each harness for SECONDS (libFuzzer -max_total_time); -n: for RUNS executions
-#   (-runs); default -n 1000000. NAME: weights config calib labels prompts eval image (default all).
+#   -t: stop each harness after SECONDS (libFuzzer -max_total_time); -n: after RUNS executions
+#   (-runs); both: whichever comes first; default -n 1000000. NAME: weights config calib labels prompts eval image (default all).
 # The committed corpus (tests/fuzz/corpus/NAME) is only read; inputs libFuzzer finds go to
 # BUILD_DIR/fuzz-work/NAME, crashes / leaks / timeouts to BUILD_DIR/fuzz-work/artifacts/NAME/.
 # Prints one summary line per harness (executions, crashes, leaks, timeouts) and exits 1 if any
 # harness found something.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-mode=(-runs=1000000); dir=build-fuzz
+runs=; secs=; dir=build-fuzz
 while getopts "t:n:b:" o; do
   case $o in
-    t) mode=(-max_total_time="$OPTARG") ;;
-    n) mode=(-runs="$OPTARG") ;;
+    t) secs=$OPTARG ;;
+    n) runs=$OPTARG ;;
     b) dir=$OPTARG ;;
     *) echo "usage: $0 [-t SECONDS | -n RUNS] [-b BUILD_DIR] [NAME...]" >&2; exit 2 ;;
   esac
 done
 shift $((OPTIND - 1))
+mode=()
+[ -n "$secs" ] && mode+=(-max_total_time="$secs")
+[ -n "$runs" ] || [ -n "$secs" ] || runs=1000000
+[ -n "$runs" ] && mode+=(-runs="$runs")
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(weights config calib labels prompts eval image)
 export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$PWD/..}

@@ -66,6 +66,8 @@ expect 2 "wide.png: PNG image of 16385x1 pixels exceeds the limit of 16384 pixel
 expect 2 "many.txt:100001: more than the limit of 100000 frames" -- "$CLI" detect --weights "$W" --list "$T/many.txt" --out "$T/o"
 head -c $((16 * 1024 * 1024 + 1)) /dev/zero | tr '\0' ' ' >"$T/bigcal.json"
 expect 2 "bigcal.json: file is 16777217 bytes, more than the limit of 16777216 bytes" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/bigcal.json,$T/case/l2c.json" --out "$T/o"
+printf '{"cam_K": [1e600, 0, 1, 0, 1, 1, 0, 0, 1]}' >"$T/k600.json"
+expect 2 "k600.json: invalid JSON" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/k600.json,$T/case/l2c.json" --out "$T/o"
 # draw
 expect 2 "bad.png: cannot decode image" -- "$CLI" draw --image "$T/bad.png" --calib "$DAIR" --labels "$T/badlabel.txt" --out "$T/x.png"
 expect 2 "k3.json" -- "$CLI" draw --image "$IMG" --calib "$T/k3.json,$C/dair_l2c.json" --labels "$T/badlabel.txt" --out "$T/x.png"

@@ -43,6 +43,8 @@ p clsid '[{"box": [10, 10, 50, 40], "class_id": 9}]'
 p clsneg '[{"box": [10, 10, 50, 40], "class_id": -1}]'
 p score '[{"box": [10, 10, 50, 40], "class_id": 0, "score": 1.5}]'
 p notjson 'car 10 10 50 40'
+p overflow '[{"box": [10, 10, 50, 1e600], "class_id": 0}]'
+p deep "$(printf '[%.0s' $(seq 100))$(printf ']%.0s' $(seq 100))"
 /usr/bin/python3 -c "import json; json.dump([{'box': [1, 1, 9, 9], 'class_id': 0}] * 513, open('$T/many.json', 'w'))"
 /usr/bin/python3 -c "import json; json.dump([{'box': [1, 1, 9, 9], 'class_id': 0}] * 512, open('$T/max.json', 'w'))"
 /usr/bin/python3 -c "import cv2, numpy as np; cv2.imwrite('$T/prior_small.png', np.zeros((42, 80, 3), np.uint8))"
@@ -64,6 +66,8 @@ expect 2 "unknown.json: prompt 0: unknown class 'lorry'" -- "$CLI" detect "${RUN
 expect 2 "clsid.json: prompt 0: class id 9 outside \[0, 9)" -- "$CLI" detect "${RUN[@]}" --prompts "$T/clsid.json"
 expect 2 "clsneg.json: prompt 0: class id -1 outside" -- "$CLI" detect "${RUN[@]}" --prompts "$T/clsneg.json"
 expect 2 "score.json: prompt 0: score" -- "$CLI" detect "${RUN[@]}" --prompts "$T/score.json"
+expect 2 "overflow.json: not valid JSON" -- "$CLI" detect "${RUN[@]}" --prompts "$T/overflow.json"
+expect 2 "deep.json: JSON nested deeper than 64 levels" -- "$CLI" detect "${RUN[@]}" --prompts "$T/deep.json"
 expect 2 "notjson.json: not valid JSON" -- "$CLI" detect "${RUN[@]}" --prompts "$T/notjson.json"
 head -c $((16 * 1024 * 1024 + 1)) /dev/zero | tr '\0' ' ' >"$T/huge.json"
 expect 2 "huge.json: file is 16777217 bytes, more than the limit of 16777216 bytes" -- "$CLI" detect "${RUN[@]}" --prompts "$T/huge.json"

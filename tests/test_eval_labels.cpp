@@ -142,3 +142,24 @@ TEST_CASE("DAIR label JSON: malformed inputs are one-line errors naming the file
           "2d_box/3d_dimensions/3d_location must be objects");
     fs::remove(p);
 }
+
+TEST_CASE("label and split JSON: number overflow and deep nesting are input errors", "[eval][limits]") {
+    // found by tests/fuzz: nlohmann throws out_of_range (not parse_error) for 1e600, which escaped
+    // the readers; and '[' nested a few thousand deep overflowed the stack in dump()
+    auto err = [](const std::function<void()>& f) -> std::string {
+        try {
+            f();
+        } catch (const InputError& e) {
+            return e.what();
+        }
+        return "";
+    };
+    CHECK(err([] { parse_dair_label("[{\"type\": 1e600}]", "l.json"); }).find("l.json: invalid JSON") == 0);
+    CHECK(err([] { parse_split("{\"train\": [1e999]}", "s.json"); }).find("s.json: invalid JSON") == 0);
+    const std::string deep = std::string(65, '[') + std::string(65, ']');
+    CHECK(err([&] { parse_dair_label(deep, "d.json"); }) == "d.json: JSON nested deeper than 64 levels");
+    const std::string ok64 = std::string(64, '[') + std::string(64, ']');
+    CHECK(err([&] { parse_dair_label(ok64, "d.json"); }).find("object 0: expected a JSON object") != std::string::npos);
+    // brackets inside strings do not count
+    CHECK(err([] { parse_split("{\"train\": [\"" + std::string(200, '[') + "\"]}", "s.json"); }) == "");
+}

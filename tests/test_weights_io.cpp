@@ -72,6 +72,10 @@ static std::vector<BadCase> bad_cases() {
         {"too_many_elements.st", R"({"a":{"dtype":"F16","shape":[65536,32769],"data_offsets":[0,16]}})", d16, -1, -1, "tensor 'a': 2147549184 elements, more than the limit of 2147483648"},
         {"not_json.st", "{\"a\": [1,", d16, -1, -1, "header is not valid JSON"},
         {"not_object.st", "[1,2,3]", "", -1, -1, "header is not a JSON object"},
+        // found by tests/fuzz: a number out of double range is nlohmann's out_of_range, not a parse error
+        {"num_overflow.st", R"({"a":{"dtype":"F32","shape":[1e600],"data_offsets":[0,16]}})", d16, -1, -1, "header is not valid JSON"},
+        // and nesting beyond 64 levels (kMaxJsonDepth) overflowed the stack in dump()
+        {"deep.st", "{\"a\":" + std::string(100, '[') + std::string(100, ']') + "}", "", -1, -1, "header: JSON nested deeper than 64 levels"},
         {"missing_dtype.st", R"({"a":{"shape":[4],"data_offsets":[0,16]}})", d16, -1, -1, "tensor 'a': missing field 'dtype'"},
         {"missing_shape.st", R"({"a":{"dtype":"F32","data_offsets":[0,16]}})", d16, -1, -1, "tensor 'a': missing field 'shape'"},
         {"missing_offsets.st", R"({"a":{"dtype":"F32","shape":[4]}})", d16, -1, -1, "tensor 'a': missing field 'data_offsets'"},
@@ -183,6 +187,16 @@ TEST_CASE("round trip through TensorWriter keeps names, shapes, values and metad
     CHECK(f.find("empty")->numel() == 0);
     WeightStore ws(f);
     CHECK(ws.config()["k"] == 3);
+    // the config metadata: number overflow and nesting depth are input errors naming the key
+    TensorWriter w2;
+    w2.set_meta("config", R"({"k": 1e600})");
+    w2.save(path);
+    TensorFile f2 = TensorFile::open(path);
+    CHECK_THROWS_WITH(WeightStore(f2).config(), Catch::Contains("metadata 'config' is not valid JSON"));
+    w2.set_meta("config", std::string(70, '[') + std::string(70, ']'));
+    w2.save(path);
+    TensorFile f3 = TensorFile::open(path);
+    CHECK_THROWS_WITH(WeightStore(f3).config(), Catch::Contains("metadata 'config': JSON nested deeper than 64 levels"));
 }
 
 static std::string u16le(std::initializer_list<uint16_t> v) {

@@ -13,6 +13,7 @@
 
 #include "engine/check.h"
 #include "weights_io/mapped_file.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -128,8 +129,9 @@ void TensorFile::parse(const uint8_t* p, const uint64_t size) {
         return true;
     };
     try {
+        check_json_depth(reinterpret_cast<const char*>(p + 8), reinterpret_cast<const char*>(p + 8 + hlen), path + ": header");
         h = json::parse(p + 8, p + 8 + hlen, cb);
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {
         throw_input(path, ": header is not valid JSON (", e.what(), ")");
     }
     if (!dup.empty()) throw_input(path, ": tensor '", dup, "': duplicate name");

@@ -1,6 +1,7 @@
 #include "weights_io/weight_store.h"
 
 #include "engine/check.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -67,8 +68,9 @@ void WeightStore::check_all_used() const {
 nlohmann::json WeightStore::config() const {
     const std::string& s = f_.meta("config");
     try {
+        check_json_depth(s, f_.path() + ": metadata 'config'");
         return nlohmann::json::parse(s);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(f_.path(), ": metadata 'config' is not valid JSON (", e.what(), ")");
     }
 }

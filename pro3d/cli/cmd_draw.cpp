@@ -17,6 +17,7 @@
 #include "pro3d/cli/cli.h"
 #include "pro3d/models/data/camera.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d::cli {
 
@@ -38,8 +39,9 @@ std::vector<DrawBox> read_boxes(const std::string& path, const CameraModel& cam)
         std::string text = read_text_file(path);
         nlohmann::json j;
         try {
+            check_json_depth(text, path);
             j = nlohmann::json::parse(text);
-        } catch (const nlohmann::json::parse_error& e) {
+        } catch (const nlohmann::json::exception& e) {
             throw_input(path, ": invalid JSON (", e.what(), ")");
         }
         if (j.is_object() && j.contains("objects")) {

@@ -16,7 +16,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     nlohmann::json j;
     try {
         j = nlohmann::json::parse(data, data + size);
-    } catch (const nlohmann::json::parse_error&) {
+    } catch (const nlohmann::json::exception&) {
         return 0;  // the readers turn this into InputError naming the file
     }
     try {

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "weights_io/json_depth.h"
 #include "weights_io/tensor_file.h"
 
 namespace p3d {
@@ -20,8 +21,9 @@ inline nlohmann::json meta_json(const TensorFile& f, const std::string& key) {
     auto it = f.metadata().find(key);
     if (it == f.metadata().end()) return nlohmann::json::object();
     try {
+        check_json_depth(it->second, f.path() + ": metadata '" + key + "'");
         return nlohmann::json::parse(it->second);
-    } catch (const nlohmann::json::parse_error&) {
+    } catch (const nlohmann::json::exception&) {
         throw_input(f.path(), ": metadata '", key, "' is not valid JSON");
     }
 }

@@ -11,6 +11,7 @@
 
 #include "engine/check.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -106,8 +107,9 @@ static std::string read_text(const std::string& path) {
 
 static nlohmann::json parse_json(const std::string& s, const std::string& path) {
     try {
+        check_json_depth(s, path);
         return nlohmann::json::parse(s);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": invalid JSON (", e.what(), ")");
     }
 }
@@ -141,8 +143,9 @@ static void flatten(const nlohmann::json& v, const std::string& path, const std:
                v.get_ref<const std::string&>().find('[') != std::string::npos) {
         nlohmann::json inner;
         try {
+            check_json_depth(v.get_ref<const std::string&>(), path + ": '" + key + "'");
             inner = nlohmann::json::parse(v.get<std::string>());
-        } catch (const nlohmann::json::parse_error&) {
+        } catch (const nlohmann::json::exception&) {
             throw_input(path, ": '", key, "' holds an unparsable string");
         }
         flatten(inner, path, key, out, depth + 1);

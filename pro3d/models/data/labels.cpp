@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "weights_io/json_depth.h"
 
 // No fused multiply-add: SynRoad writes these numbers and promises the same bytes for any -march.
 #pragma GCC optimize("fp-contract=off")
@@ -189,8 +190,9 @@ namespace {
 
 json parse_json_text(const std::string& text, const std::string& path) {
     try {
+        check_json_depth(text, path);
         return json::parse(text);
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {
         throw_input(path, ": invalid JSON (", e.what(), ")");
     }
 }

@@ -8,6 +8,7 @@
 
 #include "engine/check.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -79,8 +80,9 @@ ProjPriorConfig ProjPriorConfig::from_file(const std::string& path) {
     const std::string text = read_text_file(path);  // size-capped (limits.h)
     nlohmann::json j;
     try {
+        check_json_depth(text, path);
         j = nlohmann::json::parse(text);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": not valid JSON: ", e.what());
     }
     return from_json(j, path);

@@ -9,6 +9,7 @@
 
 #include "engine/check.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -39,8 +40,9 @@ std::vector<Prompt2D> parse_prompts_json(const std::string& text, const std::str
                                          const std::vector<std::string>& classes, int img_w, int img_h) {
     nlohmann::json j;
     try {
+        check_json_depth(text, where);
         j = nlohmann::json::parse(text);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(where, ": not valid JSON (", e.what(), ")");
     }
     const nlohmann::json* arr = &j;

@@ -1,6 +1,7 @@
 #include "pro3d/tools/golden/golden.h"
 
 #include "engine/check.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -25,15 +26,17 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
     rep.graph = f.meta("graph");
     nlohmann::json tol_json;
     try {
+        check_json_depth(f.meta("tolerance"), path + ": metadata 'tolerance'");
         tol_json = nlohmann::json::parse(f.meta("tolerance"));
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": metadata 'tolerance' is not valid JSON");
     }
     WeightStore ws(f);
     nlohmann::json cfg;
     try {
+        check_json_depth(f.meta("config"), path + ": metadata 'config'");
         cfg = nlohmann::json::parse(f.meta("config"));
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": metadata 'config' is not valid JSON");
     }
     GoldenCase c{f, ws, cfg, {}, opt.tie_align, {}};

@@ -16,6 +16,7 @@
 #include "engine/parallel.h"
 #include "pro3d/models/data/image_io.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d::prior {
 
@@ -58,7 +59,9 @@ cv::Mat decode(const std::string& path) {
 std::vector<Box> boxes_from_json(const std::string& path, double min_score) {
     nlohmann::json j;
     try {
-        j = nlohmann::json::parse(read_text_file(path));
+        const std::string text = read_text_file(path);
+        check_json_depth(text, path);
+        j = nlohmann::json::parse(text);
     } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": invalid JSON (", e.what(), ")");
     }
