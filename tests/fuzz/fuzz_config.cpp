@@ -9,15 +9,20 @@
 #include "pro3d/models/dino/config.h"
 #include "pro3d/models/pro3d/config.h"
 #include "tests/fuzz/fuzz_util.h"
+#include "weights_io/json_depth.h"
 
 using namespace p3d;
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     nlohmann::json j;
     try {
+        // as WeightStore::config() and meta_json: nesting checked, then parsed
+        check_json_depth(reinterpret_cast<const char*>(data), reinterpret_cast<const char*>(data) + size, "fuzz.json");
         j = nlohmann::json::parse(data, data + size);
     } catch (const nlohmann::json::exception&) {
         return 0;  // the readers turn this into InputError naming the file
+    } catch (const InputError&) {
+        return 0;
     }
     try {
         BevHeightConfig c = BevHeightConfig::from_json(j, "fuzz.json");
