@@ -222,3 +222,23 @@ TEST_CASE("voxel cells from the engine's geometry match the reference's, except 
     CHECK(same > 0);
     CHECK(border <= 2);
 }
+
+TEST_CASE("preprocessing config: image sizes are whole numbers in [1, 32768]", "[bevgeom][config]") {
+    auto err = [](const nlohmann::json& j) -> std::string {
+        try {
+            PreprocessConfig::from_json(j, "w.safetensors (metadata 'preprocess')");
+        } catch (const InputError& e) {
+            return e.what();
+        }
+        return "";
+    };
+    // found by tests/fuzz (fuzz_config): 8.9e18 was converted to int (undefined behaviour)
+    CHECK(err({{"final_dim", {64, 8888888888888888881.6}}}).find("'final_dim' must be [H, W] of whole numbers in [1, 32768]") !=
+          std::string::npos);
+    CHECK(err({{"src_dim", {4294967297ll, 1920}}}).find("'src_dim' must be [H, W]") != std::string::npos);  // wrapped to 1
+    CHECK(err({{"src_dim", {1080.5, 1920}}}).find("'src_dim' must be [H, W]") != std::string::npos);
+    CHECK(err({{"src_dim", {"1080", 1920}}}).find("'src_dim' must be [H, W]") != std::string::npos);
+    CHECK(err({{"src_dim", {1080, 1920}}}) == "");
+    CHECK(err({{"src_dim", {1080.0, 1920.0}}}) == "");  // whole numbers written as floats are accepted
+    CHECK(PreprocessConfig::from_json({{"src_dim", {1080, 1920}}}, "x").src_w == 1920);
+}

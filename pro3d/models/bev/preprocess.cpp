@@ -29,8 +29,15 @@ PreprocessConfig PreprocessConfig::from_json(const nlohmann::json& j, const std:
             if (!j.contains(key)) return;
             const auto& v = j[key];
             if (!v.is_array() || v.size() != 2) throw_input(where, ": '", key, "' must be [H, W]");
-            h = v[0].get<int>();
-            w = v[1].get<int>();
+            // range-checked before narrowing (found by tests/fuzz: 8.9e18 -> int was undefined)
+            auto dim = [&](const nlohmann::json& e) {
+                const double d = e.is_number() ? e.get<double>() : 0.0;
+                if (!e.is_number() || !(d >= 1 && d <= 32768) || d != std::floor(d))
+                    throw_input(where, ": '", key, "' must be [H, W] of whole numbers in [1, 32768], got ", e.dump());
+                return (int)d;
+            };
+            h = dim(v[0]);
+            w = dim(v[1]);
         };
         hw("src_dim", c.src_h, c.src_w);
         hw("final_dim", c.final_h, c.final_w);
