@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
+#include "pro3d/models/data/image_io.h"
 #include "engine/parallel.h"
 #include "weights_io/atomic_file.h"
 
@@ -29,8 +30,15 @@ PreprocessConfig PreprocessConfig::from_json(const nlohmann::json& j, const std:
             if (!j.contains(key)) return;
             const auto& v = j[key];
             if (!v.is_array() || v.size() != 2) throw_input(where, ": '", key, "' must be [H, W]");
-            h = v[0].get<int>();
-            w = v[1].get<int>();
+            // range-checked before narrowing (found by tests/fuzz: 8.9e18 -> int was undefined)
+            auto dim = [&](const nlohmann::json& e) {
+                const double d = e.is_number() ? e.get<double>() : 0.0;
+                if (!e.is_number() || !(d >= 1 && d <= 32768) || d != std::floor(d))
+                    throw_input(where, ": '", key, "' must be [H, W] of whole numbers in [1, 32768], got ", e.dump());
+                return (int)d;
+            };
+            h = dim(v[0]);
+            w = dim(v[1]);
         };
         hw("src_dim", c.src_h, c.src_w);
         hw("final_dim", c.final_h, c.final_w);
@@ -80,17 +88,7 @@ ImageAug test_time_aug(const PreprocessConfig& c) {
 }
 
 cv::Mat read_image_bgr(const std::string& path, bool exif_rotate) {
-    std::error_code ec;
-    if (!std::filesystem::exists(path, ec)) throw_input(path, ": image file not found");
-    if (std::filesystem::is_directory(path, ec)) throw_input(path, ": is a directory, expected an image");
-    cv::Mat m;
-    try {
-        m = cv::imread(path, exif_rotate ? cv::IMREAD_COLOR : cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION);
-    } catch (const cv::Exception&) {
-        m.release();
-    }
-    if (m.empty()) throw_input(path, ": cannot decode image (not a supported image file)");
-    return m;
+    return read_image_file_bgr(path, exif_rotate);  // header size check before decoding (limits.h)
 }
 
 void write_image_file(const std::string& path, const cv::Mat& img) {

@@ -7,6 +7,8 @@
 #include <sstream>
 
 #include "engine/check.h"
+#include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -71,14 +73,16 @@ ProjPriorConfig ProjPriorConfig::from_json(const nlohmann::json& j, const std::s
 }
 
 ProjPriorConfig ProjPriorConfig::from_file(const std::string& path) {
-    std::ifstream f(path);
-    if (!f) throw_input(path, ": cannot open baseline config");
-    std::stringstream ss;
-    ss << f.rdbuf();
+    {
+        std::ifstream f(path);
+        if (!f) throw_input(path, ": cannot open baseline config");
+    }
+    const std::string text = read_text_file(path);  // size-capped (limits.h)
     nlohmann::json j;
     try {
-        j = nlohmann::json::parse(ss.str());
-    } catch (const nlohmann::json::parse_error& e) {
+        check_json_depth(text, path);
+        j = nlohmann::json::parse(text);
+    } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": not valid JSON: ", e.what());
     }
     return from_json(j, path);

@@ -8,6 +8,8 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/check.h"
+#include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d {
 
@@ -38,8 +40,9 @@ std::vector<Prompt2D> parse_prompts_json(const std::string& text, const std::str
                                          const std::vector<std::string>& classes, int img_w, int img_h) {
     nlohmann::json j;
     try {
+        check_json_depth(text, where);
         j = nlohmann::json::parse(text);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {
         throw_input(where, ": not valid JSON (", e.what(), ")");
     }
     const nlohmann::json* arr = &j;
@@ -94,15 +97,11 @@ std::vector<Prompt2D> parse_prompts_json(const std::string& text, const std::str
 
 std::vector<Prompt2D> read_prompts_json(const std::string& path, const std::vector<std::string>& classes, int img_w,
                                         int img_h) {
-    std::ifstream f(path, std::ios::binary);
-    if (!f) throw_input(path, ": cannot open the prompts file");
-    f.seekg(0, std::ios::end);
-    const std::streamoff size = f.tellg();
-    if (size > (std::streamoff)(16 << 20)) throw_input(path, ": prompts file larger than 16 MiB");
-    f.seekg(0);
-    std::stringstream ss;
-    ss << f.rdbuf();
-    return parse_prompts_json(ss.str(), path, classes, img_w, img_h);
+    {
+        std::ifstream f(path, std::ios::binary);
+        if (!f) throw_input(path, ": cannot open the prompts file");
+    }
+    return parse_prompts_json(read_text_file(path), path, classes, img_w, img_h);  // size-capped (limits.h)
 }
 
 }  // namespace p3d

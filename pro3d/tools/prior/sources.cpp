@@ -14,7 +14,9 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
+#include "pro3d/models/data/image_io.h"
 #include "pro3d/models/data/labels.h"
+#include "weights_io/json_depth.h"
 
 namespace p3d::prior {
 
@@ -51,21 +53,15 @@ struct QuietStderr {
 };
 
 cv::Mat decode(const std::string& path) {
-    std::string bytes = read_text_file(path);
-    cv::Mat img;
-    try {
-        img = cv::imdecode(cv::Mat(1, (int)bytes.size(), CV_8U, bytes.data()), cv::IMREAD_COLOR);
-    } catch (const cv::Exception&) {
-        img.release();
-    }
-    if (img.empty()) throw_input(path, ": cannot decode the image");
-    return img;
+    return read_image_file_bgr(path, true);  // header size check before decoding (limits.h)
 }
 
 std::vector<Box> boxes_from_json(const std::string& path, double min_score) {
     nlohmann::json j;
     try {
-        j = nlohmann::json::parse(read_text_file(path));
+        const std::string text = read_text_file(path);
+        check_json_depth(text, path);
+        j = nlohmann::json::parse(text);
     } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": invalid JSON (", e.what(), ")");
     }
