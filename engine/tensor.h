@@ -2,10 +2,13 @@
 // Tensor: float32, contiguous, row-major, up to 6 dims in PyTorch order, data 64-byte aligned
 // when the tensor owns or pools its memory. A value type: copies share the storage.
 //
-// Storage lifetime is an intrusive, NON-atomic reference count (Holder). Why not shared_ptr: a
+// Storage lifetime is an intrusive, atomic reference count (Holder). Why not shared_ptr: a
 // shared_ptr control block is a heap allocation, and the per-frame path must make none; a pooled
-// Arena block carries its own count instead. Tensors are handled by the (single-threaded) model
-// code only; kernels running on OpenMP threads see raw pointers, never Tensor objects.
+// Arena block carries its own count instead. The count is atomic because packed weights are
+// shared by detector instances running on separate threads (pro3d::Model), and model code copies
+// weight Tensors (views, reshapes) in its forward passes. Kernels running on OpenMP threads see
+// raw pointers, never Tensor objects.
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 
@@ -14,7 +17,7 @@
 namespace p3d {
 
 struct Holder {
-    int refs = 0;
+    std::atomic<int> refs{0};
     virtual void release() = 0;  // called when refs drops to 0
   protected:
     ~Holder() = default;
@@ -55,7 +58,7 @@ class Tensor {
 
     bool defined() const { return data_ != nullptr || shape_.nd > 0; }
     // Tensors sharing this storage (0 for unowned views): 1 means this one alone may overwrite it.
-    int use_count() const { return h_ ? h_->refs : 0; }
+    int use_count() const { return h_ ? h_->refs.load(std::memory_order_relaxed) : 0; }
     float* data() { return data_; }
     const float* data() const { return data_; }
     const Shape& shape() const { return shape_; }
@@ -74,10 +77,10 @@ class Tensor {
 
   private:
     void retain() {
-        if (h_) ++h_->refs;
+        if (h_) h_->refs.fetch_add(1, std::memory_order_relaxed);
     }
     void drop() {
-        if (h_ && --h_->refs == 0) h_->release();
+        if (h_ && h_->refs.fetch_sub(1, std::memory_order_acq_rel) == 1) h_->release();
         h_ = nullptr;
     }
     void swap(Tensor& o) noexcept {

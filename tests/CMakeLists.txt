@@ -24,3 +24,20 @@ foreach(sh ${P3D_TEST_SH})
   set_tests_properties(${name} PROPERTIES ENVIRONMENT
     "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR};P3D_CLI=$<TARGET_FILE:pro3d>")
 endforeach()
+
+# The public-API case (tests/bevgeom/make_api_case.py: tiny Pro3D weights, frames, prompts),
+# written once per build tree and shared by the API tests and the short soak run.
+add_test(NAME api_case_setup
+         COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/tests/bevgeom/make_api_case.py ${CMAKE_BINARY_DIR}/api_case
+         WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+set_tests_properties(api_case_setup PROPERTIES FIXTURES_SETUP api_case LABELS script
+  ENVIRONMENT "PYTHONPATH=${CMAKE_SOURCE_DIR}/reference")
+set_tests_properties(test_api_concurrency test_api_alloc PROPERTIES FIXTURES_REQUIRED api_case)
+# 200 frames through the soak bench: fails on a heap allocation after warm-up, RSS growth beyond
+# 4 MB or an output that changes for the same input (bench/bench_soak.cpp; no timing check).
+if(P3D_BUILD_BENCH)
+  add_test(NAME soak_short
+           COMMAND $<TARGET_FILE:bench_soak> --case ${CMAKE_BINARY_DIR}/api_case --frames 200 --report 100 --check
+           WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  set_tests_properties(soak_short PROPERTIES FIXTURES_REQUIRED api_case)
+endif()

@@ -1,4 +1,4 @@
-// Pro3D model-level properties: no heap allocation after the first frame (joint mode, fixed K),
+// Pro3D model-level properties: no heap allocation after the first frame (joint and per_prompt, fixed K),
 // bit-identical outputs for 1/2/3 threads (both modes), per_prompt with one prompt = joint with
 // that prompt, the prior rule, config validation, and the 2D <-> 3D link on hand-made boxes.
 #include <catch.hpp>
@@ -86,6 +86,34 @@ TEST_CASE("pro3d joint: no heap allocation after the first frame", "[pro3d][allo
               sink = new int(3);
               delete sink;
           }) >= 1);
+}
+
+TEST_CASE("pro3d per_prompt: no heap allocation after the first frame", "[pro3d][alloc]") {
+    Fixture f("tests/golden/pro3d_per_prompt.safetensors");
+    REQUIRE(f.model.config().fusion_mode == FusionMode::per_prompt);
+    REQUIRE(f.K() == 2);
+    Ctx ctx;
+    BoxDecoder dec(f.model.config().bev.decode());
+    std::vector<Pro3DPromptBox> kept;
+    for (int t : {1, 2}) {
+        set_num_threads(t);
+        float checksum = 0;
+        auto frame = [&] {
+            Tensor x = f.input(ctx);
+            f.model.forward_per_prompt(x, f.cam, f.plan, f.boxes.data(), f.classes.data(), f.K(), ctx, dec, kept);
+            for (const Pro3DPromptBox& k : kept) checksum += k.box.score;
+        };
+        frame();
+        const long n = count_allocations([&] {
+            frame();
+            frame();
+        });
+        INFO(t << " threads");
+        CHECK(n == 0);
+        CHECK(!kept.empty());
+        CHECK(std::isfinite(checksum));
+    }
+    set_num_threads(2);
 }
 
 TEST_CASE("pro3d: bit-identical head outputs for 1, 2 and 3 threads", "[pro3d][threads]") {

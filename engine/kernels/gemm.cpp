@@ -71,8 +71,10 @@ float* gemm_thread_scratch(int slot, int64_t floats) {
 }
 
 // Serial part of a gemm call only (never inside a parallel region: run_serial() guards it).
+// Per calling thread: every thread that runs a model (one per detector instance) has its own
+// OpenMP team, whose workers are warmed on its first threaded call.
 static void warm_thread_scratch() {
-    static int warmed = 0;
+    thread_local int warmed = 0;
     if (run_serial() || num_threads() <= warmed) return;
     const int t = num_threads();
     parallel_for(t, [](int64_t) {  // static schedule: one index per thread

@@ -45,6 +45,7 @@ auto guarded(F&& fn) -> decltype(fn()) {
 cv::Mat as_bgr(const Image& im, cv::Mat& scratch, const std::string& where);
 
 Box3D to_api(const p3d::ExportedBox& e);
+void to_api(const p3d::ExportedBox& e, Box3D& b);  // in place: b.label's capacity is reused
 p3d::ExportedBox to_engine(const Box3D& b);
 
 }  // namespace pro3d

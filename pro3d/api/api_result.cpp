@@ -22,6 +22,11 @@ cv::Mat as_bgr(const Image& im, cv::Mat& scratch, const std::string& where) {
 
 Box3D to_api(const p3d::ExportedBox& e) {
     Box3D b;
+    to_api(e, b);
+    return b;
+}
+
+void to_api(const p3d::ExportedBox& e, Box3D& b) {
     b.x = e.ego.x;
     b.y = e.ego.y;
     b.z = e.ego.z;
@@ -30,10 +35,12 @@ Box3D to_api(const p3d::ExportedBox& e) {
     b.h = e.ego.dz;
     b.yaw = e.ego.yaw;
     b.class_index = e.ego.label;
-    b.label = e.type;
+    b.label.assign(e.type);
     b.score = e.score;
     b.camera = {e.cam_x, e.cam_y, e.cam_z, e.h, e.w, e.l, e.ry, e.alpha, {e.x1, e.y1, e.x2, e.y2}};
-    return b;
+    b.prompt = -1;
+    b.iou_2d = 0;
+    b.unsupported = false;
 }
 
 p3d::ExportedBox to_engine(const Box3D& b) {

@@ -73,8 +73,16 @@ p3d::WinoWeights wino_of(Winograd w) {
 
 }  // namespace
 
+struct Model::Impl {
+    ModelKind kind = ModelKind::bevheight;
+    std::shared_ptr<const p3d::BevWeights> bev;
+    std::shared_ptr<const p3d::Pro3DWeights> pro3d;
+    std::shared_ptr<const p3d::dino::DinoWeights> dino;
+};
+
 struct Detector::Impl {
     ModelKind kind = ModelKind::bevheight;
+    int threads = 0;                       // Options::threads (0: the calling thread's count)
     std::optional<p3d::BevDetector> bev;
     std::optional<p3d::dino::DinoDetector> dino;
     std::optional<p3d::Pro3DDetector> pro3d;
@@ -85,6 +93,7 @@ struct Detector::Impl {
     std::atomic<bool> running{false};
     float thresh_2d = 0;
     cv::Mat bgr_;                          // RGB input converted (reused)
+    p3d::CameraModel cam;                  // the frame's calibration (reused: no allocation)
     p3d::BevFrameResult bev_r;
     std::vector<p3d::dino::Detection2D> dets;
 };
@@ -94,44 +103,94 @@ Detector::Detector(Detector&&) noexcept = default;
 Detector& Detector::operator=(Detector&&) noexcept = default;
 Detector::~Detector() = default;
 
-Detector Detector::open(const std::string& path, const Options& opt) {
+namespace {
+
+void check_threads(const Options& opt) {
+    if (opt.threads < 0) p3d::throw_input("Options::threads ", opt.threads, ": must be >= 0");
+    if (opt.threads > 0) p3d::set_num_threads(opt.threads);
+}
+
+// The engine's per-thread setup (worker count, flush-to-zero of the thread and its OpenMP team),
+// applied on the first run() from a thread and whenever the wanted count changes.
+void thread_setup(int want) {
+    thread_local int done = 0;
+    const int n = want > 0 ? want : p3d::num_threads();
+    if (done == n) return;
+    p3d::set_num_threads(n);
+    done = n;
+}
+
+}  // namespace
+
+Model::Model() = default;
+
+Model Model::load(const std::string& path, const Options& opt) {
     return guarded([&] {
-        if (opt.threads < 0) p3d::throw_input("Options::threads ", opt.threads, ": must be >= 0");
-        if (opt.threads > 0) p3d::set_num_threads(opt.threads);
+        check_threads(opt);
         std::string graph;
         {
             p3d::TensorFile f = p3d::TensorFile::open(path);
             graph = f.meta("graph");
         }
-        auto impl = std::make_unique<Impl>();
+        auto impl = std::make_shared<Impl>();
         const bool exact = opt.winograd == Winograd::off;
+        if (!opt.detector2d.empty() && graph != "pro3d")
+            p3d::throw_input(path, ": Options::detector2d is for Pro3D weights only");
         if (graph == "bevheight") {
             impl->kind = ModelKind::bevheight;
-            impl->bev.emplace(path, to_engine(opt.label_format), exact, wino_of(opt.winograd));
+            impl->bev = p3d::BevWeights::load(path, to_engine(opt.label_format), exact, wino_of(opt.winograd));
         } else if (graph == "pro3d") {
             impl->kind = ModelKind::pro3d;
-            impl->pro3d.emplace(path, to_engine(opt.label_format), exact, wino_of(opt.winograd), opt.detector2d);
+            impl->pro3d = p3d::Pro3DWeights::load(path, to_engine(opt.label_format), exact, wino_of(opt.winograd),
+                                                  opt.detector2d);
         } else if (graph == "dino") {
             impl->kind = ModelKind::dino;
-            impl->dino.emplace(path, wino_of(opt.winograd), exact);
+            impl->dino = p3d::dino::DinoWeights::load(path, wino_of(opt.winograd), exact);
         } else {
             p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight', 'pro3d' and 'dino' weights");
-        if (!opt.detector2d.empty() && impl->kind != ModelKind::pro3d)
-            p3d::throw_input(path, ": Options::detector2d is for Pro3D weights only");
         }
+        Model m;
+        m.impl_ = std::move(impl);
+        return m;
+    });
+}
+
+ModelKind Model::kind() const {
+    if (!impl_) throw Error(Error::Kind::bad_input, "pro3d::Model: empty (not loaded)");
+    return impl_->kind;
+}
+
+Detector Detector::open(const Model& model, const Options& opt) {
+    return guarded([&] {
+        if (!model.impl_) p3d::throw_input("Detector::open: the Model is empty (not loaded)");
+        check_threads(opt);
+        const Model::Impl& w = *model.impl_;
+        auto impl = std::make_unique<Impl>();
+        impl->kind = w.kind;
+        impl->threads = opt.threads;
+        if (w.bev) impl->bev.emplace(w.bev);
+        if (w.pro3d) impl->pro3d.emplace(w.pro3d);
+        if (w.dino) impl->dino.emplace(w.dino);
         return Detector(std::move(impl));
     });
 }
 
+Detector Detector::open(const std::string& path, const Options& opt) {
+    Options o = opt;
+    Model m = Model::load(path, o);
+    o.detector2d.clear();
+    return open(m, o);
+}
+
 Detector Detector::open_baseline(Baseline b, const Options& opt) {
     return guarded([&] {
-        if (opt.threads < 0) p3d::throw_input("Options::threads ", opt.threads, ": must be >= 0");
-        if (opt.threads > 0) p3d::set_num_threads(opt.threads);
+        check_threads(opt);
         if (!opt.detector2d.empty())
             p3d::throw_input(opt.detector2d, ": Options::detector2d is for Pro3D weights; the baseline needs prompts");
         auto impl = std::make_unique<Impl>();
         if (b != Baseline::proj_prior) p3d::throw_input("Detector::open_baseline: unknown baseline");
         impl->kind = ModelKind::proj_prior;
+        impl->threads = opt.threads;
         p3d::ProjPriorConfig cfg;
         if (!opt.baseline_config.empty()) cfg = p3d::ProjPriorConfig::from_file(opt.baseline_config);
         impl->proj.emplace(cfg, to_engine(opt.label_format));
@@ -202,8 +261,18 @@ void Detector::run(const Frame& frame, Result& out) {
     } release{impl_->running};
     guarded([&] {
         Impl& m = *impl_;
+        thread_setup(m.threads);
         const cv::Mat bgr = as_bgr(frame.image, m.bgr_, frame.name);
-        out.boxes.clear();
+        size_t nb = 0;  // boxes written: Result::boxes' elements (and their label strings) are reused
+        auto next_box = [&]() -> Box3D& {
+            if (nb == out.boxes.size()) out.boxes.emplace_back();
+            return out.boxes[nb++];
+        };
+        struct Trim {  // also on an exception: no stale boxes
+            std::vector<Box3D>& v;
+            const size_t& n;
+            ~Trim() { v.resize(n); }
+        } trim{out.boxes, nb};
         out.detections2d.clear();
         out.unlifted.clear();
         out.timing = Timing{};
@@ -215,18 +284,20 @@ void Detector::run(const Frame& frame, Result& out) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             if (frame.prompts) p3d::throw_input(frame.name, ": a BEVHeight model takes no prompts");
             if (frame.prior) p3d::throw_input(frame.name, ": a BEVHeight model takes no scene prior");
-            p3d::CameraModel cam = frame.calib->impl().cam;
+            p3d::CameraModel& cam = m.cam;
+            cam = frame.calib->impl().cam;
             cam.img_w = m.bev->preprocess_config().src_w;  // 2D boxes are clipped to the source image
             cam.img_h = m.bev->preprocess_config().src_h;
             m.bev->run(bgr, cam, m.bev_r, frame.name);
             out.num_decoded = (int)m.bev_r.boxes.size();
-            for (const p3d::ExportedBox& e : m.bev_r.exported) out.boxes.push_back(to_api(e));
+            for (const p3d::ExportedBox& e : m.bev_r.exported) to_api(e, next_box());
             out.timing.preprocess_ms = m.bev_r.ms_preprocess;
             out.timing.network_ms = m.bev_r.ms_network;
             out.timing.decode_ms = m.bev_r.ms_decode + m.bev_r.ms_plan;
         } else if (m.pro3d || m.proj) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
-            p3d::CameraModel cam = frame.calib->impl().cam;
+            p3d::CameraModel& cam = m.cam;
+            cam = frame.calib->impl().cam;
             if (frame.prompts) {
                 m.prompts.clear();
                 for (const Box2D& b : *frame.prompts) m.prompts.push_back({b.x0, b.y0, b.x1, b.y1, b.class_id, b.score});
@@ -250,11 +321,11 @@ void Detector::run(const Frame& frame, Result& out) {
             out.prompted = true;
             out.num_decoded = (int)r.boxes.size();
             for (size_t i = 0; i < r.exported.size(); ++i) {
-                Box3D b = to_api(r.exported[i]);
+                Box3D& b = next_box();
+                to_api(r.exported[i], b);
                 b.prompt = r.prompt_of[i];
                 b.iou_2d = (float)r.iou_2d[i];
                 b.unsupported = r.unsupported[i] != 0;
-                out.boxes.push_back(std::move(b));
             }
             for (const p3d::Prompt2D& p : r.prompts) out.detections2d.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
             out.unlifted = r.unlifted;

@@ -8,16 +8,25 @@
 //   pro3d::Result r;
 //   det.run(f, r);              // r.boxes: 3D boxes; r.detections2d: 2D boxes (2D models, prompts)
 //
+// N instances over one copy of the weights, one per thread:
+//   pro3d::Model model = pro3d::Model::load("model.safetensors");
+//   pro3d::Detector a = pro3d::Detector::open(model), b = pro3d::Detector::open(model);
+//
 // Thread safety:
 // * One Detector is used by one thread at a time. A second thread calling run() on an instance
 //   that is already running throws Error{Kind::busy}; it never races.
-// * Separate Detector instances are independent (each owns its weights, activation pool and
-//   scratch) and may run concurrently on separate threads.
-// * Options::threads sets the engine's worker count for the process (OpenMP); set it to the
-//   same value in every instance, or leave it 0 (keep the current setting, default: all cores).
-// * Results are bit-identical for any thread count.
-// Memory: after the first frame of a given size, run() makes no heap allocation in the network;
-// the Result's vectors are reused when the same Result is passed again.
+// * Separate Detector instances are independent (each has its own activation pool, plan and
+//   scratch; opened from a path it also owns its weights, opened from a Model it shares the
+//   Model's read-only weights) and may run concurrently on separate threads.
+// * Options::threads sets the engine's worker count (OpenMP) of the thread that calls run():
+//   run() applies it (or, when 0, the calling thread's current count) on its first call from a
+//   thread, together with the flush-to-zero mode the engine runs in, so every thread computes
+//   the same results.
+// * Results are bit-identical for any thread count and on any thread.
+// Memory: after the first frame of a given size (and prompt count), run() makes no heap
+// allocation when the same Result is passed again (its vectors and strings are reused). One
+// exception: a Pro3D frame with a scene prior measures the camera drift with OpenCV's phase
+// correlation, which allocates its buffers.
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -146,11 +155,38 @@ struct Result {
     std::string json(const std::vector<std::pair<std::string, std::string>>& extra = {}) const;
 };
 
+class Detector;
+
+// A loaded weights file: the packed weights, immutable after load, shared by every Detector
+// opened from it (copies of a Model share the same weights; they are freed with the last Model
+// or Detector that uses them). Safe to use from several threads.
+class Model {
+  public:
+    // Reads and packs a weights file written by reference/export.py, as Detector::open(path,
+    // opt) does: reads opt.winograd, opt.label_format and opt.detector2d (a Pro3D model's 2D
+    // detector is loaded once and shared as well); opt.threads as Detector::open. Throws
+    // Error{bad_input} naming the file on anything wrong with it.
+    static Model load(const std::string& weights_path, const Options& opt = {});
+    Model();                              // empty: Detector::open refuses it
+    ModelKind kind() const;               // Error{bad_input} for an empty Model
+    bool empty() const { return !impl_; }
+
+    struct Impl;
+
+  private:
+    friend class Detector;
+    std::shared_ptr<const Impl> impl_;
+};
+
 class Detector {
   public:
     // Opens a weights file written by reference/export.py; throws Error{bad_input} naming the
     // file on anything wrong with it.
     static Detector open(const std::string& weights_path, const Options& opt = {});
+    // An instance over a loaded Model's shared weights, with its own activation pool and scratch.
+    // Reads only opt.threads (the weight options are the Model's); Error{bad_input} for an empty
+    // Model.
+    static Detector open(const Model& model, const Options& opt = {});
     // A weights-free baseline (kind() = ModelKind::proj_prior). It needs Frame::calib and
     // Frame::prompts (no 2D detector: Options::detector2d is an error), takes no prior, and
     // accepts any image size (the frame's size is the source size: prompts are clipped to it);

@@ -18,43 +18,53 @@ PreprocessConfig preprocess_of(const TensorFile& f) {
 
 }  // namespace
 
-BevDetector::BevDetector(const std::string& path, CalibFormat fmt, bool exact, WinoWeights wino)
-    : file_(TensorFile::open(path)), pre_(PreprocessConfig{}), decoder_(DecodeConfig{}) {
-    ctx_.exact = exact;
+std::shared_ptr<const BevWeights> BevWeights::load(const std::string& path, CalibFormat fmt, bool exact,
+                                                   WinoWeights wino) {
+    auto w = std::make_shared<BevWeights>();
+    w->file = TensorFile::open(path);
+    w->exact = exact;
     {
-        WeightStore ws(file_);
+        WeightStore ws(w->file);
         ws.wino_weights = wino;
-        model_.load(ws);
+        w->model.load(ws);
     }
-    const BevHeightConfig& mc = model_.config();
-    PreprocessConfig pc = preprocess_of(file_);
+    const BevHeightConfig& mc = w->model.config();
+    PreprocessConfig pc = preprocess_of(w->file);
     pc.final_h = mc.final_h;
     pc.final_w = mc.final_w;
     pc.validate(path);
-    pre_ = Preprocessor(pc);
-    DecodeConfig dc = mc.decode();
-    decoder_ = BoxDecoder(dc);
-    nlohmann::json ej = meta_json(file_, "label_export");
-    export_ = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
-    if (!ej.empty()) export_ = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
-    img_ = Tensor::empty({1, 3, pc.final_h, pc.final_w});
+    w->pre = pc;
+    w->decode = mc.decode();
+    nlohmann::json ej = meta_json(w->file, "label_export");
+    w->label_export = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
+    if (!ej.empty()) w->label_export = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
+    return w;
+}
+
+BevDetector::BevDetector(const std::string& path, CalibFormat fmt, bool exact, WinoWeights wino)
+    : BevDetector(BevWeights::load(path, fmt, exact, wino)) {}
+
+BevDetector::BevDetector(std::shared_ptr<const BevWeights> w)
+    : w_(std::move(w)), pre_(w_->pre), decoder_(w_->decode) {
+    ctx_.exact = w_->exact;
+    img_ = Tensor::empty({1, 3, w_->pre.final_h, w_->pre.final_w});
 }
 
 void BevDetector::run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where) {
     auto t0 = std::chrono::steady_clock::now();
     out.plan_rebuilt = false;
     // A fixed roadside camera: the plan depends only on the calibration (and the fixed ida/bda).
-    out.plan_rebuilt = plan_.update(cam, pre_.aug(), model_.config().grid());
+    out.plan_rebuilt = plan_.update(cam, pre_.aug(), w_->model.config().grid());
     out.ms_plan = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
     pre_.run(bgr, img_.data(), where);
     out.ms_preprocess = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
-    model_.forward(img_, plan_.cam_vec, plan_.plan, ctx_, heads_);
+    w_->model.forward(img_, plan_.cam_vec, plan_.plan, ctx_, heads_);
     out.ms_network = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
     decoder_.decode(heads_.tasks, 0, out.boxes);
-    out.exported = export_boxes(out.boxes, decoder_.config().class_names, cam, export_);
+    export_boxes(out.boxes, decoder_.config().class_names, cam, w_->label_export, out.exported);
     out.ms_decode = ms_since(t0);
 }
 

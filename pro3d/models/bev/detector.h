@@ -29,25 +29,39 @@ struct BevFrameResult {
     bool plan_rebuilt = false;
 };
 
-class BevDetector {
-  public:
+// What a BEVHeight model loaded from one file holds: immutable after load, so detector instances
+// on separate threads share one copy (forward() is const; Tensor counts are atomic).
+struct BevWeights {
+    TensorFile file;
+    BevHeightModel model;
+    PreprocessConfig pre;
+    DecodeConfig decode;
+    LabelExportConfig label_export;
+    bool exact = false;
     // Opens and loads the weights (InputError on a bad file). `fmt` picks the default KITTI class
     // map (DAIR or Rope3D) unless the file carries "label_export".
+    static std::shared_ptr<const BevWeights> load(const std::string& weights_path, CalibFormat fmt, bool exact,
+                                                  WinoWeights wino = WinoWeights::per_call);
+};
+
+// One instance: the shared weights plus its own activation pool, plan, preprocessing and decode
+// scratch (one thread at a time).
+class BevDetector {
+  public:
     BevDetector(const std::string& weights_path, CalibFormat fmt, bool exact,
                 WinoWeights wino = WinoWeights::per_call);
+    explicit BevDetector(std::shared_ptr<const BevWeights> w);
     const PreprocessConfig& preprocess_config() const { return pre_.config(); }
-    const BevHeightConfig& model_config() const { return model_.config(); }
+    const BevHeightConfig& model_config() const { return w_->model.config(); }
     Ctx& ctx() { return ctx_; }
-    const LabelExportConfig& export_config() const { return export_; }
+    const LabelExportConfig& export_config() const { return w_->label_export; }
     // bgr: 8-bit image of the configured source size; cam: its calibration.
     void run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where);
 
   private:
-    TensorFile file_;
-    BevHeightModel model_;
+    std::shared_ptr<const BevWeights> w_;
     Preprocessor pre_;
     BoxDecoder decoder_;
-    LabelExportConfig export_;
     Ctx ctx_;
     Tensor img_;  // [1, 3, H, W]
     PlanCache plan_;

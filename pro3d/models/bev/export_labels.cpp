@@ -84,6 +84,13 @@ void box_image_rect(const Box3D& b, const Mat3& K, const Mat4& T, int img_w, int
 std::vector<ExportedBox> export_boxes(const std::vector<Box3D>& boxes, const std::vector<std::string>& names,
                                       const CameraModel& cam, const LabelExportConfig& cfg) {
     std::vector<ExportedBox> out;
+    export_boxes(boxes, names, cam, cfg, out);
+    return out;
+}
+
+void export_boxes(const std::vector<Box3D>& boxes, const std::vector<std::string>& names, const CameraModel& cam,
+                  const LabelExportConfig& cfg, std::vector<ExportedBox>& out) {
+    size_t n = 0;
     const Mat4& T = cam.lidar2cam;
     for (const Box3D& b : boxes) {
         P3D_CHECK(b.label >= 0 && b.label < (int)names.size(), "box label ", b.label, " has no class name");
@@ -93,8 +100,9 @@ std::vector<ExportedBox> export_boxes(const std::vector<Box3D>& boxes, const std
         bool finite = true;
         for (float v : vals) finite = finite && std::isfinite(v);
         if (!finite) continue;
-        ExportedBox e;
-        e.type = it->second;
+        if (n == out.size()) out.emplace_back();
+        ExportedBox& e = out[n++];
+        e.type.assign(it->second);
         e.score = b.score;
         e.ego = b;
         // result2kitti: w, l, h = box[4], box[3], box[5]
@@ -126,9 +134,8 @@ std::vector<ExportedBox> export_boxes(const std::vector<Box3D>& boxes, const std
         e.h = h;
         e.w = l;  // physical width = box[3]
         e.l = w;  // physical length = box[4]
-        out.push_back(e);
     }
-    return out;
+    out.resize(n);
 }
 
 std::string kitti_label_text(const std::vector<ExportedBox>& boxes) {

@@ -45,6 +45,9 @@ std::string py_round4(double v);
 // Filters + converts; class names from decode config labels.
 std::vector<ExportedBox> export_boxes(const std::vector<Box3D>& boxes, const std::vector<std::string>& class_names,
                                       const CameraModel& cam, const LabelExportConfig& cfg);
+// The same into `out`, whose elements are reused (no allocation once it has the capacity).
+void export_boxes(const std::vector<Box3D>& boxes, const std::vector<std::string>& class_names,
+                  const CameraModel& cam, const LabelExportConfig& cfg, std::vector<ExportedBox>& out);
 // "type 0 0 alpha x1 y1 x2 y2 h w l x y z ry score\n" per box.
 std::string kitti_label_text(const std::vector<ExportedBox>& boxes);
 // {"objects": [{class, score, ego: {x, y, z, w, h, l, yaw}, camera: {x, y, z, h, w, l, ry, alpha,

@@ -6,21 +6,34 @@
 
 namespace p3d::dino {
 
-DinoDetector::DinoDetector(const std::string& path, WinoWeights wino, bool exact) : file_(TensorFile::open(path)) {
-    if (file_.meta("graph") != "dino")
-        throw_input(path, ": metadata graph is '", file_.meta("graph"), "', expected 'dino' (export.py --dino)");
-    ctx_.exact = exact;
-    WeightStore ws(file_);
+std::shared_ptr<const DinoWeights> DinoWeights::load(const std::string& path, WinoWeights wino, bool exact) {
+    auto w = std::make_shared<DinoWeights>();
+    w->file = TensorFile::open(path);
+    if (w->file.meta("graph") != "dino")
+        throw_input(path, ": metadata graph is '", w->file.meta("graph"), "', expected 'dino' (export.py --dino)");
+    w->exact = exact;
+    WeightStore ws(w->file);
     ws.wino_weights = wino;
-    cfg_ = DinoConfig::from_json(ws.config(), path);
-    model_.load(ws, cfg_);
+    w->cfg = DinoConfig::from_json(ws.config(), path);
+    w->model.load(ws, w->cfg);
     ws.check_all_used();
+    return w;
 }
 
+DinoDetector::DinoDetector(const std::string& path, WinoWeights wino, bool exact)
+    : DinoDetector(DinoWeights::load(path, wino, exact)) {}
+
+DinoDetector::DinoDetector(std::shared_ptr<const DinoWeights> w) : w_(std::move(w)) { ctx_.exact = w_->exact; }
+
 void DinoDetector::run(const cv::Mat& bgr, float thresh, std::vector<Detection2D>& out, const std::string& where) {
-    DinoImage img = preprocess_dino(bgr, cfg_, ctx_, where);
-    DinoOutput o = model_.forward(img.x, ctx_);
-    Tensor dets = model_.post_process(o, (float)img.orig_h, (float)img.orig_w, ctx_);
+    run(bgr, thresh, out, where, ctx_);
+}
+
+void DinoDetector::run(const cv::Mat& bgr, float thresh, std::vector<Detection2D>& out, const std::string& where,
+                       Ctx& ctx) {
+    DinoImage img = preprocess_dino(bgr, w_->cfg, ctx, where);
+    DinoOutput o = w_->model.forward(img.x, ctx);
+    Tensor dets = w_->model.post_process(o, (float)img.orig_h, (float)img.orig_w, ctx);
     out.clear();
     for (int64_t r = 0; r < dets.dim(0); ++r) {
         const float* d = dets.data() + r * 6;

@@ -1,6 +1,7 @@
 #pragma once
 // The DINO 2D detector over one frame: decoded pixels -> preprocess (pro3d/models/dino/preprocess.h)
 // -> network -> post-process -> boxes in original-image pixels, descending score.
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -20,19 +21,32 @@ struct Detection2D {
     int class_id = 0;
 };
 
+// A loaded DINO model: immutable after load, shared by detector instances on separate threads.
+struct DinoWeights {
+    TensorFile file;
+    DinoConfig cfg;
+    DinoModel model;
+    bool exact = false;
+    // Opens a weights file with metadata graph "dino" (InputError otherwise).
+    static std::shared_ptr<const DinoWeights> load(const std::string& weights_path, WinoWeights wino, bool exact);
+};
+
+// One instance: the shared weights plus its own activation pool (one thread at a time).
 class DinoDetector {
   public:
-    // Opens a weights file with metadata graph "dino" (InputError otherwise).
     DinoDetector(const std::string& weights_path, WinoWeights wino, bool exact);
-    const DinoConfig& config() const { return cfg_; }
+    explicit DinoDetector(std::shared_ptr<const DinoWeights> w);
+    const DinoConfig& config() const { return w_->cfg; }
     Ctx& ctx() { return ctx_; }
     // bgr: 8-bit 3-channel. Keeps detections with score >= thresh (as float32).
     void run(const cv::Mat& bgr, float thresh, std::vector<Detection2D>& out, const std::string& where);
+    // The same with activations from `ctx` instead of this instance's pool: a caller that runs
+    // DINO before its own network (Pro3DDetector) keeps one pool for both stages, so the frame's
+    // peak is the larger stage's, not the sum (nothing of the 2D stage is alive when it returns).
+    void run(const cv::Mat& bgr, float thresh, std::vector<Detection2D>& out, const std::string& where, Ctx& ctx);
 
   private:
-    TensorFile file_;
-    DinoConfig cfg_;
-    DinoModel model_;
+    std::shared_ptr<const DinoWeights> w_;
     Ctx ctx_;
 };
 

@@ -47,12 +47,33 @@ struct Pro3DFrameResult {
 // cyclist, tricyclist, motorcyclist, barrowlist -> Cyclist).
 LabelExportConfig pro3d_label_export(CalibFormat fmt);
 
+// A loaded Pro3D model (and its optional 2D detector): immutable after load, so detector
+// instances on separate threads share one copy.
+struct Pro3DWeights {
+    TensorFile file;
+    Pro3DModel model;
+    PreprocessConfig pre;
+    DecodeConfig decode;
+    LabelExportConfig label_export;
+    std::shared_ptr<const dino::DinoWeights> dino;  // null: prompts must be given
+    std::vector<int> dino_to_prompt;    // DINO class -> prompt class, -1 = not a prompt class
+    std::vector<int> group_label;       // prompt class -> head label of its group
+    bool exact = false;
+    // weights: graph "pro3d". detector2d: optional DINO weights for the frame's own prompts.
+    static std::shared_ptr<const Pro3DWeights> load(const std::string& weights_path, CalibFormat fmt, bool exact,
+                                                    WinoWeights wino, const std::string& detector2d_path);
+};
+
+// One instance: the shared weights plus its own activation pool, plan, preprocessing, decode and
+// link scratch (one thread at a time). After the first frame with a given prompt count, run()
+// makes no heap allocation except for the drift score with a scene prior (OpenCV's phase
+// correlation allocates its buffers).
 class Pro3DDetector {
   public:
-    // weights: graph "pro3d". detector2d: optional DINO weights for the frame's own prompts.
     Pro3DDetector(const std::string& weights_path, CalibFormat fmt, bool exact, WinoWeights wino,
                   const std::string& detector2d_path);
-    const Pro3DConfig& config() const { return model_.config(); }
+    explicit Pro3DDetector(std::shared_ptr<const Pro3DWeights> w);
+    const Pro3DConfig& config() const { return w_->model.config(); }
     const PreprocessConfig& preprocess_config() const { return pre_.config(); }
     bool has_detector2d() const { return dino_.has_value(); }
     Ctx& ctx() { return ctx_; }
@@ -64,24 +85,22 @@ class Pro3DDetector {
              const std::string& prior_name = "scene prior");
 
   private:
-    TensorFile file_;
-    Pro3DModel model_;
+    std::shared_ptr<const Pro3DWeights> w_;
     Preprocessor pre_;
     BoxDecoder decoder_;
-    LabelExportConfig export_;
     std::optional<dino::DinoDetector> dino_;
-    std::vector<int> dino_to_prompt_;   // DINO class -> prompt class, -1 = not a prompt class
     Ctx ctx_;
     Tensor img_, prior_;                // preprocessed [1, 3, H, W] each
     PlanCache plan_;
     BevHeadOutputs heads_;
     std::vector<dino::Detection2D> dets_;
-    std::vector<float> boxes_net_;
-    std::vector<int> classes_, groups_;
+    std::vector<float> boxes_net_, orig_;
+    std::vector<int> classes_, groups_, box_prompt_;
     std::vector<Pro3DPromptBox> kept_;
     std::vector<Box3D> one_;
     std::vector<ExportedBox> one_exp_;
     PromptLink link_;
+    std::string where_;                 // message prefixes, built in reused buffers
 };
 
 }  // namespace p3d

@@ -43,7 +43,8 @@ void link_prompts(const std::vector<Box3D>& boxes, const float* pb, const int* g
         }
         return;
     }
-    std::vector<int> order(m);
+    std::vector<int>& order = out.order;
+    order.resize(m);
     std::iota(order.begin(), order.end(), 0);
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return boxes[a].score > boxes[b].score; });
     for (int i : order) {

@@ -26,6 +26,7 @@ struct PromptLink {
     std::vector<int> assign;                  // [M] prompt index, -1 = unsupported
     std::vector<double> iou_2d;               // [M]
     std::vector<uint8_t> unlifted;            // [K] 1 = no box
+    std::vector<int> order;                   // scratch: boxes in greedy order (reused)
 };
 
 // boxes: decoded (z bottom, global labels); prompt_boxes [K, 4] xyxy original-image pixels;
