@@ -95,12 +95,14 @@ TEST_CASE("pro3d per_prompt: no heap allocation after the first frame", "[pro3d]
     Ctx ctx;
     BoxDecoder dec(f.model.config().bev.decode());
     std::vector<Pro3DPromptBox> kept;
+    Pro3DPass work;  // the passes' heads and boxes, reused as Pro3DDetector does
     for (int t : {1, 2}) {
         set_num_threads(t);
         float checksum = 0;
         auto frame = [&] {
             Tensor x = f.input(ctx);
-            f.model.forward_per_prompt(x, f.cam, f.plan, f.boxes.data(), f.classes.data(), f.K(), ctx, dec, kept);
+            f.model.forward_per_prompt(x, f.cam, f.plan, f.boxes.data(), f.classes.data(), f.K(), ctx, dec, kept,
+                                       nullptr, false, nullptr, &work);
             for (const Pro3DPromptBox& k : kept) checksum += k.box.score;
         };
         frame();

@@ -146,7 +146,7 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
     box_prompt_.clear();  // per_prompt: the prompt each exported box came from
     if (K > 0 && cfg.fusion_mode == FusionMode::per_prompt) {
         model.forward_per_prompt(img, plan_.cam_vec, plan_.plan, boxes_net_.data(), classes_.data(), K, ctx_,
-                                  decoder_, kept_);
+                                 decoder_, kept_, nullptr, false, nullptr, &pass_);
         out.ms_network = ms_since(t0);
         t0 = std::chrono::steady_clock::now();
         for (const Pro3DPromptBox& kb : kept_) {

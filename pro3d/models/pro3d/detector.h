@@ -97,6 +97,7 @@ class Pro3DDetector {
     std::vector<float> boxes_net_, orig_;
     std::vector<int> classes_, groups_, box_prompt_;
     std::vector<Pro3DPromptBox> kept_;
+    Pro3DPass pass_;                    // per_prompt: one pass's heads and boxes (reused)
     std::vector<Box3D> one_;
     std::vector<ExportedBox> one_exp_;
     PromptLink link_;

@@ -46,7 +46,11 @@ void link_prompts(const std::vector<Box3D>& boxes, const float* pb, const int* g
     std::vector<int>& order = out.order;
     order.resize(m);
     std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return boxes[a].score > boxes[b].score; });
+    // descending score, ties by index: stable_sort's order without its temporary buffer (a heap
+    // allocation per frame)
+    std::sort(order.begin(), order.end(), [&](int a, int b) {
+        return boxes[a].score > boxes[b].score || (boxes[a].score == boxes[b].score && a < b);
+    });
     for (int i : order) {
         double best = 0.0, cand_iou = -1.0;
         int cand = -1;

@@ -160,7 +160,7 @@ void Pro3DModel::forward(const Tensor& img, const Tensor& cam_vec, const Frustum
 void Pro3DModel::forward_per_prompt(const Tensor& img, const Tensor& cam_vec, const FrustumPlan& plan,
                                     const float* boxes, const int* classes, int K, Ctx& ctx, BoxDecoder& decoder,
                                     std::vector<Pro3DPromptBox>& kept, std::vector<Pro3DPass>* passes,
-                                    bool want_taps, Pro3DTaps* frame_taps) const {
+                                    bool want_taps, Pro3DTaps* frame_taps, Pro3DPass* work) const {
     const Pro3DModelImpl& m = *impl_;
     check_plan(plan, m.cfg.bev);
     P3D_CHECK(K >= 0, "Pro3D: ", K, " prompts");
@@ -170,12 +170,12 @@ void Pro3DModel::forward_per_prompt(const Tensor& img, const Tensor& cam_vec, co
     FrameSide f = frame_side(*this, m, img, boxes, classes, K, ctx, frame_taps);
     const int64_t d = m.cfg.d();
     Tensor per = f.tokens.reshape({(int64_t)K, 3, d});
-    BevHeadOutputs heads_local;
-    std::vector<Box3D> boxes_local;
+    Pro3DPass local;
+    Pro3DPass& w = work ? *work : local;
     for (int p = 0; p < K; ++p) {
         Pro3DTaps* pt = passes && want_taps ? &(*passes)[p].taps : nullptr;
-        BevHeadOutputs& heads = passes ? (*passes)[p].heads : heads_local;
-        std::vector<Box3D>& dec = passes ? (*passes)[p].boxes : boxes_local;
+        BevHeadOutputs& heads = passes ? (*passes)[p].heads : w.heads;
+        std::vector<Box3D>& dec = passes ? (*passes)[p].boxes : w.boxes;
         Tensor fused = fuse(m, f.side, per.index0(p).reshape({1, 3, d}), ctx);
         if (pt) pt->fused = fused;
         forward_3d(std::move(fused), cam_vec, plan, ctx, heads, pt);

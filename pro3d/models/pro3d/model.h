@@ -85,10 +85,12 @@ class Pro3DModel {
     // projections once). `kept` gets, in prompt order, each prompt's top-1 box of its group
     // label (prompts without one are left out: unlifted). passes (optional) gets every pass's
     // head outputs and decoded boxes (and taps when want_taps); frame_taps the frame-level taps.
+    // work (optional, used when passes is null): the passes' head outputs and decoded boxes,
+    // reused across frames, so that after the first frame a call makes no heap allocation.
     void forward_per_prompt(const Tensor& img, const Tensor& cam_vec, const FrustumPlan& plan,
                             const float* boxes_net_px, const int* classes, int K, Ctx& ctx, BoxDecoder& decoder,
                             std::vector<Pro3DPromptBox>& kept, std::vector<Pro3DPass>* passes = nullptr,
-                            bool want_taps = false, Pro3DTaps* frame_taps = nullptr) const;
+                            bool want_taps = false, Pro3DTaps* frame_taps = nullptr, Pro3DPass* work = nullptr) const;
 
     // Stages (same code as forward), for goldens and benches.
     // img -> the fusion's image tokens X [1, N, d]; taps: img_feats, img_neck
