@@ -148,13 +148,12 @@ int main(int argc, char** argv) {
         const bool distinct = first[0] != first[1] && first[1] != first[2] && first[0] != first[2];
         std::printf("warm-up: boxes %zu/%zu/%zu, outputs of the three frames %s\n", boxes[0], boxes[1], boxes[2],
                     distinct ? "differ" : "DO NOT DIFFER");
+        long allocs_total = 0, mismatches_total = 0;
+        // the bench's own buffers are touched before the baseline, so their pages are not growth
+        std::vector<double> ms((size_t)frames, 0.0), window_ms((size_t)report, 0.0);
+        window_ms.clear();
         const double rss0 = rss_mb();
         double rss_max = rss0, rss = rss0;
-        long allocs_total = 0, mismatches_total = 0;
-        std::vector<double> ms;
-        std::vector<double> window_ms;
-        ms.reserve((size_t)frames);
-        window_ms.reserve((size_t)report);
         alloc_count = 0;
         alloc_counting = true;
         long window_allocs_base = 0, window_mismatch = 0;
@@ -163,7 +162,7 @@ int main(int argc, char** argv) {
             const auto t0 = std::chrono::steady_clock::now();
             det.run(fr[(size_t)i], r);
             const double t = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-            ms.push_back(t);
+            ms[(size_t)f] = t;
             window_ms.push_back(t);
             window_mismatch += digest(r) != first[i];
             if ((f + 1) % report == 0 || f + 1 == frames) {
