@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # Installs the Debian packages the engine, its tests and the PyTorch reference need.
 # Safe to re-run: installs only what is missing. Needs root (apt-get).
-# Usage: scripts/setup.sh [arm]
+# Usage: scripts/setup.sh [arm|sanitize]
 set -euo pipefail
 PKGS=(build-essential cmake pkg-config libopencv-dev nlohmann-json3-dev
       libcli11-dev catch2 ccache
       python3 python3-numpy python3-opencv python3-torch python3-torchvision python3-pil python3-scipy libjemalloc2)
 # `setup.sh arm`: instead, the aarch64 cross toolchain and qemu that only scripts/test_arm.sh uses.
 ARM_PKGS=(g++-aarch64-linux-gnu libstdc++-12-dev-arm64-cross libgomp1-arm64-cross qemu-user)
+# `setup.sh sanitize`: clang with its sanitizer / libFuzzer runtimes and LLVM's OpenMP (Archer)
+# that only scripts/test_sanitize.sh and scripts/fuzz.sh use.
+SAN_PKGS=(clang libclang-rt-dev libomp-dev)
 if [ "${1:-}" = "arm" ]; then PKGS=("${ARM_PKGS[@]}"); fi
+if [ "${1:-}" = "sanitize" ]; then PKGS=("${SAN_PKGS[@]}"); fi
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

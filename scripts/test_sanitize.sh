@@ -14,6 +14,7 @@
 # Usage: scripts/test_sanitize.sh [asan] [tsan] [fuzz]   (default: all three)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/setup.sh sanitize
 export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$(cd .. && pwd)}
 jobs=$(nproc 2>/dev/null || echo 2)
 steps=("$@")
