@@ -1,6 +1,6 @@
 // bench_pro3d: the Pro3D 3D branch (docs/pro3d.md) at full size (pro3d_r101: R101, 864x1536,
 // 6-channel stem, d = 512, 256x256 BEV, single-conv BEV encoder, 3 tasks; random weights).
-//   bench_pro3d [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--ks 1,10,50,100] [--sample 10]
+//   bench_pro3d [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--ks 1,10,50,100] [--sample 10] [--no-ref]
 // D (default /tmp/p3d_bench_pro3d) is filled once by bench/bench_pro3d_ref.py prepare (weights in
 // the export format, one frame + prior + 100 prompts, per-stage GFLOP from torch's counter).
 // Prints the FMA peak, then
@@ -8,6 +8,8 @@
 //  2. the fusion + 3D side (everything after the image encoder) for each K, joint and
 //     per_prompt. per_prompt runs one pass per prompt, so for K > --sample it runs --sample
 //     passes and scales their cost by K / sample (each pass costs the same: 3 tokens).
+// beside the PyTorch reference's cost of the same side for each K and mode (bench_pro3d_ref.py
+// run, a child process in the same invocation, before the engine's runs; not with --no-ref),
 // and a JSON summary as the last line.
 #include <sys/stat.h>
 
@@ -66,6 +68,7 @@ double fusion_gflop(const Pro3DConfig& c, int64_t T, bool image_side) {
 int main(int argc, char** argv) {
     std::string dir = "/tmp/p3d_bench_pro3d", ks_arg = "1,10,50,100";
     int threads = 2, reps = 3, warmup = 1, sample = 10;
+    bool ref = true;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -81,6 +84,7 @@ int main(int argc, char** argv) {
         else if (a == "--warmup") warmup = std::atoi(next().c_str());
         else if (a == "--ks") ks_arg = next();
         else if (a == "--sample") sample = std::atoi(next().c_str());
+        else if (a == "--no-ref") ref = false;
         else {
             std::fprintf(stderr, "bench_pro3d: unknown option %s\n", a.c_str());
             return 2;
@@ -111,6 +115,23 @@ int main(int argc, char** argv) {
             std::fprintf(stderr, "bench_pro3d: %s failed\n", cmd.c_str());
             return 1;
         }
+    }
+    std::map<int, std::pair<double, double>> ref_ms;  // K -> (joint, per_prompt) of the reference
+    if (ref) {
+        const std::string cmd = bench::reference_python() + " " + root + "/bench/bench_pro3d_ref.py run --dir " + dir +
+                                " --threads " + std::to_string(threads) + " --reps " + std::to_string(reps) +
+                                " --warmup " + std::to_string(warmup) + " --ks " + ks_arg + " --sample " +
+                                std::to_string(sample) + " > " + dir + "/ref.json";
+        std::printf("running the reference: %s\n", cmd.c_str());
+        std::fflush(stdout);
+        if (std::system(cmd.c_str()) != 0) {
+            std::fprintf(stderr, "bench_pro3d: the reference run failed\n");
+            return 1;
+        }
+        nlohmann::json rj;
+        std::ifstream(dir + "/ref.json") >> rj;
+        for (const auto& e : rj["side_over_k"])
+            ref_ms[e["K"].get<int>()] = {e["joint_ms"].get<double>(), e["per_prompt_ms"].get<double>()};
     }
     Pro3DModel model;
     {
@@ -208,8 +229,8 @@ int main(int argc, char** argv) {
         }
         return s;
     };
-    std::printf("\nfusion + 3D side (after the image encoder), ms\n%-6s %12s %12s %12s\n", "K", "joint", "per_prompt",
-                "pp fusion");
+    std::printf("\nfusion + 3D side (after the image encoder), ms\n%-6s %12s %12s %12s %12s %12s %8s %8s\n", "K",
+                "joint", "per_prompt", "pp fusion", "torch joint", "torch pp", "j x", "pp x");
     nlohmann::json js_k = nlohmann::json::array();
     std::map<int, std::pair<double, double>> pp_cache;  // passes run -> (side ms, fusion ms)
     for (int k : ks) {
@@ -222,12 +243,15 @@ int main(int argc, char** argv) {
         }
         const double scale = (double)k / run;
         const double p_ms = pp_cache[run].first * scale, pf_ms = pp_cache[run].second * scale;
-        std::printf("%-6d %12.1f %12.1f %12.1f%s\n", k, j_ms, p_ms, pf_ms,
+        const double rj_ms = ref ? ref_ms[k].first : 0.0, rp_ms = ref ? ref_ms[k].second : 0.0;
+        std::printf("%-6d %12.1f %12.1f %12.1f %12.1f %12.1f %8.2f %8.2f%s\n", k, j_ms, p_ms, pf_ms, rj_ms, rp_ms,
+                    j_ms > 0 ? rj_ms / j_ms : 0.0, p_ms > 0 ? rp_ms / p_ms : 0.0,
                     run < k ? ("  (per_prompt: " + std::to_string(run) + " passes x " + std::to_string(k) + "/" +
                                std::to_string(run) + ")").c_str()
                             : "");
         js_k.push_back({{"K", k}, {"joint_ms", j_ms}, {"per_prompt_ms", p_ms}, {"per_prompt_fusion_ms", pf_ms},
-                        {"per_prompt_passes_run", run}, {"joint_fusion_gflop", fusion_gflop(cfg, 3 * k, true)}});
+                        {"per_prompt_passes_run", run}, {"joint_fusion_gflop", fusion_gflop(cfg, 3 * k, true)},
+                        {"torch_joint_ms", rj_ms}, {"torch_per_prompt_ms", rp_ms}});
         std::fflush(stdout);
     }
     std::printf("arena: peak in use %.0f MB\n", ctx.arena.peak_in_use() / 1048576.0);

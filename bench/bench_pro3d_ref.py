@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Preparation side of bench_pro3d (the Pro3D 3D branch, docs/pro3d.md).
+"""Reference side of bench_pro3d (the Pro3D 3D branch, docs/pro3d.md).
 
   bench_pro3d_ref.py prepare --dir D [--seed S] [--max-prompts 100]
       random weights (seeded; reference/p3d_ref/pro3d_model.py Pro3D at the pro3d_r101 preset)
@@ -10,13 +10,22 @@
       (DCN included when it derives from it), ConvTranspose2d and Linear, counted by forward hooks
       (bev.img_backbone, bev.img_neck, bev.height_net, pro3d.bev_encoder, bev.head).
 
+  bench_pro3d_ref.py run --dir D [--threads 2] [--reps 3] [--warmup 1] [--ks 1,10,50,100] [--sample 10]
+      the reference's cost of the fusion + 3D side (prompt encoder, two-way fusion, HeightNet,
+      lifting + voxel pooling, BEV encoder, heads, decoding; the image encoder runs once, untimed)
+      for each K, joint (one pass) and per_prompt (one pass per prompt; for K > sample, `sample`
+      passes scaled by K / sample, as bench_pro3d). One JSON line {"side_over_k": [{K, joint_ms,
+      per_prompt_ms}], "threads"}.
+
 Run with PYTHONPATH=reference (the reference package p3d_ref); bench_pro3d sets it."""
 import argparse
 import json
 import os
-import sys
+import statistics
+import time
 
 
+import numpy as np
 import torch
 import torch.nn as nn
 
@@ -92,6 +101,51 @@ def prepare(a):
                       "gflop": flops}))
 
 
+def run(a):
+    torch.set_num_threads(a.threads)
+    ts, meta = st.load(os.path.join(a.dir, "weights.safetensors"))
+    cfg = json.loads(meta["config"])
+    model = pm.Pro3D(cfg).eval()
+    model.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in ts.items()}, strict=True)
+    inp = {k: torch.from_numpy(np.array(v)) for k, v in st.load(os.path.join(a.dir, "inputs.safetensors"))[0].items()}
+    mats = gbev.synthetic_camera(DAIR_CAMERA, (cfg["final_h"], cfg["final_w"]), 1)
+    geom = inp["in/geom_xyz"][None, None]
+    boxes, classes = inp["in/prompt_boxes"], inp["in/prompt_classes"]
+
+    def timed(fn):
+        for _ in range(a.warmup):
+            fn()
+        ms = []
+        for _ in range(a.reps):
+            t0 = time.perf_counter()
+            fn()
+            ms.append((time.perf_counter() - t0) * 1e3)
+        return statistics.median(ms)
+
+    out, pp_cache = [], {}
+    with torch.no_grad():
+        bb = model.backbone
+        neck = bb.img_neck(bb.img_backbone(model.image_input(inp["in/img"], inp["in/prior"])))
+        pe = model.prompt_encoder.dense_pe(neck.shape[2], neck.shape[3])
+
+        def joint(k):
+            tokens = model.prompt_encoder(boxes[:k], classes[:k])
+            model.detect(model.fusion.fuse(neck, pe, tokens, "joint"), mats, geom)
+
+        def per_prompt(n):
+            tokens = model.prompt_encoder(boxes[:n], classes[:n])
+            for p in range(n):
+                model.detect(model.fusion.fuse(neck, pe, tokens[3 * p:3 * p + 3], "per_prompt"), mats, geom)
+
+        for k in [int(v) for v in a.ks.split(",")]:
+            n = min(k, a.sample)
+            if n not in pp_cache:
+                pp_cache[n] = timed(lambda: per_prompt(n))
+            out.append({"K": k, "joint_ms": timed(lambda: joint(k)), "per_prompt_ms": pp_cache[n] * k / n,
+                        "per_prompt_passes_run": n})
+    print(json.dumps({"side_over_k": out, "threads": a.threads}))
+
+
 def main():
     p = argparse.ArgumentParser()
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -99,8 +153,15 @@ def main():
     q.add_argument("--dir", required=True)
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--max-prompts", type=int, default=100)
+    r = sub.add_parser("run")
+    r.add_argument("--dir", required=True)
+    r.add_argument("--threads", type=int, default=2)
+    r.add_argument("--reps", type=int, default=3)
+    r.add_argument("--warmup", type=int, default=1)
+    r.add_argument("--ks", default="1,10,50,100")
+    r.add_argument("--sample", type=int, default=10)
     a = p.parse_args()
-    prepare(a)
+    prepare(a) if a.cmd == "prepare" else run(a)
 
 
 if __name__ == "__main__":
