@@ -15,6 +15,7 @@ T=$(mktemp -d)
 pid=
 trap '[ -n "$pid" ] && kill -KILL $pid 2>/dev/null; rm -rf "$T"' EXIT
 PY=/usr/bin/python3
+export PYTHONPATH="$SRC/reference${PYTHONPATH:+:$PYTHONPATH}"
 H="$SRC/tests/stream/stream_case.py"
 $PY "$SRC/tests/bevgeom/make_detect_case.py" "$T" >/dev/null
 CAL="$T/intr.json,$T/l2c.json"

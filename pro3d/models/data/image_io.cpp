@@ -8,6 +8,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -122,27 +123,38 @@ bool webp_size(const uint8_t* p, size_t n, ImageHeader& h, std::string& why) {
     return fail(why, "malformed or truncated WebP header");
 }
 
-// Codec libraries (libpng, libjpeg, libtiff) print their own lines on stderr for broken files;
-// while decoding, fd 2 points to /dev/null so a bad image gives exactly one error line.
-struct QuietStderr {
-    int saved = -1;
-    explicit QuietStderr(bool on) {
-        if (!on) return;
-        std::fflush(stderr);
-        saved = ::dup(2);
-        const int null = ::open("/dev/null", O_WRONLY | O_CLOEXEC);
-        if (saved >= 0 && null >= 0) ::dup2(null, 2);
-        if (null >= 0) ::close(null);
-    }
-    ~QuietStderr() {
-        if (saved >= 0) {
-            ::dup2(saved, 2);
-            ::close(saved);
-        }
-    }
-};
 
 }  // namespace
+
+// Process-wide: fd 2 is one per process, so the first of overlapping scopes (on any thread)
+// points it to /dev/null and the last one restores it; a per-scope save/restore would race and
+// could leave stderr at /dev/null for good.
+namespace {
+std::mutex g_quiet_mu;
+int g_quiet_depth = 0, g_quiet_saved = -1;
+}  // namespace
+
+QuietStderr::QuietStderr(bool on) : on_(on) {
+    if (!on_) return;
+    std::lock_guard<std::mutex> lk(g_quiet_mu);
+    if (g_quiet_depth++ > 0) return;
+    std::fflush(stderr);
+    g_quiet_saved = ::dup(2);
+    const int null = ::open("/dev/null", O_WRONLY | O_CLOEXEC);
+    if (g_quiet_saved >= 0 && null >= 0) ::dup2(null, 2);
+    if (null >= 0) ::close(null);
+}
+
+QuietStderr::~QuietStderr() {
+    if (!on_) return;
+    std::lock_guard<std::mutex> lk(g_quiet_mu);
+    if (--g_quiet_depth > 0) return;
+    if (g_quiet_saved >= 0) {
+        ::dup2(g_quiet_saved, 2);
+        ::close(g_quiet_saved);
+        g_quiet_saved = -1;
+    }
+}
 
 bool read_image_header(const uint8_t* p, size_t n, ImageHeader& h, std::string& why) {
     static const uint8_t png[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};

@@ -27,6 +27,18 @@ struct ImageHeader {
 // the accepted ones; `why` then says what was found (an unknown signature, a truncated or
 // malformed header).
 bool read_image_header(const uint8_t* p, size_t n, ImageHeader& h, std::string& why);
+// While one is alive (on any thread; scopes may overlap), fd 2 points to /dev/null: codec
+// libraries (libpng, libjpeg, libtiff, FFmpeg) print their own lines for broken files, and a bad
+// input must give exactly one error line. on = false: does nothing.
+class QuietStderr {
+  public:
+    explicit QuietStderr(bool on);
+    ~QuietStderr();
+    QuietStderr(const QuietStderr&) = delete;
+    QuietStderr& operator=(const QuietStderr&) = delete;
+  private:
+    bool on_;
+};
 
 // Header check (format, 1 <= width, height <= max_side, pixels <= max_pixels), then
 // cv::imdecode to 8-bit BGR (IMREAD_COLOR; EXIF Orientation applied only with `exif_rotate`);

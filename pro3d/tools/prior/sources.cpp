@@ -31,26 +31,6 @@ bool is_image_ext(std::string e) {
     return false;
 }
 
-// FFmpeg (behind cv::VideoCapture) logs its own lines on stderr for broken files; while a video
-// is opened or read, fd 2 points to /dev/null so a bad input still gives exactly one error line.
-struct QuietStderr {
-    int saved = -1;
-    QuietStderr() {
-        std::fflush(stderr);
-        saved = dup(2);
-        int null = open("/dev/null", O_WRONLY);
-        if (null >= 0) {
-            dup2(null, 2);
-            close(null);
-        }
-    }
-    ~QuietStderr() {
-        if (saved >= 0) {
-            dup2(saved, 2);
-            close(saved);
-        }
-    }
-};
 
 cv::Mat decode(const std::string& path) {
     return read_image_file_bgr(path, true);  // header size check before decoding (limits.h)
@@ -120,7 +100,7 @@ FrameSource FrameSource::video(const std::string& path, int max_frames) {
     FrameSource s;
     s.video_path_ = path;
     {
-        QuietStderr quiet;
+        QuietStderr quiet(true);  // FFmpeg logs its own lines for broken files
         s.cap_ = std::make_shared<cv::VideoCapture>(path);
     }
     if (!s.cap_->isOpened()) throw_input(path, ": cannot open the video");
@@ -139,7 +119,7 @@ bool FrameSource::next_batch(int n, std::vector<cv::Mat>& out, std::vector<std::
             cv::Mat f;
             bool ok;
             {
-                QuietStderr quiet;
+                QuietStderr quiet(true);  // FFmpeg logs its own lines for broken files
                 ok = cap_->read(f);
             }
             if (!ok || f.empty()) break;
