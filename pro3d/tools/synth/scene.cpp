@@ -93,13 +93,12 @@ void shade_base(const Tri& t, const Lighting& L, const SynCam& cam, float out[3]
         for (int i = 0; i < 3; ++i) k[i] = L.ambient[i] * sky + L.sun_rgb[i] * (float)sd;
     } else {
         for (int i = 0; i < 3; ++i) k[i] = L.ambient[i];
-        if (L.lights)
-            for (const Light& l : *L.lights) {
-                V3 d = l.pos - c;
-                double dist = norm(d);
-                double f = std::max(0.0, dot(t.n, d * (1.0 / (dist + 1e-9)))) / (1.0 + (dist * dist) / (l.radius * l.radius));
-                for (int i = 0; i < 3; ++i) k[i] += (float)(1.6 * f) * l.rgb[i] / 255.0f;
-            }
+        for (const Light& l : L.lights) {
+            V3 d = l.pos - c;
+            double dist = norm(d);
+            double f = std::max(0.0, dot(t.n, d * (1.0 / (dist + 1e-9)))) / (1.0 + (dist * dist) / (l.radius * l.radius));
+            for (int i = 0; i < 3; ++i) k[i] += (float)(1.6 * f) * l.rgb[i] / 255.0f;
+        }
     }
     double dist = norm(c - cam.pos);
     float h = (float)(1.0 - std::exp(-dist / (L.night ? 250.0 : 550.0)));
@@ -423,7 +422,7 @@ void render_background(CameraScene& S, uint64_t seed) {
 }
 
 CameraScene drifted_scene(const CameraScene& base, uint64_t seed, double tilt_deg) {
-    CameraScene S = base;  // lights keep pointing at the same lamp list (scene.h)
+    CameraScene S = base;  // same lamps (Lighting holds them by value)
     SynCam& c = S.cam;
     // R' = Rx(tilt) R: the camera turns about its own x axis (positive = looks further down).
     const double a = tilt_deg * kDeg, ca = std::cos(a), sa = std::sin(a);
@@ -564,8 +563,8 @@ CameraScene make_camera_scene(uint64_t seed, int index, int W, int H) {
               c.fy * pc.y / pc.z + c.cy < H && c.fy * pc.y / pc.z + c.cy > 0;
         if (ok) S.parked.push_back({van ? "Van" : "Car", x, y, yaw, l, w, h, rng.next()});
     }
-    S.day.lights = &S.lamps;
-    S.night.lights = &S.lamps;
+    S.day.lights = S.lamps;
+    S.night.lights = S.lamps;
 
     render_background(S, seed);
     return S;

@@ -43,7 +43,7 @@ struct Lighting {
     bool night = false;
     V3 sun{0, 0, 1};    // towards the sun, unit
     float ambient[3], sun_rgb[3], haze[3];
-    const std::vector<Light>* lights = nullptr;  // night point lights
+    std::vector<Light> lights;  // night point lights (the scene's lamps, by value: scenes are moved)
 };
 
 // A BEV rectangle in the LiDAR x-y plane (l along yaw) for collision tests.
