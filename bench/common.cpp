@@ -201,9 +201,7 @@ bool parse_wino_weights(const std::string& v, WinoWeights& out) {
 
 std::string source_root() {
     if (const char* sd = std::getenv("P3D_SOURCE_DIR"); sd && *sd) return sd;
-    std::string f = __FILE__;  // <root>/bench/common.cpp (CMake compiles it by absolute path)
-    const size_t b = f.rfind("/bench/");
-    return b == std::string::npos ? std::string(".") : f.substr(0, b);
+    return P3D_BENCH_SOURCE_DIR;  // the checkout CMake configured (bench/CMakeLists.txt)
 }
 
 std::string reference_python() { return "PYTHONPATH='" + source_root() + "/reference' /usr/bin/python3"; }

@@ -24,7 +24,7 @@ double median_ms(const std::function<void()>& fn, int warmup, int reps);
 double peak_rss_mb();
 // Prints "machine: <cpu model>, <n> cpus, load <1-min load>" (other engineers share the box).
 std::string machine_line();
-// The source tree: $P3D_SOURCE_DIR, else the checkout this bench was compiled from.
+// The source tree: $P3D_SOURCE_DIR, else the checkout this bench was configured from.
 std::string source_root();
 // The command prefix that runs the Python reference: "PYTHONPATH=<root>/reference /usr/bin/python3".
 std::string reference_python();
