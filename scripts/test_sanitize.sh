@@ -8,7 +8,9 @@
 #  2. build-tsan: the engine-only build (engine, weights_io, layers) with TSan (clang++; OpenMP
 #     through LLVM's libomp with the Archer tool loaded, which tells TSan about OpenMP's barriers
 #     and task synchronisation: libgomp is not instrumented and gives false reports); the
-#     [threads] tests (bit-identical results for 1, 2, 3 threads, per-thread scratch, FTZ).
+#     [threads] tests (bit-identical results for 1, 2, 3 threads, per-thread scratch, FTZ) but the
+#     [alloc] ones (Archer allocates per parallel region; the native, generic, ASan and ARM runs
+#     check "no heap allocation after the first frame").
 #  3. build-fuzz: every fuzz harness over its committed corpus for P3D_FUZZ_RUNS (default 20000)
 #     executions (scripts/fuzz.sh -n).
 # Usage: scripts/test_sanitize.sh [asan] [tsan] [fuzz]   (default: all three)
@@ -52,9 +54,10 @@ if want tsan; then
   archer=$(dirname "$(readlink -f "$(command -v clang++)")")/../lib/libarcher.so
   [ -f "$archer" ] || { echo "test_sanitize: $archer not found (Debian libomp-dev)" >&2; exit 1; }
   for tt in "${tsan_tests[@]}"; do
-    echo "-- $tt [threads]"
+    # [alloc] cases are left to the other builds: Archer allocates per OpenMP parallel region.
+    echo "-- $tt [threads]~[alloc]"
     OMP_TOOL_LIBRARIES=$archer TSAN_OPTIONS="halt_on_error=1 ignore_noninstrumented_modules=1" \
-      P3D_TEST_SHAPES=reduced "build-tsan/$tt" "[threads]" --order rand --rng-seed 1234
+      P3D_TEST_SHAPES=reduced "build-tsan/$tt" "[threads]~[alloc]" --order rand --rng-seed 1234
   done
   echo "tsan tests: $((SECONDS - t)) s"
 fi
