@@ -26,8 +26,12 @@ void flush_denormals_here() {
 }
 }  // namespace
 
+static thread_local int t_epoch = 0;
+int thread_setting_epoch() { return t_epoch; }
+
 void set_num_threads(int n) {
     P3D_CHECK(n >= 1, "thread count must be >= 1, got ", n);
+    ++t_epoch;
     omp_set_num_threads(n);
     // Denormal floats (|x| < 1.2e-38) take a slow microcode path in FMA-heavy kernels; random
     // and trained weights produce them in deep layers. Every worker thread (libgomp keeps its

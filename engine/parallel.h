@@ -7,6 +7,9 @@
 namespace p3d {
 
 void set_num_threads(int n);  // n >= 1
+// Counts set_num_threads calls on the calling thread: a change may bring new OpenMP workers
+// (with empty thread-local scratch), so per-worker warm-ups key on it.
+int thread_setting_epoch();
 int num_threads();
 // True when a parallel region would run on one thread (1 thread configured, or already inside a
 // region): the loops below then run inline, because libgomp heap-allocates a team for every

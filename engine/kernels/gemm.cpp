@@ -73,9 +73,11 @@ float* gemm_thread_scratch(int slot, int64_t floats) {
 // Serial part of a gemm call only (never inside a parallel region: run_serial() guards it).
 // Per calling thread: every thread that runs a model (one per detector instance) has its own
 // OpenMP team, whose workers are warmed on its first threaded call.
+// Again after every set_num_threads on this thread: the runtime may have started new workers.
 static void warm_thread_scratch() {
-    thread_local int warmed = 0;
-    if (run_serial() || num_threads() <= warmed) return;
+    thread_local int warmed = 0, warmed_epoch = -1;
+    if (run_serial() || (num_threads() <= warmed && thread_setting_epoch() == warmed_epoch)) return;
+    warmed_epoch = thread_setting_epoch();
     const int t = num_threads();
     parallel_for(t, [](int64_t) {  // static schedule: one index per thread
         gemm_thread_scratch(0, 0);

@@ -11,6 +11,7 @@ set(P3D_FUZZ_FLAGS -O1 -g -fno-omit-frame-pointer -fsanitize=address,undefined -
 add_library(p3d_fuzz_readers STATIC
   ${CMAKE_SOURCE_DIR}/engine/tensor.cpp ${CMAKE_SOURCE_DIR}/engine/parallel.cpp
   ${CMAKE_SOURCE_DIR}/weights_io/mapped_file.cpp ${CMAKE_SOURCE_DIR}/weights_io/tensor_file.cpp
+  ${CMAKE_SOURCE_DIR}/weights_io/atomic_file.cpp
   ${CMAKE_SOURCE_DIR}/weights_io/weight_store.cpp
   ${CMAKE_SOURCE_DIR}/pro3d/models/data/camera.cpp ${CMAKE_SOURCE_DIR}/pro3d/models/data/mat.cpp
   ${CMAKE_SOURCE_DIR}/pro3d/models/data/labels.cpp ${CMAKE_SOURCE_DIR}/pro3d/models/data/image_io.cpp
