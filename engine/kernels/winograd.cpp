@@ -276,7 +276,7 @@ static void wino_run(const Conv2dShape& s, const float* x, const PackedConv& w, 
             T = ((tiles + jt - 1) / jt + NR - 1) / NR * NR;
         }
     }
-    // Tail sharing (session 10): where each thread's one job would end in a one-vector panel only
+    // Tail sharing: where each thread's one job would end in a one-vector panel only
     // partly filled (e.g. 72 = 2 x 32 + 8 tiles of a 54x96 map, F(6x6), 2 threads; that panel
     // costs ~2/3 of a full one), job j instead takes mt tiles (whole panels) with all channels
     // plus every tail tile [nthr*mt, tiles) for its 1/nthr of the channels, right after them on
