@@ -20,6 +20,8 @@ def main():
     ap.add_argument("--config", default="{}", help="JSON merged over the model's default config")
     ap.add_argument("--preprocess", help="JSON written as the 'preprocess' metadata (e.g. {\"src_dim\": [H, W]} "
                     "for frames that are not 1920x1080; reference/train.py writes RUN/preprocess.json)")
+    ap.add_argument("--dtype", default="F32", choices=["F32", "F16"],
+                    help="float storage: F16 halves the file; the engine computes in float32 either way")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     try:
@@ -39,13 +41,13 @@ def main():
         meta["preprocess"] = json.dumps(pre, sort_keys=True)
     if a.ckpt:
         from p3d_ref import export_bev
-        export_bev.export(a.ckpt, cfg, a.out, meta)
+        export_bev.export(a.ckpt, cfg, a.out, meta, a.dtype)
     elif a.pro3d:
         from p3d_ref import export_pro3d
-        export_pro3d.export(a.pro3d, cfg, a.out, meta)
+        export_pro3d.export(a.pro3d, cfg, a.out, meta, a.dtype)
     else:
         from p3d_ref import export_dino
-        export_dino.export(a.dino, cfg, a.out)
+        export_dino.export(a.dino, cfg, a.out, a.dtype)
     print(a.out)
 
 

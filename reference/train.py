@@ -41,6 +41,9 @@ def parse(argv):
     ap.add_argument("--batch", type=int, default=2, help="samples per process and micro-batch (>= 2)")
     ap.add_argument("--accum", type=int, default=1, help="micro-batches per optimiser step")
     ap.add_argument("--lr", type=float, help="AdamW lr (default 8e-4, the Pro3D paper's; DINO 1e-4, backbone / 10)")
+    ap.add_argument("--lr-backbone", type=float, help="DINO: backbone lr (default lr / 10)")
+    ap.add_argument("--train-backbone", action="store_true",
+                    help="DINO: train the whole backbone, stem and layer1 too (default frozen, as for ImageNet weights)")
     ap.add_argument("--wd", type=float, help="weight decay (default 1e-7; DINO 1e-4)")
     ap.add_argument("--milestones", help="MultiStepLR epochs, gamma 0.1 (default 19,23; DINO: StepLR 11)")
     ap.add_argument("--clip", type=float, help="gradient-norm clip (default 5; DINO 0.1)")

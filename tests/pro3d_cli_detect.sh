@@ -49,4 +49,17 @@ PY
     cmp "$T/out_${m}_1/000007.txt" "$T/out_${m}_2/000007.txt"
     cmp "$T/out_${m}_1/000007.json" "$T/out_${m}_2/000007.json"
 done
+# Day / night priors: a frame darker than --night-luma takes --prior-night (output == a run with
+# that prior alone, JSON names it), a brighter one --prior (output == the day-only run).
+/usr/bin/python3 -c "import cv2; im = cv2.imread('$T/prior.png'); cv2.imwrite('$T/prior_dark.png', im // 4)"
+D=(detect --weights "$T/tiny_joint.safetensors" --image "$T/000007.png" --calib "$T/intr.json,$T/l2c.json"
+   --prompts "$T/prompts.json" --threads 2)
+"$CLI" "${D[@]}" --prior "$T/prior_dark.png" --out "$T/dark" >/dev/null
+"$CLI" "${D[@]}" --prior "$T/prior.png" --prior-night "$T/prior_dark.png" --night-luma 255 --out "$T/night" >/dev/null
+"$CLI" "${D[@]}" --prior "$T/prior.png" --prior-night "$T/prior_dark.png" --night-luma 0 --out "$T/day" >/dev/null
+cmp "$T/night/000007.txt" "$T/dark/000007.txt"
+cmp "$T/day/000007.txt" "$T/out_joint_2/000007.txt"
+cmp -s "$T/dark/000007.json" "$T/out_joint_2/000007.json" && { echo "FAIL: the dark prior changed nothing"; exit 1; }
+grep -q '"prior": *"[^"]*prior_dark.png"' "$T/night/000007.json" || { echo "FAIL: night JSON does not name the night prior"; exit 1; }
+grep -q '"prior": *"[^"]*/prior.png"' "$T/day/000007.json" || { echo "FAIL: day JSON does not name the day prior"; exit 1; }
 echo "pro3d_cli_detect: OK"

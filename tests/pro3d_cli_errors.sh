@@ -78,6 +78,11 @@ expect 2 "prior_small.png: scene prior is 80x42, the frame (.*000007.png) 160x84
 expect 2 "000007.png: this model was trained with a scene prior" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
     --calib "$C/intr.json,$C/l2c.json" --prompts "$T/ok.json" --out "$T/o"
 expect 2 "nosuch.png" -- "$CLI" detect "${RUN[@]/$C\/prior.png/$T/nosuch.png}" --prompts "$T/ok.json"
+expect 2 "prior_small.png: the night prior is 80x42, the day prior 160x84" -- "$CLI" detect "${RUN[@]}" \
+    --prior-night "$T/prior_small.png" --prompts "$T/ok.json"
+expect 2 "prior-night needs --prior" -- "$CLI" detect --weights "$W" --image "$C/000007.png" \
+    --calib "$C/intr.json,$C/l2c.json" --prior-night "$C/prior.png" --prompts "$T/ok.json" --out "$T/o"
+expect 2 "night-luma" -- "$CLI" detect "${RUN[@]}" --prior-night "$C/prior.png" --night-luma 300 --prompts "$T/ok.json"
 # no prompts and no 2D detector
 expect 2 "needs 2D prompts" -- "$CLI" detect "${RUN[@]}"
 # Pro3D inputs given to a BEVHeight model

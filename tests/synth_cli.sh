@@ -37,6 +37,18 @@ cmp -s "$T/a/background/cam00_day.png" "$T/e/background/cam00_day.png" || fail "
 o=$("$CLI" synth --out "$T/d" --cameras 1 --frames 1 --seed 1 --drift-deg 20 2>&1); rc=$?
 [ $rc -eq 2 ] && echo "$o" | grep -q -- "--drift-deg: must be in" || fail "bad --drift-deg ($rc): $o"
 
+# --first: frames 3..4 alone equal frames 3..4 of the 0..4 run (held-out frames of the same cameras).
+"$CLI" synth --out "$T/f" --cameras 2 --frames 2 --first 3 --seed 42 --size 320x180 --night 0.4 -q >/dev/null || fail "synth --first"
+for i in 3 4; do
+  for f in image/00000$i.jpg label/camera/00000$i.json calib/virtuallidar_to_camera/00000$i.json kitti/training/label_2/00000$i.txt; do
+    cmp -s "$T/a/$f" "$T/f/$f" || fail "--first: $f differs from the full run"
+  done
+done
+[ -f "$T/f/image/000000.jpg" ] && fail "--first: frame 0 written"
+grep -q '"camera_id":1' "$T/f/data_info.json" || fail "--first: camera ids"
+o=$("$CLI" synth --out "$T/d" --cameras 1 --frames 2 --first 999999 --seed 1 2>&1); rc=$?
+[ $rc -eq 2 ] && echo "$o" | grep -q -- "--first: frames" || fail "bad --first ($rc): $o"
+
 out=$("$CLI" eval --gt "$T/a" --pred "$T/a/kitti/training/label_2" -q 2>&1) || fail "eval gt vs gt: $out"
 echo "$out" | grep -q 'GT: dair' || fail "eval kind"
 

@@ -24,6 +24,7 @@
 #include "pro3d/models/data/limits.h"
 #include "pro3d/cli/cli.h"
 #include "pro3d/cli/detect_stream.h"
+#include "pro3d/tools/prior/prior.h"
 #include "weights_io/atomic_file.h"
 
 namespace p3d::cli {
@@ -107,11 +108,20 @@ void progress(size_t done, size_t total, double ms) {
 
 }  // namespace
 
+const pro3d::Image* PriorSet::pick(const cv::Mat& bgr, std::string& name) const {
+    if (night && p3d::prior::mean_luma(bgr) < night_luma) {
+        name = night_name;
+        return night;
+    }
+    name = day_name;
+    return day;
+}
+
 void add_detect_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("detect", "3D detection (BEVHeight or Pro3D weights): KITTI label + JSON per frame");
-    static std::string weights, image, calib, list, format = "dair", out, prompts, prior, det2d, baseline,
-        baseline_cfg;
-    static double thresh2d = 0.3;
+    static std::string weights, image, calib, list, format = "dair", out, prompts, prior, prior_night, det2d,
+        baseline, baseline_cfg;
+    static double thresh2d = 0.3, night_luma = 60;
     static int threads = 0;
     static bool exact = false, quiet = false, exif_rotate = false, resume = false;
     static StreamSpec stream;
@@ -125,7 +135,12 @@ void add_detect_cmd(CLI::App& app) {
                     "calibration: dair INTR.json[,L2C.json] | kitti CALIB.txt[,DENORM.txt] | rope3d CALIB.txt[,DENORM.txt]");
     sub->add_option("--list", list, "file of 'IMAGE CALIB [PROMPTS]' lines (many frames)");
     sub->add_option("--prompts", prompts, "Pro3D: 2D boxes from any detector (JSON, docs/pro3d.md 'Prompts')");
-    sub->add_option("--prior", prior, "Pro3D: the camera's scene prior image (pro3d prior)");
+    sub->add_option("--prior", prior, "Pro3D: the camera's scene prior image (pro3d prior); with --prior-night, the day prior");
+    sub->add_option("--prior-night", prior_night,
+                    "Pro3D: the night prior (pro3d prior --split day-night); a frame whose mean luma is below "
+                    "--night-luma uses it, the others --prior");
+    sub->add_option("--night-luma", night_luma, "with --prior-night: night below this mean luma, 0-255 (default 60)")
+        ->check(CLI::Range(0.0, 255.0));
     sub->add_option("--detector2d", det2d, "Pro3D: DINO weights that make the prompts when none are given");
     sub->add_option("--score-thresh-2d", thresh2d, "Pro3D: 2D detections kept as prompts (default 0.3)");
     sub->add_option("--format", format, "calibration format: dair | kitti | rope3d");
@@ -211,23 +226,36 @@ void add_detect_cmd(CLI::App& app) {
                                                : pro3d::Detector::open_baseline(pro3d::Baseline::proj_prior, opt);
         if (det.kind() == pro3d::ModelKind::dino)
             throw_input(weights, ": a 2D (dino) model; use `pro3d detect2d`");
+        if (!prior_night.empty() && prior.empty()) throw_input("pro3d detect: --prior-night needs --prior (the day prior)");
         if (det.kind() == pro3d::ModelKind::proj_prior && !prior.empty())
             throw_input("pro3d detect: --baseline proj-prior takes no --prior");
         const bool is_pro3d = det.kind() == pro3d::ModelKind::pro3d || det.kind() == pro3d::ModelKind::proj_prior;
         if (!is_pro3d && (!prompts.empty() || !prior.empty() || !det2d.empty()))
             throw_input(weights, ": --prompts, --prior and --detector2d need Pro3D weights (graph 'pro3d')");
         if (det.kind() == pro3d::ModelKind::pro3d) det.set_score_threshold_2d((float)thresh2d);
-        cv::Mat prior_img;
-        pro3d::Image prior_px;
+        cv::Mat prior_img, night_img;
+        pro3d::Image prior_px, night_px;
+        PriorSet priors;
         if (!prior.empty()) {
             prior_img = read_image_bgr(prior);
             prior_px = {prior_img.data, prior_img.cols, prior_img.rows, prior_img.step[0], pro3d::PixelFormat::bgr};
+            priors.day = &prior_px;
+            priors.day_name = prior;
+        }
+        if (!prior_night.empty()) {
+            night_img = read_image_bgr(prior_night);
+            if (night_img.size() != prior_img.size())
+                throw_input(prior_night, ": the night prior is ", night_img.cols, "x", night_img.rows, ", the day prior ",
+                            prior_img.cols, "x", prior_img.rows);
+            night_px = {night_img.data, night_img.cols, night_img.rows, night_img.step[0], pro3d::PixelFormat::bgr};
+            priors.night = &night_px;
+            priors.night_name = prior_night;
+            priors.night_luma = night_luma;
         }
         if (streaming) {
             stream.calib = calib;
-            stream.prior = prior;
             stream.exif_rotate = exif_rotate;
-            exit_code = run_stream(det, cams[0], prior.empty() ? nullptr : &prior_px, stream);
+            exit_code = run_stream(det, cams[0], priors, stream);
             return;
         }
         std::vector<pro3d::Box2D> frame_prompts;
@@ -248,7 +276,9 @@ void add_detect_cmd(CLI::App& app) {
             fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
             fr.calib = &cams[i];
             fr.name = frames[i].image;
-            if (!prior.empty()) fr.prior = &prior_px, fr.prior_name = prior;
+            std::string prior_name;
+            const pro3d::Image* frame_prior = priors.pick(img, prior_name);
+            if (frame_prior) fr.prior = frame_prior, fr.prior_name = prior_name;
             if (!frames[i].prompts.empty()) {
                 if (!is_pro3d) throw_input(frames[i].where, ": prompts need Pro3D weights");
                 frame_prompts = det.read_prompts(frames[i].prompts, img.cols, img.rows);
@@ -262,7 +292,7 @@ void add_detect_cmd(CLI::App& app) {
             std::vector<std::pair<std::string, std::string>> extra = {{"image", frames[i].image},
                                                                        {"calib", frames[i].calib}};
             if (!frames[i].prompts.empty()) extra.push_back({"prompts_file", frames[i].prompts});
-            if (!prior.empty()) extra.push_back({"prior", prior});
+            if (frame_prior) extra.push_back({"prior", prior_name});
             write_file(json_path, r.json(extra));
             times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
             if (!quiet && frames.size() > 1) progress(i + 1, frames.size(), times.back());

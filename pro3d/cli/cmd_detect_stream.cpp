@@ -101,9 +101,9 @@ struct Counts {
 // One frame taken from the source: run it or report why not.
 class FrameRunner {
   public:
-    FrameRunner(pro3d::Detector& det, const pro3d::Calibration& cal, const pro3d::Image* prior,
+    FrameRunner(pro3d::Detector& det, const pro3d::Calibration& cal, const PriorSet& priors,
                 const StreamSpec& s, Sink& sink)
-        : det_(det), cal_(cal), prior_(prior), s_(s), sink_(sink) {}
+        : det_(det), cal_(cal), priors_(priors), s_(s), sink_(sink) {}
 
     // Skipped frame: a JSON line with "error" and "kind", and one line on stderr.
     void skip(long index, const std::string& source, double stream_ms, double wall, const std::string& kind,
@@ -129,7 +129,9 @@ class FrameRunner {
         fr.image = {img.data, img.cols, img.rows, img.step[0], pro3d::PixelFormat::bgr};
         fr.calib = &cal_;
         fr.name = source;
-        if (prior_) fr.prior = prior_, fr.prior_name = s_.prior;
+        std::string prior_name;
+        const pro3d::Image* prior = priors_.pick(img, prior_name);
+        if (prior) fr.prior = prior, fr.prior_name = prior_name;
         try {
             det_.run(fr, r_);
         } catch (const pro3d::Error& e) {
@@ -140,7 +142,7 @@ class FrameRunner {
             std::fprintf(stderr, "pro3d detect: warning: %s: camera moved %.1f px from its scene prior\n",
                          source.c_str(), r_.drift_px);
         std::vector<std::pair<std::string, std::string>> extra = {{"calib", s_.calib}};
-        if (prior_) extra.push_back({"prior", s_.prior});
+        if (prior) extra.push_back({"prior", prior_name});
         nlohmann::json j = nlohmann::json::parse(r_.json(extra));
         nlohmann::json st = stamp(index, source, stream_ms, wall);
         for (auto it = st.begin(); it != st.end(); ++it) j[it.key()] = it.value();
@@ -156,7 +158,7 @@ class FrameRunner {
     }
     pro3d::Detector& det_;
     const pro3d::Calibration& cal_;
-    const pro3d::Image* prior_;
+    const PriorSet& priors_;
     const StreamSpec& s_;
     Sink& sink_;
     pro3d::Result r_;
@@ -317,11 +319,11 @@ void run_watch(const StreamSpec& s, FrameRunner& fr) {
 
 }  // namespace
 
-int run_stream(pro3d::Detector& det, const pro3d::Calibration& cal, const pro3d::Image* prior,
+int run_stream(pro3d::Detector& det, const pro3d::Calibration& cal, const PriorSet& priors,
                const StreamSpec& s) {
     StopSignals signals;
     Sink sink(s.jsonl);
-    FrameRunner fr(det, cal, prior, s, sink);
+    FrameRunner fr(det, cal, priors, s, sink);
     if (!s.video.empty()) run_video(s, fr);
     else run_watch(s, fr);
     const Counts& n = fr.n;

@@ -19,6 +19,9 @@ void add_synth_cmd(CLI::App& app) {
     sub->add_option("--cameras", opt.cameras, "number of fixed roadside cameras")->required();
     sub->add_option("--frames", opt.frames, "number of frames (frame i uses camera i % K)")->required();
     sub->add_option("--seed", opt.seed, "random seed (same seed -> same bytes)")->required();
+    sub->add_option("--first", opt.first,
+                    "index of the first frame (default 0): frame i is the same for any --first, so "
+                    "--first beyond a training run's --frames gives unseen frames of its cameras");
     sub->add_option("--size", size, "image size WxH (intrinsics scale with it)");
     sub->add_option("--night", opt.night, "fraction of night frames in [0, 1] (default 0.25)");
     sub->add_option("--val", opt.val, "fraction of frames in the val split (default 0.3)");

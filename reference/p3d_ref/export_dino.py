@@ -95,7 +95,7 @@ def infer_config(sd):
     return cfg
 
 
-def export(pth, overrides, out):
+def export(pth, overrides, out, dtype="F32"):
     try:
         sd = D.load_state_dict_file(pth)
     except Exception as e:  # noqa: BLE001 - one clear line for any unreadable file
@@ -121,5 +121,5 @@ def export(pth, overrides, out):
         if m and m.group(2) != "0":
             continue
         keep[k] = v.float().contiguous()
-    st.save(out, keep, {"graph": "dino", "config": json.dumps(model.cfg, sort_keys=True)})
+    st.save(out, st.to_storage(keep, dtype), {"graph": "dino", "config": json.dumps(model.cfg, sort_keys=True)})
     return out

@@ -56,6 +56,25 @@ def save(path, tensors, metadata=None):
     write_atomic(path, [struct.pack("<Q", len(hs)), hs, *blobs])
 
 
+def to_storage(tensors, dtype="F32"):
+    """dtype "F16": float32 tensors stored as float16 (round to nearest even; the engine widens them
+    to float32 at load). A value beyond the float16 range is an error, not an inf."""
+    if dtype == "F32":
+        return tensors
+    if dtype != "F16":
+        raise ValueError(f"storage dtype {dtype}: expected F32 or F16")
+    import torch
+    out = {}
+    for k, v in tensors.items():
+        if isinstance(v, torch.Tensor) and v.dtype == torch.float32:
+            big = float(v.abs().max()) if v.numel() else 0.0
+            if not big <= 65504.0:
+                raise ValueError(f"{k}: |value| {big:g} does not fit float16 storage")
+            v = v.half()
+        out[k] = v
+    return out
+
+
 def write_atomic(path, chunks):
     """Writes the byte strings `chunks` to `path` durably: a temporary file in the same folder,
     fsync'd, renamed over `path`, then the folder fsync'd. A reader (or the engine) sees the old

@@ -27,10 +27,10 @@ DN = dict(dn_number=100, label_noise=0.5, box_noise=1.0)  # box noise 1.0: the r
 W_CE, W_BBOX, W_GIOU = 1.0, 5.0, 2.0
 
 
-def build(cfg):
+def build(cfg, train_backbone_all=False):
     """DINO with the §5.8 init: class bias -log(99), last bbox layer zero, input_proj xavier, the
     transformer's matrices xavier then MSDeformAttn's own init, level_embed N(0, 1); backbone stem +
-    layer1 frozen (FrozenBN everywhere)."""
+    layer1 frozen (FrozenBN everywhere) unless train_backbone_all (a randomly initialised backbone)."""
     m = dn.DINO(cfg)
     for p in m.transformer.parameters():
         if p.dim() > 1:
@@ -48,7 +48,7 @@ def build(cfg):
         nn.init.zeros_(be.layers[-1].weight)
         nn.init.zeros_(be.layers[-1].bias)
     for name, p in m.backbone.named_parameters():
-        if not any(k in name for k in ("layer2", "layer3", "layer4")):
+        if not train_backbone_all and not any(k in name for k in ("layer2", "layer3", "layer4")):
             p.requires_grad_(False)
     return m
 

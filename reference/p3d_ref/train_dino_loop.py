@@ -25,8 +25,9 @@ def run(a, cfg):
     spe = len(tset) // (a.batch * a.accum)
     if spe == 0:
         raise td.DataError(f"{a.data}: split '{a.train_split}' has {len(tset)} frames, fewer than the batch")
-    model = tdn.build(cfg)
-    opt = torch.optim.AdamW(tdn.param_groups(model, a.lr, a.lr / 10), weight_decay=a.wd)
+    model = tdn.build(cfg, a.train_backbone)
+    lr_bb = a.lr_backbone if a.lr_backbone is not None else a.lr / 10
+    opt = torch.optim.AdamW(tdn.param_groups(model, a.lr, lr_bb), weight_decay=a.wd)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=a.milestones[0] if a.milestones else 11, gamma=0.1)
     state = dict(epoch=0, step_in_epoch=0, step=0, best=None)
     if a.resume:

@@ -12,12 +12,12 @@ from p3d_ref import pro3d_model as pm
 
 # Tiny BEVHeight (training.md §7.2, with a ResNet-18 image trunk as the brief asks): 288x512 input,
 # 64x64 BEV grid of 1.6 m cells over the DAIR range, D = 30 bins.
-BEV_TINY = dict(copy.deepcopy(bm.R101_256), img_depth=18, img_base_width=64, img_neck_out=32,
+BEV_TINY = dict(copy.deepcopy(bm.R101_256), img_depth=18, img_base_width=32, img_neck_out=32,
                 final_h=288, final_w=512, x_bound=[0.0, 102.4, 1.6], y_bound=[-51.2, 51.2, 1.6],
                 d_bound=[-2.0, 0.0, 30], height_mid=64, context_channels=32, bev_base=32, bev_neck_out=16,
                 share_conv=32, head_conv=32, coder_voxel_size=[0.4, 0.4])
 # The same knobs under Pro3D's keys (single-conv BEV encoder, functionality tasks).
-PRO3D_TINY = dict(copy.deepcopy(pm.PRO3D_R101), img_depth=18, img_base_width=64, img_neck_out=32,
+PRO3D_TINY = dict(copy.deepcopy(pm.PRO3D_R101), img_depth=18, img_base_width=32, img_neck_out=32,
                   final_h=288, final_w=512, x_bound=[0.0, 102.4, 1.6], y_bound=[-51.2, 51.2, 1.6],
                   d_bound=[-2.0, 0.0, 30], height_mid=64, context_channels=32, share_conv=32, head_conv=32,
                   coder_voxel_size=[0.4, 0.4], fusion_heads=4, fusion_mlp=256, bev_conv_out=32)

@@ -102,6 +102,8 @@ SynthSummary run_synth(const SynthOptions& opt) {
     if (opt.out.empty()) throw_input("--out: an output folder is required");
     if (opt.cameras < 1 || opt.cameras > 99) throw_input("--cameras: must be in 1..99 (got ", opt.cameras, ")");
     if (opt.frames < 1 || opt.frames > 999999) throw_input("--frames: must be in 1..999999 (got ", opt.frames, ")");
+    if (opt.first < 0 || opt.first > 999999 - opt.frames + 1)
+        throw_input("--first: frames ", opt.first, "..", (int64_t)opt.first + opt.frames - 1, " do not fit 6-digit ids (0..999999)");
     if (opt.width < 64 || opt.height < 64 || opt.width > 8192 || opt.height > 8192)
         throw_input("--size: width and height must be in 64..8192 (got ", opt.width, "x", opt.height, ")");
     if (!(opt.night >= 0 && opt.night <= 1)) throw_input("--night: must be a fraction in [0, 1]");
@@ -166,7 +168,8 @@ SynthSummary run_synth(const SynthOptions& opt) {
             drifted.push_back(drifted_scene(S, opt.seed, opt.drift_deg));
             drifted_files.push_back(camera_files(drifted.back()));
         }
-    auto is_drifted = [&](int i) { return opt.drift_deg != 0 && i >= opt.frames / 2; };
+    // k = position in this run (0 .. frames-1), i = opt.first + k = the frame's index and id.
+    auto is_drifted = [&](int k) { return opt.drift_deg != 0 && k >= opt.frames / 2; };
 
     const int nt = num_threads();
     std::vector<FrameBuffers> fbs(nt);
@@ -181,13 +184,13 @@ SynthSummary run_synth(const SynthOptions& opt) {
         std::vector<std::string> errors(b1 - b0);
         parallel_for_dynamic(b1 - b0, [&](int64_t j) {
           try {
-            const int i = b0 + (int)j;
-            const CameraScene& S = is_drifted(i) ? drifted[i % opt.cameras] : scenes[i % opt.cameras];
-            const CamFiles& cf = is_drifted(i) ? drifted_files[i % opt.cameras] : files[i % opt.cameras];
+            const int k = b0 + (int)j, i = opt.first + k;
+            const CameraScene& S = is_drifted(k) ? drifted[i % opt.cameras] : scenes[i % opt.cameras];
+            const CamFiles& cf = is_drifted(k) ? drifted_files[i % opt.cameras] : files[i % opt.cameras];
             FrameBuffers& fb = fbs[thread_index()];
             Rng frng(splitmix64(opt.seed * 0x9E3779B97F4A7C15ull + (uint64_t)i * 0x2545F4914F6CDD1Dull + 1));
             const bool night = frng.uniform() < opt.night;
-            is_val[i] = frng.uniform() < opt.val;
+            is_val[k] = frng.uniform() < opt.val;
             const int quality = 80 + frng.below(16);
             const uint64_t fseed = frng.next(), nseed = frng.next();
             FrameRender fr = render_frame(S, fseed, night, fb);
@@ -211,8 +214,8 @@ SynthSummary run_synth(const SynthOptions& opt) {
             write_kitti_label((kt / "label_2" / (id + ".txt")).string(), dair_to_kitti(fr.labels, l2c), false);
             write_text_file((kt / "calib" / (id + ".txt")).string(), cf.kitti_calib);
             write_text_file((kt / "denorm" / (id + ".txt")).string(), cf.denorm);
-            n_objects[i] = (int)fr.labels.size();
-            is_night[i] = night;
+            n_objects[k] = (int)fr.labels.size();
+            is_night[k] = night;
           } catch (const std::exception& e) {
             errors[j] = e.what();
           }
@@ -228,10 +231,11 @@ SynthSummary run_synth(const SynthOptions& opt) {
     json info = json::array();
     std::string train_txt, val_txt, trainval_txt;
     SynthSummary sum;
-    for (int i = 0; i < opt.frames; ++i) {
+    for (int k = 0; k < opt.frames; ++k) {
+        const int i = opt.first + k;
         const std::string id = id6(i);
-        (is_val[i] ? split.val : split.train).push_back(id);
-        (is_val[i] ? val_txt : train_txt) += id + "\n";
+        (is_val[k] ? split.val : split.train).push_back(id);
+        (is_val[k] ? val_txt : train_txt) += id + "\n";
         trainval_txt += id + "\n";
         json e;
         e["image_path"] = "image/" + id + ".jpg";
@@ -241,10 +245,10 @@ SynthSummary run_synth(const SynthOptions& opt) {
         e["label_camera_std_path"] = "label/camera/" + id + ".json";
         e["label_lidar_std_path"] = "label/virtuallidar/" + id + ".json";
         e["camera_id"] = i % opt.cameras;
-        e["night"] = (bool)is_night[i];
-        if (opt.drift_deg != 0) e["drift_deg"] = is_drifted(i) ? opt.drift_deg : 0.0;
+        e["night"] = (bool)is_night[k];
+        if (opt.drift_deg != 0) e["drift_deg"] = is_drifted(k) ? opt.drift_deg : 0.0;
         info.push_back(e);
-        sum.objects += n_objects[i];
+        sum.objects += n_objects[k];
     }
     write_split((out / "single-infrastructure-split-data.json").string(), split);
     write_text_file((out / "data_info.json").string(), info.dump() + "\n");

@@ -9,6 +9,7 @@ namespace p3d::synth {
 struct SynthOptions {
     std::string out;
     int cameras = 2, frames = 10;
+    int first = 0;         // index of the first frame: frames first .. first + frames - 1 (ids, seeds, cameras)
     uint64_t seed = 0;
     int width = 1920, height = 1080;
     double night = 0.25;   // fraction of night frames
