@@ -91,6 +91,6 @@ def build(ckpt_path, cfg):
 def export(ckpt_path, cfg, out, meta=None, dtype="F32"):
     """meta: extra metadata entries (str -> str), e.g. preprocess. dtype: float storage (F32 | F16)."""
     model, full = build(ckpt_path, cfg)
-    tensors = st.to_storage(dict(model.state_dict()), dtype)
+    tensors = st.to_storage(dict(model.state_dict()), dtype, BUFFERS)
     st.save(out, tensors, {"graph": "bevheight", "config": json.dumps(full, sort_keys=True), **(meta or {})})
     return out

@@ -69,5 +69,5 @@ def build(ckpt_path, cfg):
 def export(ckpt_path, cfg, out, meta=None, dtype="F32"):
     """meta: extra metadata entries (str -> str), e.g. preprocess. dtype: float storage (F32 | F16)."""
     model, full = build(ckpt_path, cfg)
-    st.save(out, st.to_storage(dict(model.state_dict()), dtype), {"graph": "pro3d", "config": json.dumps(full, sort_keys=True), **(meta or {})})
+    st.save(out, st.to_storage(dict(model.state_dict()), dtype, export_bev.BUFFERS), {"graph": "pro3d", "config": json.dumps(full, sort_keys=True), **(meta or {})})
     return out

@@ -56,9 +56,10 @@ def save(path, tensors, metadata=None):
     write_atomic(path, [struct.pack("<Q", len(hs)), hs, *blobs])
 
 
-def to_storage(tensors, dtype="F32"):
+def to_storage(tensors, dtype="F32", keep=()):
     """dtype "F16": float32 tensors stored as float16 (round to nearest even; the engine widens them
-    to float32 at load). A value beyond the float16 range is an error, not an inf."""
+    to float32 at load), except the names in keep (geometry buffers the engine checks against the
+    config). A value beyond the float16 range is an error, not an inf."""
     if dtype == "F32":
         return tensors
     if dtype != "F16":
@@ -66,7 +67,7 @@ def to_storage(tensors, dtype="F32"):
     import torch
     out = {}
     for k, v in tensors.items():
-        if isinstance(v, torch.Tensor) and v.dtype == torch.float32:
+        if isinstance(v, torch.Tensor) and v.dtype == torch.float32 and k not in keep:
             big = float(v.abs().max()) if v.numel() else 0.0
             if not big <= 65504.0:
                 raise ValueError(f"{k}: |value| {big:g} does not fit float16 storage")

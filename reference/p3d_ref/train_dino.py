@@ -17,10 +17,14 @@ from p3d_ref import train_data as td
 from p3d_ref.attention import gen_sineembed_for_position
 from p3d_ref.dino_transformer import gen_encoder_output_proposals, inverse_sigmoid
 
-SUPERCLASSES = ["vehicle", "cyclist", "pedestrian"]  # ids = the Pro3D 3D task order (training.md §6.2 [D])
+# The DAIR-V2X-I classes in the order of Pro3D's prompt_classes: the detector's class names are the
+# prompt classes by name (docs/training.md "DINO"). SUPERCLASSES (--set '{"class_names": [...]}')
+# train a 3-class detector whose ids are the Pro3D 3D task order.
+DAIR_CLASSES = ["car", "truck", "van", "bus", "pedestrian", "cyclist", "tricyclist", "motorcyclist", "barrowlist"]
+SUPERCLASSES = ["vehicle", "cyclist", "pedestrian"]
 SUPER_OF = {"car": 0, "van": 0, "truck": 0, "bus": 0, "cyclist": 1, "tricyclist": 1, "motorcyclist": 1,
             "barrowlist": 1, "pedestrian": 2}
-DINO_TINY = {"num_classes": 3, "class_names": SUPERCLASSES, "d_model": 64, "nheads": 8, "dim_feedforward": 256,
+DINO_TINY = {"num_classes": 9, "class_names": DAIR_CLASSES, "d_model": 64, "nheads": 8, "dim_feedforward": 256,
              "enc_layers": 2, "dec_layers": 2, "num_queries": 30, "num_select": 30, "backbone_depth": 18,
              "backbone_width": 32, "gn_groups": 32, "resize_short": 128, "resize_max": 224}
 DN = dict(dn_number=100, label_noise=0.5, box_noise=1.0)  # box noise 1.0: the released script (§5.5)
@@ -69,11 +73,13 @@ class DinoSet:
 
     def __init__(self, root, split, cfg, aug, seed):
         self.frames = td.read_dataset(root, split)
+        names = list(cfg["class_names"])
+        self.class_of = dict(SUPER_OF) if names == SUPERCLASSES else {c: i for i, c in enumerate(names)}
         for f in self.frames:
             for o in f["objects"]:
-                if o["type"] not in SUPER_OF:
+                if o["type"] not in self.class_of:
                     raise td.DataError(f"{root}/label/camera/{f['id']}.json: class '{o['type']}' is not in the "
-                                       f"class map {sorted(SUPER_OF)}")
+                                       f"class map {sorted(self.class_of)}")
         self.cfg, self.aug, self.seed, self.cache = cfg, aug, seed, {}
 
     def __len__(self):
@@ -91,7 +97,7 @@ class DinoSet:
                 x0, x1 = max(0.0, min(x0, W)), max(0.0, min(x1, W))
                 y0, y1 = max(0.0, min(y0, H)), max(0.0, min(y1, H))
                 if x1 > x0 and y1 > y0:
-                    lab.append(SUPER_OF[o["type"]])
+                    lab.append(self.class_of[o["type"]])
                     box.append([(x0 + x1) / 2 / W, (y0 + y1) / 2 / H, (x1 - x0) / W, (y1 - y0) / H])
             self.cache[i] = (x, torch.tensor(lab, dtype=torch.long), torch.tensor(box, dtype=torch.float32).reshape(-1, 4))
         x, lab, box = self.cache[i]
@@ -335,4 +341,8 @@ def collate(samples):
 def make_config(overrides):
     cfg = copy.deepcopy(DINO_TINY)
     cfg.update(overrides)
+    if "class_names" in overrides and "num_classes" not in overrides:
+        cfg["num_classes"] = len(cfg["class_names"])
+    if len(cfg["class_names"]) != cfg["num_classes"]:
+        raise ValueError(f"class_names has {len(cfg['class_names'])} names, num_classes is {cfg['num_classes']}")
     return dn.full_config(cfg)

@@ -37,7 +37,8 @@ std::shared_ptr<const BevWeights> BevWeights::load(const std::string& path, Cali
     w->decode = mc.decode();
     nlohmann::json ej = meta_json(w->file, "label_export");
     w->label_export = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
-    if (!ej.empty()) w->label_export = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
+    if (!ej.empty())
+        w->label_export = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')", w->label_export);
     w->file.unmap();  // every weight is copied: the file may change from here on
     return w;
 }

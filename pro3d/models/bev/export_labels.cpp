@@ -18,7 +18,12 @@ LabelExportConfig LabelExportConfig::rope3d() {
 }
 
 LabelExportConfig LabelExportConfig::from_json(const nlohmann::json& j, const std::string& where) {
-    LabelExportConfig c;
+    return from_json(j, where, LabelExportConfig());
+}
+
+LabelExportConfig LabelExportConfig::from_json(const nlohmann::json& j, const std::string& where,
+                                               const LabelExportConfig& base) {
+    LabelExportConfig c = base;
     if (!j.is_object()) throw_input(where, ": label export config must be a JSON object");
     try {
         if (j.contains("score_threshold")) c.score_threshold = j["score_threshold"].get<float>();

@@ -25,7 +25,10 @@ struct LabelExportConfig {
                                                  {"motorcycle", "Cyclist"}, {"trailer", "Cyclist"}};
     static LabelExportConfig dair();
     static LabelExportConfig rope3d();  // truck, bus -> Bus
-    static LabelExportConfig from_json(const nlohmann::json& j, const std::string& where);
+    // keys absent from j keep base's values (e.g. a score_threshold alone keeps the graph's class map)
+    static LabelExportConfig from_json(const nlohmann::json& j, const std::string& where,
+                                       const LabelExportConfig& base);
+    static LabelExportConfig from_json(const nlohmann::json& j, const std::string& where);  // base: DAIR
 };
 
 // One exported object with both frames' values.

@@ -38,7 +38,8 @@ std::shared_ptr<const Pro3DWeights> Pro3DWeights::load(const std::string& path, 
     w->decode = bc.decode();
     w->label_export = pro3d_label_export(fmt);
     nlohmann::json ej = meta_json(w->file, "label_export");
-    if (!ej.empty()) w->label_export = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')");
+    if (!ej.empty())
+        w->label_export = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')", w->label_export);
     w->group_label = w->model.config().group_labels();
     if (!det2d.empty()) {
         w->dino = dino::DinoWeights::load(det2d, wino, exact);
@@ -108,6 +109,10 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
         for (const dino::Detection2D& d : dets_) {
             const int c = w_->dino_to_prompt[(size_t)d.class_id];
             if (c < 0 || (int)out.prompts.size() == kMaxPrompts) continue;
+            // a detection with no area inside the image (degenerate box) is no prompt; user prompts
+            // with one are an error (validate_prompts)
+            if (!(std::min(d.x1, (float)pc.src_w) > std::max(d.x0, 0.f) && std::min(d.y1, (float)pc.src_h) > std::max(d.y0, 0.f)))
+                continue;
             out.prompts.push_back({d.x0, d.y0, d.x1, d.y1, c, d.score});
         }
         validate_prompts(out.prompts, where_.assign(where).append(" (2D detections)"), cfg.num_classes(), pc.src_w,
