@@ -3,21 +3,21 @@
 # it after the build; docs/models.md):
 #   1. render frames never used in training: cameras 0-7 are the training cameras (seed 1),
 #      cameras 8-9 were never seen; DAIR-V2X-I size 1920x1080, a quarter at night;
-#   2. build each camera's day and night scene priors from other frames of it (its "history"),
-#      objects masked by the bundled DINO-tiny (pro3d prior --detector --split day-night);
+#   2. build each camera's day and night scene priors from other frames of it (its "history", day
+#      and night frames rendered apart), objects masked by the bundled DINO-tiny (pro3d prior --detector);
 #   3. run Pro3D-tiny prompted by DINO-tiny on every frame (pro3d detect --detector2d, the day or
 #      night prior per frame), KITTI labels + JSON;
 #   4. draw the 3D boxes (image + BEV, GT green, predictions red) for the first frame of each camera;
 #   5. print the AP tables of pro3d eval: all frames, the training cameras, the unseen cameras.
 # usage: scripts/demo.sh PRO3D_BINARY OUT_DIR      (env: P3D_DEMO_FRAMES, default 100; P3D_DEMO_HISTORY,
-#        frames per camera for the priors, default 24; P3D_DEMO_THREADS, default all cores)
+#        frames per camera and time of day for the priors, default 12; P3D_DEMO_THREADS, default all cores)
 set -euo pipefail
 P=$(realpath "${1:?usage: demo.sh PRO3D_BINARY OUT_DIR}")
 OUT=${2:?usage: demo.sh PRO3D_BINARY OUT_DIR}
 SRC=$(cd "$(dirname "$0")/.." && pwd)
 W=$SRC/pro3d/weights
 FRAMES=${P3D_DEMO_FRAMES:-100}
-HIST=${P3D_DEMO_HISTORY:-24}
+HIST=${P3D_DEMO_HISTORY:-12}
 CAMS=10       # 0-7 seen in training (pro3d synth --cameras 8 --seed 1), 8-9 unseen
 SEEN=8
 TH=()
@@ -26,24 +26,28 @@ for m in pro3d_tiny dino_tiny; do
     [ -f "$W/$m.safetensors" ] || { echo "demo: $W/$m.safetensors: bundled model missing" >&2; exit 2; }
 done
 rm -rf "$OUT"
-mkdir -p "$OUT"/{prior,pred,lists,overlays,hist_frames}
+mkdir -p "$OUT"/{prior,pred,lists,overlays}
 t0=$(date +%s)
 
 echo "== 1. held-out SynRoad frames ($FRAMES at 1920x1080; cameras 0-$((SEEN - 1)) seen in training, $SEEN-$((CAMS - 1)) unseen)"
 "$P" synth --out "$OUT/data" --cameras $CAMS --frames "$FRAMES" --first 500000 --seed 1 --size 1920x1080 --val 0 -q "${TH[@]}"
-"$P" synth --out "$OUT/history" --cameras $CAMS --frames $((CAMS * HIST)) --first 600000 --seed 1 --size 1920x1080 \
-    --val 0 -q "${TH[@]}" >/dev/null
+"$P" synth --out "$OUT/history_day" --cameras $CAMS --frames $((CAMS * HIST)) --first 600000 --seed 1 \
+    --size 1920x1080 --night 0 --val 0 -q "${TH[@]}" >/dev/null
+"$P" synth --out "$OUT/history_night" --cameras $CAMS --frames $((CAMS * HIST)) --first 700000 --seed 1 \
+    --size 1920x1080 --night 1 --val 0 -q "${TH[@]}" >/dev/null
 
-echo "== 2. scene priors (DINO-tiny masks, $HIST frames per camera, day / night)"
-for f in "$OUT"/history/image/*.jpg; do
-    s=$(basename "$f" .jpg)
-    k=$(printf '%02d' $((10#$s % CAMS)))
-    mkdir -p "$OUT/hist_frames/cam$k"
-    ln -s "$(realpath "$f")" "$OUT/hist_frames/cam$k/$s.jpg"
-done
-for d in "$OUT"/hist_frames/cam*; do
-    k=$(basename "$d")
-    "$P" prior --frames "$d" --detector "$W/dino_tiny.safetensors" --split day-night --out "$OUT/prior/$k.png" -q "${TH[@]}"
+echo "== 2. scene priors (DINO-tiny masks, $HIST frames per camera and time of day)"
+for tod in day night; do
+    for f in "$OUT/history_$tod"/image/*.jpg; do
+        s=$(basename "$f" .jpg)
+        k=$(printf '%02d' $((10#$s % CAMS)))
+        mkdir -p "$OUT/history_$tod/cam$k"
+        ln -s "$(realpath "$f")" "$OUT/history_$tod/cam$k/$s.jpg"
+    done
+    for d in "$OUT/history_$tod"/cam*; do
+        "$P" prior --frames "$d" --detector "$W/dino_tiny.safetensors" --out "$OUT/prior/$(basename "$d")_$tod.png" \
+            "${TH[@]}" | sed 's/^/   /'
+    done
 done
 
 echo "== 3. Pro3D-tiny prompted by DINO-tiny on every frame"
@@ -77,6 +81,7 @@ done
 for part in pred pred_seen pred_unseen; do
     case $part in pred) what="all $FRAMES frames" ;; pred_seen) what="training cameras" ;; *) what="unseen cameras" ;; esac
     echo "-- $what ($(ls "$OUT/$part" | wc -l) frames)"
-    "$P" eval --gt "$OUT/data" --pred "$OUT/$part" --json "$OUT/metrics_$part.json" -q
+    "$P" eval --gt "$OUT/data" --pred "$OUT/$part" --json "$OUT/metrics_$part.json" -q | tail -n +3
+    "$P" eval --gt "$OUT/data" --pred "$OUT/$part" --metric bev -q | tail -n +3
 done
 echo "demo: outputs in $OUT (pred/ labels + JSON, overlays/, prior/, metrics_pred*.json) in $(($(date +%s) - t0)) s"
