@@ -80,7 +80,7 @@ for f in "$OUT"/pred/*.txt; do
 done
 for part in pred pred_seen pred_unseen; do
     case $part in pred) what="all $FRAMES frames" ;; pred_seen) what="training cameras" ;; *) what="unseen cameras" ;; esac
-    echo "-- $what ($(ls "$OUT/$part" | wc -l) frames)"
+    echo "-- $what ($(ls "$OUT/$part"/*.txt | wc -l) frames)"
     "$P" eval --gt "$OUT/data" --pred "$OUT/$part" --json "$OUT/metrics_$part.json" -q | tail -n +3
     "$P" eval --gt "$OUT/data" --pred "$OUT/$part" --metric bev -q | tail -n +3
 done

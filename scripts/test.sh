@@ -8,9 +8,13 @@
 # test, so it takes the place of the plain avx2 build (docs/reliability.md "Sanitizers").
 set -euo pipefail
 cd "$(dirname "$0")/.."
+t0=$SECONDS
+step() { echo "== [$((SECONDS - t0)) s] $*"; }
 bash scripts/setup.sh
 bash scripts/build.sh build native
+step "native build done"
 (cd build && ctest --output-on-failure -j"$(nproc)" --timeout 1500)
+step "native tests done"
 if [ "${P3D_TEST_PORTABLE:-1}" = "1" ]; then
   archs="avx2 generic"
   [ "${P3D_TEST_SANITIZE:-1}" = "1" ] && archs="generic"  # avx2: the ASan + UBSan build below
@@ -19,13 +23,16 @@ if [ "${P3D_TEST_PORTABLE:-1}" = "1" ]; then
     bash scripts/build.sh "build-$arch" "$arch"
     # The script tests (Python reference, CLI) do not depend on the ISA and ran above.
     (cd "build-$arch" && ctest --output-on-failure -j"$(nproc)" --timeout 1500 -LE script)
+    step "portable $arch done"
   done
 fi
 if [ "${P3D_TEST_ARM:-1}" = "1" ]; then
   echo "== aarch64 cross build under qemu: scripts/test_arm.sh =="
   bash scripts/test_arm.sh build-arm
+  step "aarch64 done"
 fi
 if [ "${P3D_TEST_SANITIZE:-1}" = "1" ]; then
   echo "== sanitizers and fuzz harnesses: scripts/test_sanitize.sh =="
   bash scripts/test_sanitize.sh
+  step "sanitizers and fuzz done"
 fi

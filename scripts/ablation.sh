@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# The paper's ablation rows on held-out SynRoad frames, scored by `pro3d eval` on the engine's
+# output, each 3D row also run by the reference pipeline (reference/ref_detect.py) on the same
+# frames to check the engine's AP equals the reference's (docs/models.md "Ablation").
+# usage: scripts/ablation.sh PRO3D_BINARY DEMO_DIR      (DEMO_DIR: a finished scripts/demo.sh run:
+#        its frames, priors and Pro3D predictions are reused). Writes DEMO_DIR/ablation/ and
+#        prints one table: rows x (3D and BEV AP R40 moderate, loose set, per class) + night rows.
+set -euo pipefail
+P=$(realpath "${1:?usage: ablation.sh PRO3D_BINARY DEMO_DIR}")
+DEMO=$(realpath "${2:?usage: ablation.sh PRO3D_BINARY DEMO_DIR}")
+SRC=$(cd "$(dirname "$0")/.." && pwd)
+W=$SRC/pro3d/weights
+A=$DEMO/ablation
+PY=(env PYTHONPATH="$SRC/reference" /usr/bin/python3)
+rm -rf "$A"
+mkdir -p "$A"/{dets,gtp,lists_det,lists_gt}
+CAMS=10
+
+# 2D detections (the Pro3D run's prompts, as files) and GT prompts per frame
+for f in "$DEMO"/data/image/*.jpg; do
+    s=$(basename "$f" .jpg)
+    "$P" detect2d --weights "$W/dino_tiny.safetensors" --image "$f" --score-thresh 0.3 --out "$A/dets/$s.json" >/dev/null
+done
+"${PY[@]}" - "$DEMO/data" "$A/gtp" <<'PY'
+import glob, json, os, sys
+root, out = sys.argv[1:]
+for f in sorted(glob.glob(os.path.join(root, "label/camera/*.json"))):
+    d = []
+    for o in json.load(open(f)):
+        b = [float(o["2d_box"][k]) for k in ("xmin", "ymin", "xmax", "ymax")]
+        b = [max(b[0], 0.0), max(b[1], 0.0), min(b[2], 1920.0), min(b[3], 1080.0)]
+        if b[2] > b[0] and b[3] > b[1]:
+            d.append({"box": b, "class_name": o["type"].lower(), "score": 1.0})
+    json.dump({"detections": d}, open(os.path.join(out, os.path.basename(f)), "w"))
+PY
+for f in "$DEMO"/data/image/*.jpg; do
+    s=$(basename "$f" .jpg)
+    k=$(printf '%02d' $((10#$s % CAMS)))
+    c="$DEMO/data/calib/camera_intrinsic/$s.json,$DEMO/data/calib/virtuallidar_to_camera/$s.json"
+    echo "$f $c $A/dets/$s.json" >>"$A/lists_det/cam$k.txt"
+    echo "$f $c $A/gtp/$s.json" >>"$A/lists_gt/cam$k.txt"
+done
+
+# row name -> engine prediction folder and reference prediction folder
+run_rows() {
+    local l k
+    for l in "$A"/lists_det/cam*.txt; do
+        k=$(basename "$l" .txt)
+        pri=(--prior "$DEMO/prior/${k}_day.png" --prior-night "$DEMO/prior/${k}_night.png")
+        "$P" detect --baseline proj-prior --list "$l" --out "$A/e_projprior" -q >/dev/null
+        "$P" detect --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev" -q >/dev/null
+        "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") \
+            --out "$A/r_bev"
+        "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
+            --detector2d "$W/dino_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/r_pro3d"
+        "$P" detect --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" --list "$A/lists_gt/$k.txt" --out "$A/e_pro3d_gt" -q >/dev/null
+        "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
+            --list "$A/lists_gt/$k.txt" --out "$A/r_pro3d_gt"
+    done
+    mkdir -p "$A/e_pro3d"
+    cp "$DEMO"/pred/*.txt "$A/e_pro3d/"
+}
+run_rows
+"${PY[@]}" - "$P" "$DEMO" "$A" <<'PY'
+import json, os, subprocess, sys, tempfile
+P, demo, A = sys.argv[1:]
+info = json.load(open(os.path.join(demo, "data/data_info.json")))
+night = {os.path.basename(e["image_path"])[:-4] for e in info if e["night"]}
+def ev(pred, subset=None):
+    d = pred
+    if subset is not None:
+        d = tempfile.mkdtemp(dir=A)
+        for f in os.listdir(pred):
+            if f.endswith(".txt") and f[:-4] in subset:
+                os.symlink(os.path.join(pred, f), os.path.join(d, f))
+    js = os.path.join(A, "m_%s_%s.json" % (os.path.basename(pred), "night" if subset else "all"))
+    subprocess.run([P, "eval", "--gt", os.path.join(demo, "data"), "--pred", d, "--json", js, "-q"], check=True,
+                   capture_output=True)
+    return json.load(open(js))
+rows = [("proj. w/ class prior (DINO-tiny prompts)", "e_projprior", None),
+        ("BEVHeight-tiny (appearance grouping)", "e_bev", "r_bev"),
+        ("Pro3D-tiny + scene prior, DINO-tiny prompts, joint", "e_pro3d", "r_pro3d"),
+        ("Pro3D-tiny + scene prior, ground-truth prompts", "e_pro3d_gt", "r_pro3d_gt")]
+cls = ("Car", "Pedestrian", "Cyclist")
+print("| row | frames | " + " | ".join(f"{c} 3D" for c in cls) + " | " + " | ".join(f"{c} BEV" for c in cls) + " | engine - reference (max) |")
+print("|---|---|" + "---|" * 7)
+out = {}
+for name, e, r in rows:
+    for sub in (None, night):
+        m = ev(os.path.join(A, e), sub)
+        vals = [m[f"KITTI/{c}_{k}_moderate_loose"] for k in ("3D", "BEV") for c in cls]
+        diff = "-"
+        if r:
+            mr = ev(os.path.join(A, r), sub)
+            keys = [f"KITTI/{c}_{k}_{lv}_loose" for c in cls for k in ("3D", "BEV") for lv in ("easy", "moderate", "hard")]
+            diff = "%.4f" % max(abs(m[k] - mr[k]) for k in keys)
+        label = name + (" (night)" if sub else "")
+        out[label] = dict(zip([f"{c}_{k}" for k in ("3D", "BEV") for c in cls], vals), parity=diff)
+        print(f"| {label} | {'night' if sub else 'all'} | " + " | ".join("%.2f" % v for v in vals) + f" | {diff} |")
+json.dump(out, open(os.path.join(A, "table.json"), "w"), indent=1)
+PY
