@@ -183,6 +183,19 @@ TEST_CASE("KITTI export: hand-computed line (frames, h w l order, ry, score cut,
     CHECK(export_boxes({truck}, dc.class_names, cam, LabelExportConfig::dair())[0].type == "Car");
 }
 
+TEST_CASE("label_export metadata: each key replaces its default alone", "[bevgeom]") {
+    LabelExportConfig base = LabelExportConfig::dair();
+    base.class_map["vehicle"] = "Car";  // as Pro3D's default map adds
+    LabelExportConfig c = LabelExportConfig::from_json(nlohmann::json{{"score_threshold", 0.3}}, "w", base);
+    CHECK(c.score_threshold == Approx(0.3f));
+    CHECK(c.class_map == base.class_map);
+    c = LabelExportConfig::from_json(nlohmann::json{{"class_map", {{"car", "Car"}}}}, "w", base);
+    CHECK(c.score_threshold == Approx(0.45f));
+    CHECK(c.class_map.size() == 1);
+    CHECK_THROWS_AS(LabelExportConfig::from_json(nlohmann::json{{"score_threshold", "high"}}, "w", base), InputError);
+    CHECK_THROWS_AS(LabelExportConfig::from_json(nlohmann::json::array(), "w", base), InputError);
+}
+
 TEST_CASE("bundled bevgeom goldens pass", "[golden]") {
     int n = 0;
     for (const auto& e : std::filesystem::directory_iterator("tests/golden")) {
