@@ -15,6 +15,7 @@ its prompt's type). DAIR calibration only (INTR.json,L2C.json). Bad input: one l
 import argparse
 import json
 import os
+import re
 import sys
 
 import cv2
@@ -67,7 +68,14 @@ def load_dino(path):
     ts, meta = st.load(path)
     cfg = json.loads(meta["config"])
     m = D.DINO(cfg).eval()
-    m.load_state_dict({k: tensor(v) for k, v in ts.items()}, strict=True)
+    sd = {k: tensor(v) for k, v in ts.items()}
+    # export_dino keeps one copy of the decoder's shared class / box heads (index 0): tie them back
+    for k in m.state_dict():
+        if k not in sd:
+            src = re.sub(r"^(?:transformer\.decoder\.)?(bbox_embed|class_embed)\.\d+\.", r"\1.0.", k)
+            if src in sd:
+                sd[k] = sd[src]
+    m.load_state_dict(sd, strict=True)
     return m, D.full_config(cfg)
 
 

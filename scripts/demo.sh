@@ -27,6 +27,7 @@ for m in pro3d_tiny dino_tiny; do
 done
 rm -rf "$OUT"
 mkdir -p "$OUT"/{prior,pred,lists,overlays}
+OUT=$(realpath "$OUT")  # list files hold absolute paths
 t0=$(date +%s)
 
 echo "== 1. held-out SynRoad frames ($FRAMES at 1920x1080; cameras 0-$((SEEN - 1)) seen in training, $SEEN-$((CAMS - 1)) unseen)"
