@@ -64,3 +64,34 @@ print(f"| {sys.argv[2]} | {name} | " + " | ".join("%.2f" % x for x in v) + " |")
 PY
     done
 done
+# the plot: vehicle AP vs sigma (docs/img/robustness_tiny.png is this file for sigmas 0 1 2)
+/usr/bin/python3 - "$R" "${SIGMAS[@]}" <<'PY'
+import json, sys
+import cv2
+import numpy as np
+R, sig = sys.argv[1], sys.argv[2:]
+W, H, m, smax, vmax = 640, 400, 60, max(float(s) for s in sig) or 1.0, 20.0
+img = np.full((H, W, 3), 255, np.uint8)
+def pt(s, v):
+    return (int(m + float(s) / smax * (W - 2 * m)), int(H - m - min(v, vmax) / vmax * (H - 2 * m)))
+txt = lambda s, p, sc=0.45: cv2.putText(img, s, p, cv2.FONT_HERSHEY_SIMPLEX, sc, (40, 40, 40), 1, cv2.LINE_AA)  # noqa: E731
+for v in range(0, 21, 5):
+    cv2.line(img, pt(0, v), pt(smax, v), (225, 225, 225), 1)
+    txt(str(v), (m - 30, pt(0, v)[1] + 5))
+for s in sig:
+    txt(s, (pt(s, 0)[0] - 8, H - m + 20))
+txt("calibration error sigma (deg, pitch and roll)", (m + 80, H - 15), 0.5)
+txt("Vehicle AP R40 moderate (loose), held-out SynRoad frames", (m - 20, 25), 0.5)
+series = [("bev", "3D", (200, 80, 0), "BEVHeight-tiny 3D"), ("bev", "BEV", (240, 170, 90), "BEVHeight-tiny BEV"),
+          ("pro3d", "3D", (0, 0, 200), "Pro3D-tiny 3D"), ("pro3d", "BEV", (110, 110, 250), "Pro3D-tiny BEV")]
+for i, (mdl, met, col, name) in enumerate(series):
+    pts = [pt(s, json.load(open(f"{R}/m_{mdl}_{s}.json"))[f"KITTI/Car_{met}_moderate_loose"]) for s in sig]
+    for a, b in zip(pts, pts[1:]):
+        cv2.line(img, a, b, col, 2, cv2.LINE_AA)
+    for p in pts:
+        cv2.circle(img, p, 4, col, -1, cv2.LINE_AA)
+    cv2.line(img, (W - 210, 60 + 20 * i), (W - 185, 60 + 20 * i), col, 2)
+    txt(name, (W - 180, 65 + 20 * i))
+cv2.imwrite(f"{R}/robustness.png", img)
+print(f"plot: {R}/robustness.png")
+PY
