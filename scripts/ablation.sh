@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The paper's ablation rows on held-out SynRoad frames, scored by `pro3d eval` on the engine's
 # output, each 3D row also run by the reference pipeline (reference/ref_detect.py) on the same
-# frames to check the engine's AP equals the reference's (docs/models.md "Ablation").
+# frames and prompts to compare the engine's AP with the reference's (docs/models.md "Ablation").
 # usage: scripts/ablation.sh PRO3D_BINARY DEMO_DIR      (DEMO_DIR: a finished scripts/demo.sh run:
 #        its frames, priors and Pro3D predictions are reused). Writes DEMO_DIR/ablation/ and
 #        prints one table: rows x (3D and BEV AP R40 moderate, loose set, per class) + night rows.
@@ -41,6 +41,21 @@ for f in "$DEMO"/data/image/*.jpg; do
     echo "$f $c $A/gtp/$s.json" >>"$A/lists_gt/cam$k.txt"
 done
 
+# the engine Pro3D run's own prompts (its JSON "prompts"): the reference's 3D side takes them, so
+# the parity column compares the 3D pipelines (DINO detections at the 0.3 cut may differ between
+# runtimes, and in joint fusion one prompt more or less changes every box of the frame)
+mkdir -p "$A/engp" "$A/lists_eng"
+"${PY[@]}" - "$DEMO/pred" "$A/engp" <<'PY'
+import glob, json, os, sys
+for f in glob.glob(os.path.join(sys.argv[1], "*.json")):
+    ps = json.load(open(f))["prompts"]
+    json.dump({"detections": [{"box": p["box"], "class_id": p["class_id"], "score": p["score"]} for p in ps]},
+              open(os.path.join(sys.argv[2], os.path.basename(f)), "w"))
+PY
+for l in "$A"/lists_det/cam*.txt; do
+    while read -r img cal _; do echo "$img $cal $A/engp/$(basename "$img" .jpg).json"; done <"$l" >"$A/lists_eng/$(basename "$l")"
+done
+
 # row name -> engine prediction folder and reference prediction folder
 run_rows() {
     local l k
@@ -52,7 +67,7 @@ run_rows() {
         "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") \
             --out "$A/r_bev"
         "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
-            --detector2d "$W/dino_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/r_pro3d"
+            --list "$A/lists_eng/$k.txt" --out "$A/r_pro3d"
         "$P" detect --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" --list "$A/lists_gt/$k.txt" --out "$A/e_pro3d_gt" -q >/dev/null
         "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
             --list "$A/lists_gt/$k.txt" --out "$A/r_pro3d_gt"
