@@ -3,7 +3,8 @@
 the engine's AP with the reference's on the same frames (docs/models.md):
 
   PYTHONPATH=reference /usr/bin/python3 reference/ref_detect.py --weights W.safetensors --list L.txt --out DIR
-      [--detector2d DINO.safetensors | (prompts as the list's third column)] [--prior DAY.png [--prior-night N.png]]
+      [--detector2d DINO.safetensors | (prompts as the list's third column: a prompts file or a
+      `pro3d detect` output JSON)] [--prior DAY.png [--prior-night N.png]]
       [--night-luma 60] [--score-thresh-2d 0.3]
 
 Writes DIR/<stem>.txt, KITTI lines as the engine's label export (docs/pro3d.md "The frame
@@ -133,8 +134,18 @@ def detections(dino, dcfg, img, thr, pcs):
 
 
 def prompt_file(path, pcs, W, H):
+    """A prompts file (docs/pro3d.md 'Prompts') or a `pro3d detect` output JSON (its "prompts":
+    the prompts that run used, already clipped)."""
+    try:
+        js = json.load(open(path))
+    except (OSError, ValueError) as e:
+        die(f"{path}: cannot read the prompts ({e})")
+    if isinstance(js, dict) and "prompts" in js:
+        entries = [(p["box"], int(p["class_id"]), p["score"]) for p in js["prompts"]]
+    else:
+        entries = td.read_prompt_file(path, pcs)
     pb, pc = [], []
-    for box, cls, _ in td.read_prompt_file(path, pcs):
+    for box, cls, _ in entries:
         pb.append([max(box[0], 0.0), max(box[1], 0.0), min(box[2], float(W)), min(box[3], float(H))])
         pc.append(cls)
     return torch.tensor(pb, dtype=torch.float32).reshape(-1, 4), torch.tensor(pc, dtype=torch.float32)

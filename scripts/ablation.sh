@@ -44,16 +44,9 @@ done
 # the engine Pro3D run's own prompts (its JSON "prompts"): the reference's 3D side takes them, so
 # the parity column compares the 3D pipelines (DINO detections at the 0.3 cut may differ between
 # runtimes, and in joint fusion one prompt more or less changes every box of the frame)
-mkdir -p "$A/engp" "$A/lists_eng"
-"${PY[@]}" - "$DEMO/pred" "$A/engp" <<'PY'
-import glob, json, os, sys
-for f in glob.glob(os.path.join(sys.argv[1], "*.json")):
-    ps = json.load(open(f))["prompts"]
-    json.dump({"detections": [{"box": p["box"], "class_id": p["class_id"], "score": p["score"]} for p in ps]},
-              open(os.path.join(sys.argv[2], os.path.basename(f)), "w"))
-PY
+mkdir -p "$A/lists_eng"
 for l in "$A"/lists_det/cam*.txt; do
-    while read -r img cal _; do echo "$img $cal $A/engp/$(basename "$img" .jpg).json"; done <"$l" >"$A/lists_eng/$(basename "$l")"
+    while read -r img cal _; do echo "$img $cal $DEMO/pred/$(basename "$img" .jpg).json"; done <"$l" >"$A/lists_eng/$(basename "$l")"
 done
 
 # row name -> engine prediction folder and reference prediction folder

@@ -23,17 +23,10 @@ grep -q "^Vehicle" "$T/log.txt" || { cat "$T/log.txt"; echo "models_demo: no AP 
 # The reference's 3D side takes the engine's prompts (the JSON's "prompts"): DINO's near-tied
 # scores at the 0.3 cut may flip a detection between runtimes (docs/dino.md), and in joint fusion
 # one prompt more or less changes every box of the frame. DINO itself: tests/dino_export.sh.
-mkdir -p "$T/prompts" "$T/rlists"
-/usr/bin/python3 - "$T/demo/pred" "$T/prompts" <<'PY'
-import glob, json, os, sys
-for f in glob.glob(os.path.join(sys.argv[1], "*.json")):
-    ps = json.load(open(f))["prompts"]
-    json.dump({"detections": [{"box": p["box"], "class_id": p["class_id"], "score": p["score"]} for p in ps]},
-              open(os.path.join(sys.argv[2], os.path.basename(f)), "w"))
-PY
+mkdir -p "$T/rlists"
 for l in "$T"/demo/lists/cam*.txt; do
     k=$(basename "$l" .txt)
-    while read -r img cal; do echo "$img $cal $T/prompts/$(basename "$img" .jpg).json"; done <"$l" >"$T/rlists/$k.txt"
+    while read -r img cal; do echo "$img $cal $T/demo/pred/$(basename "$img" .jpg).json"; done <"$l" >"$T/rlists/$k.txt"
     PYTHONPATH="$SRC/reference" /usr/bin/python3 "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" \
         --prior "$T/demo/prior/${k}_day.png" --prior-night "$T/demo/prior/${k}_night.png" --list "$T/rlists/$k.txt" \
         --out "$T/ref"
