@@ -1,8 +1,10 @@
 // The public API under concurrency (docs/reliability.md "Concurrency"): N = 2..4 detectors that
 // share one pro3d::Model run different frames on N threads, and every output equals a
 // single-threaded run bit for bit; one instance called from two threads refuses with
-// Error{busy} and never races. Built for ThreadSanitizer too (scripts/test_sanitize.sh): there
-// the detectors run 1 engine thread each (libgomp is not TSan-instrumented), otherwise 2.
+// Error{busy} and never races. Built for ThreadSanitizer too (scripts/test_sanitize.sh, clang++
+// with LLVM's libomp and the Archer tool, which tells TSan about OpenMP's synchronisation): the
+// detectors run 2 engine threads each, so OpenMP teams run inside the test's threads. Under GCC's
+// TSan (libgomp is not instrumented: its barriers look like races) they run 1 engine thread.
 #include <catch.hpp>
 
 #include <atomic>
@@ -24,7 +26,7 @@ using api_test::digest;
 
 namespace {
 
-#ifdef P3D_TSAN
+#if defined(P3D_TSAN) && !defined(__clang__)
 constexpr int kInnerThreads = 1;
 #else
 constexpr int kInnerThreads = 2;
