@@ -198,6 +198,7 @@ int main(int argc, char** argv) {
     js["bench"] = "attention";
     js["threads"] = threads;
     js["isa"] = simd::kIsa;
+    js["cpu"] = bench::cpu_model();
     js["tokens"] = N;
     std::printf("%-14s %10s %9s %10s %10s %8s\n", "case", "ms", "GFLOP/s", "cpu ms", "torch ms", "speedup");
     for (const Case& c : cases) {

@@ -2,9 +2,11 @@
 // (stem, each stage's 1x1 and 3x3, the downsample 1x1s): direct (implicit GEMM, as --exact runs
 // it) and Winograd where it applies (the tile the pack chose: wino63 = F(6x6,3x3), wino43 =
 // F(4x4,3x3)), with U stored at load and with U built per call (`+pc`, the engine's default,
-// engine/pack_options.h), 1 and 2 threads. Per case: median ms, GFLOP/s (direct-conv FLOPs / time,
-// also for Winograd), fraction of the measured FMA peak; Winograd's max error vs the direct
-// output. Last line: JSON summary.
+// engine/pack_options.h), 1 and 2 threads. Per case: median ms, GFLOP/s = direct-conv FLOPs / time
+// (for Winograd an effective, direct-FLOP-equivalent rate, marked `*`: it executes 2-5x fewer
+// FLOPs, so this figure may exceed the FMA peak), exec GF/s = FLOPs executed / time (Winograd: its
+// N^2 GEMMs, 2 N^2 cin cout tiles; the transforms are not counted), %peak = exec GF/s / the
+// measured FMA peak (<= 100 %); Winograd's max error vs the direct output. Last line: JSON summary.
 // Memory roofline: the machine's read and write bandwidth are measured too; per direct case
 // mem_ms = (input + weights) / read_bw + output / write_bw, the time just to move the conv's
 // operands once. roof% = the %peak bound if that traffic hid fully under the FMAs
@@ -35,7 +37,7 @@ int main(int argc, char** argv) {
     std::string only;
     if (argc == 2 && std::string(argv[1]) == "--peak-only") {  // bench/compare's peak line
         const double p1 = measure_fma_peak_gflops(1), p2 = measure_fma_peak_gflops(2);
-        std::printf("{\"peak_gflops\":{\"1\":%.1f,\"2\":%.1f}}\n", p1, p2);
+        std::printf("{%s,\"peak_gflops\":{\"1\":%.1f,\"2\":%.1f}}\n", machine_json_fields().c_str(), p1, p2);
         return 0;
     }
     for (int i = 1; i + 1 < argc; i += 2) {
@@ -63,14 +65,15 @@ int main(int argc, char** argv) {
         }
         peak[t] = measure_fma_peak_gflops(t);
         bw[t] = measure_mem_bandwidth(t);
-        std::printf("fma peak %d thread(s): %.1f GFLOP/s; memory read %.1f GB/s, write %.1f GB/s\n", t, peak[t],
-                    bw[t].read, bw[t].write);
+        std::printf("fma peak %d thread(s): %.1f GFLOP/s (%s); memory read %.1f GB/s, write %.1f GB/s\n", t,
+                    peak[t], fma_peak_probe(t).describe().c_str(), bw[t].read, bw[t].write);
     }
     const auto cases = resnet_conv_cases(depth, H, W);
-    std::printf("%-22s %-26s %4s %7s %3s %-9s %9s %8s %6s %9s %7s %6s %7s\n", "case", "shape(cin>cout,k,s,HxW)", "cnt",
-                "GFLOP", "thr", "algo", "median_ms", "GFLOP/s", "%peak", "wino_err", "mem_ms", "roof%", "serial%");
-    std::string json = "{\"bench\":\"bench_layers\",\"depth\":" + std::to_string(depth) + ",\"h\":" + std::to_string(H) +
-                       ",\"w\":" + std::to_string(W) + ",\"cases\":[";
+    std::printf("%-22s %-26s %4s %7s %3s %-9s %9s %9s %8s %6s %9s %7s %6s %7s\n", "case", "shape(cin>cout,k,s,HxW)",
+                "cnt", "GFLOP", "thr", "algo", "median_ms", "GFLOP/s", "execGF/s", "%peak", "wino_err", "mem_ms",
+                "roof%", "serial%");
+    std::string json = "{\"bench\":\"bench_layers\"," + machine_json_fields() + ",\"depth\":" + std::to_string(depth) +
+                       ",\"h\":" + std::to_string(H) + ",\"w\":" + std::to_string(W) + ",\"cases\":[";
     double net_ms[8][3] = {{0}};  // [threads][0 direct only, 1 auto choice (U stored), 2 auto (U per call)]
     bool first_json = true;
     Arena arena;
@@ -116,7 +119,9 @@ int main(int argc, char** argv) {
                     }
                     werr = e / m;
                 }
-                const double gf = c.gflop() / (ms / 1e3);
+                const double gf = c.gflop() / (ms / 1e3);  // direct-FLOP-equivalent for Winograd
+                const double xgflop = algo ? winograd_exec_gflop(s, p.wino_tile) : c.gflop();
+                const double xgf = xgflop / (ms / 1e3);
                 net_ms[t][0] += algo == 0 ? ms * c.count : 0;
                 if (algo != 2 && (algo == 1) == auto_wino) net_ms[t][1] += ms * c.count;
                 if (algo != 1 && (algo == 2) == auto_wino) net_ms[t][2] += ms * c.count;
@@ -130,15 +135,17 @@ int main(int argc, char** argv) {
                 if (algo == 0)
                     std::snprintf(roof, sizeof roof, "%7.3f %5.1f%% %6.1f%%", mem_ms, 100 * std::min(1.0, flop_ms / mem_ms),
                                   100 * flop_ms / (flop_ms + mem_ms));
-                std::printf("%-22s %-26s %4d %7.3f %3d %-9s %9.3f %8.1f %5.1f%% %9s %s\n", c.name.c_str(), shape, c.count,
-                            c.gflop(), t, aname.c_str(), ms, gf, 100 * gf / peak[t], err, roof);
+                std::printf("%-22s %-26s %4d %7.3f %3d %-9s %9.3f %8.1f%s %8.1f %5.1f%% %9s %s\n", c.name.c_str(), shape,
+                            c.count, c.gflop(), t, aname.c_str(), ms, gf, algo ? "*" : " ", xgf, 100 * xgf / peak[t],
+                            err, roof);
                 std::fflush(stdout);
                 char js[512];
                 std::snprintf(js, sizeof js,
                               "%s{\"name\":\"%s\",\"shape\":\"%s\",\"count\":%d,\"gflop\":%.4f,\"threads\":%d,"
-                              "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_peak\":%.4f,\"mem_floor_ms\":%.4f%s}",
+                              "\"algo\":\"%s\",\"ms\":%.4f,\"gflops\":%.2f,\"exec_gflop\":%.4f,\"exec_gflops\":%.2f,"
+                              "\"frac_peak\":%.4f,\"mem_floor_ms\":%.4f%s}",
                               first_json ? "" : ",", c.name.c_str(), shape, c.count, c.gflop(), t,
-                              aname.c_str(), ms, gf, gf / peak[t], mem_ms,
+                              aname.c_str(), ms, gf, xgflop, xgf, xgf / peak[t], mem_ms,
                               algo ? (",\"wino_rel_err\":" + std::to_string(werr)).c_str() : "");
                 json += js;
                 first_json = false;

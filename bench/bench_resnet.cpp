@@ -1,7 +1,10 @@
 // bench_resnet: whole torchvision ResNets (layers/resnet.h: BN folded, ReLU/residual fused) at
 // batch 1.
 //   default:  ResNet-18/50/101 x {224x224, 432x768, 864x1536} x {1, 2} threads, random weights
-//             (He init, random BN statistics), median ms, GFLOP/s, fraction of the FMA peak.
+//             (He init, random BN statistics), median ms, GFLOP/s = the direct convs' FLOPs / time
+//             (where Winograd runs, not --exact, an effective rate that may exceed the FMA peak),
+//             exec GF/s = the FLOPs executed / time (Winograd's convs by their N^2 GEMMs:
+//             ConvCase::exec_gflop), %peak = exec GF/s / the FMA peak.
 //   --weights FILE --depth D --h H --w W --threads T [--reps R] [--input X.f32] [--output Y.f32]
 //             one case on exported weights (bench/compare): prints one JSON line with the median
 //             and the peak RSS; --input/--output are raw float32 [1,3,H,W] / C5 tensors.
@@ -80,6 +83,11 @@ void write_random_resnet(int depth, const std::string& path) {
 double model_gflop(int depth, int h, int w) {
     double g = 0;
     for (const auto& c : resnet_conv_cases(depth, h, w)) g += c.gflop() * c.count;
+    return g;
+}
+double model_exec_gflop(int depth, int h, int w, bool exact) {
+    double g = 0;
+    for (const auto& c : resnet_conv_cases(depth, h, w)) g += c.exec_gflop(exact) * c.count;
     return g;
 }
 
@@ -186,8 +194,12 @@ int main(int argc, char** argv) {
     std::printf("%s\n", machine_line().c_str());
     const double peak1 = measure_fma_peak_gflops(1), peak2 = measure_fma_peak_gflops(2);
     std::printf("fma peak: 1 thread %.1f GFLOP/s, 2 threads %.1f GFLOP/s\n", peak1, peak2);
-    std::printf("%-10s %-10s %3s %10s %8s %6s %8s\n", "model", "input", "thr", "median_ms", "GFLOP/s", "%peak", "GFLOP");
-    std::string json = "{\"bench\":\"bench_resnet\",\"exact\":" + std::string(exact ? "true" : "false") + ",\"cases\":[";
+    std::printf("GFLOP/s: direct-conv FLOPs / time%s; execGF/s: FLOPs executed / time; %%peak of execGF/s\n",
+                exact ? "" : " (effective where Winograd runs, marked *)");
+    std::printf("%-10s %-10s %3s %10s %8s %8s %6s %8s\n", "model", "input", "thr", "median_ms", "GFLOP/s", "execGF/s",
+                "%peak", "GFLOP");
+    std::string json = "{\"bench\":\"bench_resnet\"," + machine_json_fields() +
+                       ",\"exact\":" + std::string(exact ? "true" : "false") + ",\"cases\":[";
     bool first = true;
     const int sizes[3][2] = {{224, 224}, {432, 768}, {864, 1536}};
     for (int d : {18, 50, 101}) {
@@ -199,17 +211,20 @@ int main(int argc, char** argv) {
         for (const auto& sz : sizes) {
             Tensor x = r.ctx.arena.alloc({1, 3, sz[0], sz[1]});
             for (int64_t i = 0; i < x.numel(); ++i) x.data()[i] = ud(rng);
-            const double gf = model_gflop(d, sz[0], sz[1]);
+            const double gf = model_gflop(d, sz[0], sz[1]), xgf = model_exec_gflop(d, sz[0], sz[1], exact);
             for (int t : {1, 2}) {
                 set_num_threads(t);
                 const int n = reps > 0 ? reps : (sz[0] >= 864 ? 5 : 9);
                 double ms = median_ms([&] { Tensor y = r.run(x); }, 1, n);
-                const double g = gf / (ms / 1e3), pk = t == 1 ? peak1 : peak2;
-                std::printf("resnet%-4d %4dx%-5d %3d %10.2f %8.1f %5.1f%% %8.1f\n", d, sz[0], sz[1], t, ms, g, 100 * g / pk, gf);
+                const double g = gf / (ms / 1e3), xg = xgf / (ms / 1e3), pk = t == 1 ? peak1 : peak2;
+                std::printf("resnet%-4d %4dx%-5d %3d %10.2f %7.1f%s %8.1f %5.1f%% %8.1f\n", d, sz[0], sz[1], t, ms, g,
+                            xgf < gf ? "*" : " ", xg, 100 * xg / pk, gf);
                 std::fflush(stdout);
                 char js[256];
-                std::snprintf(js, sizeof js, "%s{\"name\":\"resnet%d@%dx%d\",\"threads\":%d,\"ms\":%.3f,\"gflops\":%.2f,\"frac_peak\":%.4f}",
-                              first ? "" : ",", d, sz[0], sz[1], t, ms, g, g / pk);
+                std::snprintf(js, sizeof js,
+                              "%s{\"name\":\"resnet%d@%dx%d\",\"threads\":%d,\"ms\":%.3f,\"gflops\":%.2f,"
+                              "\"exec_gflops\":%.2f,\"frac_peak\":%.4f}",
+                              first ? "" : ",", d, sz[0], sz[1], t, ms, g, xg, xg / pk);
                 json += js;
                 first = false;
             }

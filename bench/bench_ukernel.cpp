@@ -126,11 +126,12 @@ int main(int argc, char** argv) {
     for (size_t i = 0; i < isas.size(); ++i)
         for (int t : threads) {
             peak[i][t] = measure_fma_peak_gflops(t, isas[i]);
-            std::printf("fma peak %s, %d thread(s): %.1f GFLOP/s\n", isa_name(isas[i]), t, peak[i][t]);
+            std::printf("fma peak %s, %d thread(s): %.1f GFLOP/s (%s)\n", isa_name(isas[i]), t, peak[i][t],
+                        fma_peak_probe(t, isas[i]).describe().c_str());
         }
     std::printf("%-7s %-6s %4s %-5s %8s %5s %3s %9s %8s %6s\n", "isa", "tile", "kc", "B_in", "B_KB", "mpan", "thr",
                 "median_ms", "GFLOP/s", "%peak");
-    std::string json = "{\"bench\":\"bench_ukernel\",\"cases\":[";
+    std::string json = "{\"bench\":\"bench_ukernel\"," + machine_json_fields() + ",\"cases\":[";
     bool first = true;
     Arena arena;
     for (size_t ii = 0; ii < isas.size(); ++ii) {

@@ -6,12 +6,18 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdlib>
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <map>
+#include <mutex>
+#include <utility>
 
 #include "engine/arena.h"
+#include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_kernel.h"
+#include "engine/kernels/winograd.h"
 #include "engine/simd.h"
 
 // GCC 12 false positive on _mm512_undefined_ps inside the intrinsics.
@@ -20,50 +26,151 @@
 
 namespace p3d::bench {
 
-// 12 independent FMA chains per thread hide the FMA latency (4 cycles) on two FMA pipes. The
-// empty asm with a "+x" (register) operand per accumulator stops the compiler from folding the
-// loop without forcing the accumulators through memory (the old "memory" clobber stored all 12
-// vectors every iteration, so the loop measured store/load throughput, ~1/3 of peak).
+// The FMA peak probe. Per thread, N independent chains a_i = m * c + a_i (the kernels' accumulate
+// form: one vfmadd231ps / FMLA each, no register copies) run in registers only. N is tried over
+// a few values (8 to 24, as the register file allows) because the FMAs in flight that saturate
+// the pipes (latency x pipes: 8 on Zen 5 and Intel AVX-512 cores, 16 on 4-pipe NEON cores) vary
+// by CPU. After each FMA an empty asm with a register operand ("+v": any of the 32 AVX-512
+// registers, "+x": the 16 of SSE/AVX2, "+w": the 32 NEON registers) keeps the compiler from
+// folding or merging the chains without sending them through memory (a "memory" clobber stored
+// every accumulator per step, so the loop measured store throughput, ~1/3 of the peak).
+template <class R>
+static inline __attribute__((always_inline)) void keep_in_reg(R& r) {
+#if defined(__x86_64__) || defined(__i386__)
+#if defined(__AVX512F__)
+    asm volatile("" : "+v"(r));
+#else
+    asm volatile("" : "+x"(r));
+#endif
+#elif defined(__aarch64__)
+    asm volatile("" : "+w"(r));
+#else
+    (void)r;  // no register constraint known: the non-associative FMA chains are not folded anyway
+#endif
+}
+
+// Vector registers the compiler may give V's accumulators.
 template <class V>
-static double fma_chain(int64_t iters) {
+static constexpr int vec_regs() {
+#if defined(__aarch64__)
+    return 32;
+#elif defined(__AVX512F__) && defined(__AVX512VL__)
+    return 32;
+#elif defined(__AVX512F__)
+    return V::W == 16 ? 32 : 16;  // ymm/xmm16-31 need AVX512VL
+#else
+    return 16;
+#endif
+}
+
+template <class V, int N>
+__attribute__((noinline)) static float fma_chains(int64_t iters) {
     const V m = V::set1(0.999999f), c = V::set1(1e-7f);
-    V a0 = V::set1(0.f), a1 = V::set1(.1f), a2 = V::set1(.2f), a3 = V::set1(.3f), a4 = V::set1(.4f),
-      a5 = V::set1(.5f), a6 = V::set1(.6f), a7 = V::set1(.7f), a8 = V::set1(.8f), a9 = V::set1(.9f),
-      a10 = V::set1(1.f), a11 = V::set1(1.1f);
-#define P3D_FMA_STEP(r)      \
-    r = fma(r, m, c);        \
-    asm volatile("" : "+x"(r.v));
-    for (int64_t it = 0; it < iters; ++it) {
-        P3D_FMA_STEP(a0) P3D_FMA_STEP(a1) P3D_FMA_STEP(a2) P3D_FMA_STEP(a3) P3D_FMA_STEP(a4) P3D_FMA_STEP(a5)
-        P3D_FMA_STEP(a6) P3D_FMA_STEP(a7) P3D_FMA_STEP(a8) P3D_FMA_STEP(a9) P3D_FMA_STEP(a10) P3D_FMA_STEP(a11)
-    }
-#undef P3D_FMA_STEP
-    V s = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)) + ((a8 + a9) + (a10 + a11));
-    return s.hsum();
+    // Only constant indices (fold expressions), so the array is split into N registers.
+    return [&]<int... I>(std::integer_sequence<int, I...>) {
+        V a[N] = {V::set1(0.05f * (I + 1))...};  // distinct starts: no two chains can be merged
+        for (int64_t it = 0; it < iters; ++it) ((a[I] = fma(m, c, a[I]), keep_in_reg(a[I].v)), ...);
+        return (0.f + ... + a[I].hsum());
+    }(std::make_integer_sequence<int, N>{});
 }
 
-template <class V>
-static double fma_peak(int threads) {
-    const int64_t iters = 20'000'000;
-    double best = 0;
-    volatile double sink = 0;
-    for (int rep = 0; rep < 3; ++rep) {
-        auto t0 = std::chrono::steady_clock::now();
-        double acc = 0;
+// Seconds of one block: `threads` threads each run N chains for `iters` steps.
+template <class V, int N>
+static double fma_block_s(int threads, int64_t iters) {
+    static volatile float sink = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    float acc = 0;
 #pragma omp parallel num_threads(threads) reduction(+ : acc)
-        acc += fma_chain<V>(iters);
-        sink = sink + acc;
-        double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        double flops = 2.0 * 12 * V::W * (double)iters * threads;
-        best = std::max(best, flops / s / 1e9);
-    }
-    return best;
+    acc += fma_chains<V, N>(iters);
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    sink = sink + acc;
+    return s;
 }
 
-double measure_fma_peak_gflops(int threads, KernelIsa isa) {
-    double r = 0;
-    gk::dispatch(resolve_isa(isa), [&]<class V>() { r = fma_peak<V>(threads); });
+// Blocks are sized from the best FMA rate seen so far to take >= 50 ms at that rate (a preempted
+// or slow block only makes later blocks longer). A calibration grows a 12-chain block until it
+// takes >= 5 ms; then 12-chain warm-up blocks run until two consecutive ones agree within 2 % (at
+// most 6 and ~0.4 s: the clock settles, the other threads leave their idle states); then 2 blocks
+// per chain count (the second round only within ~0.7 s). The peak is the best block.
+template <class V>
+static FmaPeak fma_peak_run(int threads) {
+    constexpr int regs = vec_regs<V>();
+    struct Cand {
+        int n;
+        double (*fn)(int, int64_t);
+    };
+    std::vector<Cand> cands = {{8, &fma_block_s<V, 8>}, {12, &fma_block_s<V, 12>}};
+    if constexpr (regs >= 32) {
+        cands.push_back({16, &fma_block_s<V, 16>});
+        cands.push_back({24, &fma_block_s<V, 24>});
+    } else {
+        cands.push_back({14, &fma_block_s<V, 14>});  // 14 chains + the 2 constants fill 16 registers
+    }
+    using clock = std::chrono::steady_clock;
+    const auto t_start = clock::now();
+    auto elapsed = [&] { return std::chrono::duration<double>(clock::now() - t_start).count(); };
+    FmaPeak r;
+    for (const Cand& c : cands) r.by_chains.push_back({c.n, 0.0});
+    double rate = 0;  // best FMA steps (one per chain per iteration) per second
+    // One block of chain count c, `iters` steps (0: sized from `rate`); returns GFLOP/s.
+    auto block = [&](const Cand& c, int64_t iters) {
+        if (iters == 0) iters = std::max<int64_t>(1, (int64_t)(rate * 0.05 / c.n));
+        const double s = c.fn(threads, iters);
+        rate = std::max(rate, c.n * (double)iters / s);
+        const double gf = 2.0 * c.n * V::W * (double)iters * threads / s / 1e9;
+        for (auto& [cn, best] : r.by_chains)
+            if (cn == c.n) best = std::max(best, gf);
+        if (gf > r.gflops) r.gflops = gf, r.chains = c.n;
+        return std::pair<double, double>(gf, s);
+    };
+    const Cand& c12 = cands[1];
+    for (int64_t it = 1 << 12; it < (int64_t(1) << 34); it *= 2)
+        if (block(c12, it).second >= 0.005) break;
+    double prev = 0;
+    for (int w = 0; w < 6 && elapsed() < 0.4; ++w) {
+        const double gf = block(c12, 0).first;
+        ++r.warmup_blocks;
+        if (w > 0 && std::fabs(gf - prev) <= 0.02 * std::max(gf, prev)) break;
+        prev = gf;
+    }
+    for (int round = 0; round < 2 && (round == 0 || elapsed() < 0.7); ++round)
+        for (const Cand& c : cands) block(c, 0);
+    r.seconds = elapsed();
     return r;
+}
+
+const FmaPeak& fma_peak_probe(int threads, KernelIsa isa) {
+    static std::mutex mu;
+    static std::map<std::pair<int, int>, FmaPeak> cache;
+    isa = resolve_isa(isa);
+    threads = std::max(threads, 1);
+    const FmaPeak* one = threads > 1 ? &fma_peak_probe(1, isa) : nullptr;
+    std::lock_guard<std::mutex> lock(mu);
+    const auto key = std::make_pair(threads, (int)isa);
+    if (auto it = cache.find(key); it != cache.end()) return it->second;
+    FmaPeak r;
+    gk::dispatch(isa, [&]<class V>() { r = fma_peak_run<V>(threads); });
+    r.measured = r.gflops;
+    if (one && one->gflops > r.gflops) r.gflops = one->gflops;  // more threads never lower the machine's peak
+    return cache.emplace(key, std::move(r)).first->second;
+}
+
+double measure_fma_peak_gflops(int threads, KernelIsa isa) { return fma_peak_probe(threads, isa).gflops; }
+
+std::string FmaPeak::describe() const {
+    std::string s;
+    char b[64];
+    for (const auto& [n, gf] : by_chains) {
+        std::snprintf(b, sizeof b, "%s%d:%.1f", s.empty() ? "" : " ", n, gf);
+        s += b;
+    }
+    std::snprintf(b, sizeof b, "; %d warm-up blocks, %.2f s", warmup_blocks, seconds);
+    s = "chains " + s + b;
+    if (measured < gflops) {
+        std::snprintf(b, sizeof b, "; best block %.1f, below the 1-thread figure", measured);
+        s += b;
+    }
+    return s;
 }
 
 static volatile double g_mem_sink = 0;  // keeps the read pass's sums alive
@@ -125,25 +232,119 @@ double peak_rss_mb() {
     return ru.ru_maxrss / 1024.0;
 }
 
-std::string machine_line() {
-    std::string model = "unknown cpu";
+static std::string read_line(const std::string& path) {
+    std::ifstream f(path);
+    std::string line;
+    std::getline(f, line);
+    return line;
+}
+
+std::string cpu_model() {
+    std::string model, implementer, part;
     std::ifstream f("/proc/cpuinfo");
-    for (std::string line; std::getline(f, line);)
-        if (line.rfind("model name", 0) == 0) {
-            model = line.substr(line.find(':') + 2);
-            break;
-        }
+    for (std::string line; std::getline(f, line);) {
+        const size_t colon = line.find(':');
+        if (colon == std::string::npos) continue;
+        const std::string val = colon + 2 <= line.size() ? line.substr(colon + 2) : "";
+        if (line.rfind("model name", 0) == 0 && model.empty()) model = val;
+        else if (line.rfind("CPU implementer", 0) == 0 && implementer.empty()) implementer = val;  // aarch64
+        else if (line.rfind("CPU part", 0) == 0 && part.empty()) part = val;
+    }
+    if (!model.empty()) return model;
+    if (!implementer.empty()) return "CPU implementer " + implementer + " part " + part;
+    return "unknown cpu";
+}
+
+// Number of cpus in a sysfs cpu list ("0-1", "0,2", "3"); 0 if empty.
+static int count_cpu_list(const std::string& list) {
+    int n = 0;
+    size_t i = 0;
+    while (i < list.size()) {
+        size_t j = list.find(',', i);
+        if (j == std::string::npos) j = list.size();
+        const std::string r = list.substr(i, j - i);
+        const size_t dash = r.find('-');
+        if (!r.empty()) n += dash == std::string::npos ? 1 : std::atoi(r.c_str() + dash + 1) - std::atoi(r.c_str()) + 1;
+        i = j + 1;
+    }
+    return n;
+}
+
+static std::string size_str(long long b) {
+    char s[32];
+    if (b <= 0) return "?";
+    if (b % (1 << 20) == 0) std::snprintf(s, sizeof s, "%lldM", b >> 20);
+    else if (b % 1024 == 0) std::snprintf(s, sizeof s, "%lldK", b >> 10);
+    else std::snprintf(s, sizeof s, "%lldB", b);
+    return s;
+}
+
+std::string machine_desc() {
+    // Caches of cpu0 (per instance: L1d/L2 per core, L3 per CCX or socket).
+    long long l1d = 0, l2 = 0, l3 = 0;
+    for (int i = 0; i < 16; ++i) {
+        const std::string d = "/sys/devices/system/cpu/cpu0/cache/index" + std::to_string(i) + "/";
+        const std::string level = read_line(d + "level"), type = read_line(d + "type"), size = read_line(d + "size");
+        if (level.empty() || size.empty() || type == "Instruction") continue;
+        long long b = std::atoll(size.c_str());
+        const char u = size.back();
+        b *= u == 'K' ? 1024LL : u == 'M' ? 1LL << 20 : u == 'G' ? 1LL << 30 : 1;
+        if (level == "1") l1d = b;
+        else if (level == "2") l2 = b;
+        else if (level == "3") l3 = b;
+    }
+    std::string src;
+    if (l1d == 0 && l2 == 0 && l3 == 0) {
+#if defined(_SC_LEVEL1_DCACHE_SIZE)
+        l1d = sysconf(_SC_LEVEL1_DCACHE_SIZE), l2 = sysconf(_SC_LEVEL2_CACHE_SIZE), l3 = sysconf(_SC_LEVEL3_CACHE_SIZE);
+#endif
+        src = " (sysconf)";
+    }
+    // SMT: cpus sharing cpu0's core.
+    const std::string sib = read_line("/sys/devices/system/cpu/cpu0/topology/thread_siblings_list");
+    const int per_core = count_cpu_list(sib);
+    std::string smt = "threads/core ?";
+    if (per_core == 1) smt = "1 thread/core (no SMT siblings)";
+    else if (per_core > 1) smt = std::to_string(per_core) + " threads/core (SMT: cpus " + sib + " share cpu0's core)";
+    char buf[512];
+    std::snprintf(buf, sizeof buf, "%s, %ld cpus, %s, L1d %s L2 %s L3 %s%s, kernels %s", cpu_model().c_str(),
+                  sysconf(_SC_NPROCESSORS_ONLN), smt.c_str(), size_str(l1d).c_str(), size_str(l2).c_str(),
+                  size_str(l3).c_str(), src.c_str(), isa_name(resolve_isa(KernelIsa::best)));
+    return buf;
+}
+
+std::string machine_line() {
     double load[1] = {0};
     getloadavg(load, 1);
-    char buf[256];
-    std::snprintf(buf, sizeof buf, "machine: %s, %ld cpus, isa %s, 1-min load %.2f", model.c_str(),
-                  sysconf(_SC_NPROCESSORS_ONLN), simd::kIsa, load[0]);
-    return buf;
+    char buf[64];
+    std::snprintf(buf, sizeof buf, ", 1-min load %.2f", load[0]);
+    return "machine: " + machine_desc() + buf;
+}
+
+std::string machine_json_fields() {
+    std::string cpu;
+    for (char ch : cpu_model())
+        if (ch == '"' || ch == '\\') cpu += '\\', cpu += ch;
+        else if ((unsigned char)ch >= 0x20) cpu += ch;
+    return "\"cpu\":\"" + cpu + "\",\"isa\":\"" + isa_name(resolve_isa(KernelIsa::best)) + "\"";
 }
 
 double ConvCase::gflop() const {
     Conv2dShape s{g, 1, h, w};
     return 2.0 * g.cout * (double)(g.cin / g.groups) * g.kh * g.kw * s.oh() * s.ow() / 1e9;
+}
+
+double winograd_exec_gflop(const Conv2dShape& s, int tile) {
+    const int d = s.g.dh, n = tile + 2;
+    const double th = ((s.oh() + d - 1) / d + tile - 1) / tile, tw = ((s.ow() + d - 1) / d + tile - 1) / tile;
+    return 2.0 * n * n * s.g.cin * s.g.cout * s.n * d * d * th * tw / 1e9;
+}
+
+double ConvCase::exec_gflop(bool exact) const {
+    const Conv2dShape s{g, 1, h, w};
+    if (exact || !winograd_qualifies(g) || !winograd_pays_channels(g)) return gflop();
+    const int tile = winograd_choose_tile(g);
+    return winograd_pays(s, tile) ? winograd_exec_gflop(s, tile) : gflop();
 }
 
 static Conv2dGeom conv(int cin, int cout, int k, int s) {
