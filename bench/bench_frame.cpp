@@ -6,7 +6,8 @@
 // D (default /tmp/p3d_bench_frame) is filled once by bench/bench_frame_ref.py prepare (both weights
 // files, frame + prior PNG, DAIR calibration, the 2D score cut that keeps 10 prompts, GFLOP).
 // Prints the FMA peak, per stage (Result::timing: preprocess, detect2d, network, decode) the
-// engine's and the reference's median ms, the ratio, GFLOP/s and fraction of the peak, the
+// engine's and the reference's median ms, the ratio, GFLOP/s and fraction of the peak (from the
+// reference's FLOP count, convs as direct convs: effective rates where Winograd runs), the
 // frame's peak RSS against the weights' size, and a JSON summary as the last line.
 #include <sys/stat.h>
 
@@ -82,6 +83,8 @@ int main(int argc, char** argv) {
                 threads, warmup, reps, p3d::bench::machine_line().c_str());
     const double peak = p3d::bench::measure_fma_peak_gflops(threads);
     std::printf("FMA peak (%d threads): %.1f GFLOP/s\n", threads, peak);
+    std::printf("GFLOP/s, of peak: the reference's FLOPs (direct convs) / time%s\n",
+                wino == "off" ? "" : "; effective (direct-FLOP-equivalent) where Winograd runs");
     std::fflush(stdout);
     const std::string py = p3d::bench::reference_python() + " " + p3d::bench::source_root() + "/bench/bench_frame_ref.py";
     if (!exists(dir + "/frame.json")) {
@@ -161,6 +164,8 @@ int main(int argc, char** argv) {
     const double rss = p3d::bench::peak_rss_mb();
     std::printf("peak RSS %.0f MB = weights files %.0f MB + %.0f MB\n", rss, wmb, rss - wmb);
     nlohmann::json js = {{"name", "pro3d_frame_r50_r101@864x1536"},
+                         {"cpu", p3d::bench::cpu_model()},
+                         {"isa", p3d::bench::kernel_isa()},
                          {"threads", threads},
                          {"fma_peak_gflops", peak},
                          {"frame_ms", te},

@@ -4,7 +4,8 @@
 // D (default /tmp/p3d_bench_pro3d) is filled once by bench/bench_pro3d_ref.py prepare (weights in
 // the export format, one frame + prior + 100 prompts, per-stage GFLOP from torch's counter).
 // Prints the FMA peak, then
-//  1. one joint frame (K = 10) per stage: median ms, GFLOP, GFLOP/s, fraction of peak;
+//  1. one joint frame (K = 10) per stage: median ms, GFLOP, GFLOP/s, fraction of peak (from
+//     torch's FLOP count, convs as direct convs: effective rates where Winograd runs);
 //  2. the fusion + 3D side (everything after the image encoder) for each K, joint and
 //     per_prompt. per_prompt runs one pass per prompt, so for K > --sample it runs --sample
 //     passes and scales their cost by K / sample (each pass costs the same: 3 tokens).
@@ -106,6 +107,8 @@ int main(int argc, char** argv) {
                 bench::machine_line().c_str());
     const double peak = bench::measure_fma_peak_gflops(threads);
     std::printf("FMA peak (%d threads): %.1f GFLOP/s\n", threads, peak);
+    std::printf("GFLOP/s, of peak: torch's FLOP count (direct convs) / time; effective (direct-FLOP-equivalent) "
+                "where Winograd runs\n");
     std::fflush(stdout);
     if (!exists(dir + "/weights.safetensors") || !exists(dir + "/inputs.safetensors") || !exists(dir + "/flops.json")) {
         std::printf("preparing %s ...\n", dir.c_str());
@@ -256,6 +259,8 @@ int main(int argc, char** argv) {
     }
     std::printf("arena: peak in use %.0f MB\n", ctx.arena.peak_in_use() / 1048576.0);
     nlohmann::json js = {{"name", "pro3d_r101@" + std::to_string(b.final_h) + "x" + std::to_string(b.final_w)},
+                         {"cpu", bench::cpu_model()},
+                         {"isa", bench::kernel_isa()},
                          {"threads", threads},
                          {"fma_peak_gflops", peak},
                          {"frame_k", k_frame},

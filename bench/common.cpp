@@ -139,6 +139,13 @@ static FmaPeak fma_peak_run(int threads) {
     return r;
 }
 
+static std::string read_line(const std::string& path);
+static int count_cpu_list(const std::string& list);
+// cpus sharing cpu0's core (sysfs thread_siblings_list); 0 if unknown.
+static int threads_per_core() {
+    return count_cpu_list(read_line("/sys/devices/system/cpu/cpu0/topology/thread_siblings_list"));
+}
+
 const FmaPeak& fma_peak_probe(int threads, KernelIsa isa) {
     static std::mutex mu;
     static std::map<std::pair<int, int>, FmaPeak> cache;
@@ -152,6 +159,7 @@ const FmaPeak& fma_peak_probe(int threads, KernelIsa isa) {
     gk::dispatch(isa, [&]<class V>() { r = fma_peak_run<V>(threads); });
     r.measured = r.gflops;
     if (one && one->gflops > r.gflops) r.gflops = one->gflops;  // more threads never lower the machine's peak
+    if (one && threads_per_core() == 1 && threads <= sysconf(_SC_NPROCESSORS_ONLN)) r.scaled_1t = threads * one->gflops;
     return cache.emplace(key, std::move(r)).first->second;
 }
 
@@ -168,6 +176,10 @@ std::string FmaPeak::describe() const {
     s = "chains " + s + b;
     if (measured < gflops) {
         std::snprintf(b, sizeof b, "; best block %.1f, below the 1-thread figure", measured);
+        s += b;
+    }
+    if (measured < 0.9 * scaled_1t) {
+        std::snprintf(b, sizeof b, "; below 90 %% of threads x 1 thread (%.1f): cpus busy?", scaled_1t);
         s += b;
     }
     return s;
@@ -302,14 +314,14 @@ std::string machine_desc() {
     }
     // SMT: cpus sharing cpu0's core.
     const std::string sib = read_line("/sys/devices/system/cpu/cpu0/topology/thread_siblings_list");
-    const int per_core = count_cpu_list(sib);
+    const int per_core = threads_per_core();
     std::string smt = "threads/core ?";
     if (per_core == 1) smt = "1 thread/core (no SMT siblings)";
     else if (per_core > 1) smt = std::to_string(per_core) + " threads/core (SMT: cpus " + sib + " share cpu0's core)";
     char buf[512];
     std::snprintf(buf, sizeof buf, "%s, %ld cpus, %s, L1d %s L2 %s L3 %s%s, kernels %s", cpu_model().c_str(),
                   sysconf(_SC_NPROCESSORS_ONLN), smt.c_str(), size_str(l1d).c_str(), size_str(l2).c_str(),
-                  size_str(l3).c_str(), src.c_str(), isa_name(resolve_isa(KernelIsa::best)));
+                  size_str(l3).c_str(), src.c_str(), kernel_isa());
     return buf;
 }
 
@@ -321,12 +333,14 @@ std::string machine_line() {
     return "machine: " + machine_desc() + buf;
 }
 
+const char* kernel_isa() { return isa_name(resolve_isa(KernelIsa::best)); }
+
 std::string machine_json_fields() {
     std::string cpu;
     for (char ch : cpu_model())
         if (ch == '"' || ch == '\\') cpu += '\\', cpu += ch;
         else if ((unsigned char)ch >= 0x20) cpu += ch;
-    return "\"cpu\":\"" + cpu + "\",\"isa\":\"" + isa_name(resolve_isa(KernelIsa::best)) + "\"";
+    return "\"cpu\":\"" + cpu + "\",\"isa\":\"" + kernel_isa() + "\"";
 }
 
 double ConvCase::gflop() const {

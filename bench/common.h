@@ -22,6 +22,9 @@ struct FmaPeak {
     std::vector<std::pair<int, double>> by_chains;  // best GFLOP/s per chain count
     int warmup_blocks = 0;
     double seconds = 0;  // the probe's own run time
+    // threads x the 1-thread figure where no SMT siblings share a core and threads <= cpus (what
+    // free cpus reach, at most), else 0; describe() flags a measured figure below 90 % of it.
+    double scaled_1t = 0;
     std::string describe() const;  // "chains 8:.. 12:.. 16:.. 24:..; N warm-up blocks, T s"
 };
 const FmaPeak& fma_peak_probe(int threads, KernelIsa isa = KernelIsa::best);
@@ -42,7 +45,8 @@ double peak_rss_mb();
 std::string machine_desc();
 // "machine: <machine_desc()>, 1-min load <x>" (other engineers share the box).
 std::string machine_line();
-std::string cpu_model();  // the model name from /proc/cpuinfo
+std::string cpu_model();   // the model name from /proc/cpuinfo
+const char* kernel_isa();  // the micro-kernel ISA that runs: isa_name(resolve_isa(KernelIsa::best))
 // "\"cpu\":\"<cpu_model()>\",\"isa\":\"<kernel isa>\"" for a bench's JSON summary.
 std::string machine_json_fields();
 // The source tree: $P3D_SOURCE_DIR, else the checkout this bench was configured from.
