@@ -13,10 +13,12 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
 endif()
 
-# P3D_ARCH: native (default: tuned for the build machine, AVX-512 here), avx2 (portable to any
-# x86-64 with AVX2+FMA), generic (plain x86-64: the scalar kernel path only).
-set(P3D_ARCH "native" CACHE STRING "Target ISA: native | avx2 | generic")
-set_property(CACHE P3D_ARCH PROPERTY STRINGS native avx2 generic)
+# P3D_ARCH: native (default: tuned for the build machine), avx512 (x86-64-v4: any CPU with
+# AVX-512 F/BW/CD/DQ/VL), avx2 (x86-64-v3: AVX2+FMA), generic (plain x86-64: the scalar kernel
+# path only), dispatch (one binary for every x86-64 CPU: the kernels of avx512, avx2 and generic
+# compiled in, the widest the CPU runs picked at start-up; cmake/engine_lib.cmake).
+set(P3D_ARCH "native" CACHE STRING "Target ISA: native | avx512 | avx2 | generic | dispatch")
+set_property(CACHE P3D_ARCH PROPERTY STRINGS native avx512 avx2 generic dispatch)
 option(P3D_BUILD_TESTS "Build the Catch2 tests" ON)
 option(P3D_BUILD_BENCH "Build the benchmarks" ON)
 # P3D_FUZZ=ON: only the libFuzzer harnesses of tests/fuzz (clang++; own build dir, scripts/fuzz.sh).
@@ -41,12 +43,14 @@ endif()
 
 if(P3D_ARCH STREQUAL "native")
   set(P3D_ARCH_FLAGS -march=native)
+elseif(P3D_ARCH STREQUAL "avx512")
+  set(P3D_ARCH_FLAGS -march=x86-64-v4 -mtune=generic)
 elseif(P3D_ARCH STREQUAL "avx2")
-  set(P3D_ARCH_FLAGS -march=haswell -mtune=generic)
-elseif(P3D_ARCH STREQUAL "generic")
-  set(P3D_ARCH_FLAGS -march=x86-64 -mtune=generic)
+  set(P3D_ARCH_FLAGS -march=x86-64-v3 -mtune=generic)
+elseif(P3D_ARCH STREQUAL "generic" OR P3D_ARCH STREQUAL "dispatch")
+  set(P3D_ARCH_FLAGS -march=x86-64 -mtune=generic)  # dispatch: all but the kernels
 else()
-  message(FATAL_ERROR "P3D_ARCH must be native, avx2 or generic (got '${P3D_ARCH}')")
+  message(FATAL_ERROR "P3D_ARCH must be native, avx512, avx2, generic or dispatch (got '${P3D_ARCH}')")
 endif()
 message(STATUS "pro3d: P3D_ARCH=${P3D_ARCH} (${P3D_ARCH_FLAGS})")
 
@@ -57,18 +61,23 @@ find_package(CLI11 REQUIRED)
 
 # Flags shared by every target of the project. No -ffast-math: goldens need IEEE semantics
 # (inf in DINO's query selection, exact softmax). -fno-math-errno lets sqrt/exp vectorise.
-add_library(p3d_flags INTERFACE)
-target_compile_options(p3d_flags INTERFACE ${P3D_ARCH_FLAGS} -fno-math-errno -Wall -Wextra
+# -ffp-contract=off everywhere but the kernels (cmake/engine_lib.cmake). p3d_flags_common has
+# all but the ISA flags (the dispatch build's kernel objects add their own).
+add_library(p3d_flags_common INTERFACE)
+target_compile_options(p3d_flags_common INTERFACE -fno-math-errno -ffp-contract=off -Wall -Wextra
   -Wno-unused-parameter $<$<CONFIG:Release>:-O3>)
-target_include_directories(p3d_flags INTERFACE $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}>
+target_include_directories(p3d_flags_common INTERFACE $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}>
   $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/include>)
 configure_file(pro3d/api/version.h.in ${CMAKE_BINARY_DIR}/include/pro3d/api/version.h @ONLY)
-target_link_libraries(p3d_flags INTERFACE OpenMP::OpenMP_CXX)
+target_link_libraries(p3d_flags_common INTERFACE OpenMP::OpenMP_CXX)
 if(P3D_SANITIZE)
-  target_compile_options(p3d_flags INTERFACE -fsanitize=${P3D_SANITIZE} -fno-sanitize-recover=all -O1 -g
+  target_compile_options(p3d_flags_common INTERFACE -fsanitize=${P3D_SANITIZE} -fno-sanitize-recover=all -O1 -g
     -fno-omit-frame-pointer)
-  target_link_options(p3d_flags INTERFACE -fsanitize=${P3D_SANITIZE})
+  target_link_options(p3d_flags_common INTERFACE -fsanitize=${P3D_SANITIZE})
 endif()
+add_library(p3d_flags INTERFACE)
+target_compile_options(p3d_flags INTERFACE ${P3D_ARCH_FLAGS})
+target_link_libraries(p3d_flags INTERFACE p3d_flags_common)
 if(P3D_FUZZ)
   add_subdirectory(tests/fuzz)
   return()
@@ -76,9 +85,7 @@ endif()
 
 # Libraries, one per folder; dependencies run one way (tests/check_layering.sh enforces the
 # includes): engine <- weights_io ; engine <- layers <- models <- api ; models <- tools <- cli.
-file(GLOB P3D_ENGINE_SRC CONFIGURE_DEPENDS engine/*.cpp engine/kernels/*.cpp)
-add_library(p3d_engine STATIC ${P3D_ENGINE_SRC})
-target_link_libraries(p3d_engine PUBLIC p3d_flags)
+include(cmake/engine_lib.cmake)
 
 file(GLOB P3D_WIO_SRC CONFIGURE_DEPENDS weights_io/*.cpp)
 add_library(p3d_weights_io STATIC ${P3D_WIO_SRC})

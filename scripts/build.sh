@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Configures and builds in Release. Usage: scripts/build.sh [BUILD_DIR] [P3D_ARCH] [targets...]
-#   P3D_ARCH: native (default; tuned for this machine), avx2, generic (plain x86-64, scalar path)
+#   P3D_ARCH: native (default; tuned for this machine), avx512 (x86-64-v4), avx2 (x86-64-v3),
+#   generic (plain x86-64, scalar path), dispatch (one x86-64 binary, kernels picked at start-up)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 dir=${1:-build}; arch=${2:-native}; shift $(( $# > 2 ? 2 : $# )) || true
 jobs=$(nproc 2>/dev/null || echo 2)
-cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=Release -DP3D_ARCH="$arch" >/dev/null
+# P3D_CMAKE_ARGS: extra cmake options, e.g. -DP3D_BUILD_BENCH=OFF.
+cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=Release -DP3D_ARCH="$arch" ${P3D_CMAKE_ARGS:-} >/dev/null
 if [ $# -gt 0 ]; then
   cmake --build "$dir" -j"$jobs" --target "$@"
 else

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs the Debian packages the engine, its tests and the PyTorch reference need.
 # Safe to re-run: installs only what is missing. Needs root (apt-get).
-# Usage: scripts/setup.sh [arm|sanitize]
+# Usage: scripts/setup.sh [arm|sanitize|isa]
 set -euo pipefail
 PKGS=(build-essential cmake pkg-config libopencv-dev nlohmann-json3-dev
       libcli11-dev catch2 ccache
@@ -11,7 +11,10 @@ ARM_PKGS=(g++-aarch64-linux-gnu libstdc++-12-dev-arm64-cross libgomp1-arm64-cros
 # `setup.sh sanitize`: clang with its sanitizer / libFuzzer runtimes and LLVM's OpenMP (Archer)
 # that only scripts/test_sanitize.sh and scripts/fuzz.sh use.
 SAN_PKGS=(clang libclang-rt-dev libomp-dev)
+# `setup.sh isa`: qemu-user, whose x86-64 CPU model (AVX2, no AVX-512) scripts/test_isa_paths.sh uses.
+ISA_PKGS=(qemu-user)
 if [ "${1:-}" = "arm" ]; then PKGS=("${ARM_PKGS[@]}"); fi
+if [ "${1:-}" = "isa" ]; then PKGS=("${ISA_PKGS[@]}"); fi
 if [ "${1:-}" = "sanitize" ]; then PKGS=("${SAN_PKGS[@]}"); fi
 missing=()
 for p in "${PKGS[@]}"; do

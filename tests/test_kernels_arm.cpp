@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -22,6 +23,8 @@
 #if defined(__F16C__)
 #include <immintrin.h>
 #endif
+
+#include "engine/cpu_features.h"
 
 extern "C" int p3d_cpu_features_checked;
 
@@ -172,6 +175,22 @@ TEST_CASE("voxel_pool_csr_f32 (simd::Vec) matches its naive twin", "[kernel][vox
         CHECK(testutil::rel_err(out, ref) < 1e-6);
     }
 }
+
+#if defined(__x86_64__)
+TEST_CASE("x86-64: the start-up CPU check ran; a dispatch build runs the kernels it picked", "[engine][isa]") {
+    CHECK(p3d_cpu_features_checked == 1);
+    const char* path = dispatch_path();
+    INFO("P3D_ARCH=" << build_arch() << ", kernels " << isa_name(KernelIsa::best));
+    if (std::string(build_arch()) == "dispatch") {
+        REQUIRE(path != nullptr);
+        CHECK(std::string(path) == isa_name(KernelIsa::best));
+        const char* want = std::getenv("P3D_ISA");
+        if (want && *want && std::string(want) != "best") CHECK(std::string(path) == want);
+    } else {
+        CHECK(path == nullptr);
+    }
+}
+#endif
 
 #if defined(__aarch64__)
 TEST_CASE("aarch64: the start-up CPU feature check ran and passed", "[engine][arm]") {

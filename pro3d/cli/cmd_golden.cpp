@@ -1,6 +1,7 @@
 // pro3d golden FILE... : run golden files, print per output max-abs / max-rel / NMSE / PASS|FAIL,
 // then "N passed, M failed". Exit 0 only if all pass.
 #include <cstdio>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -15,12 +16,15 @@ void add_golden_cmd(CLI::App& app) {
     static std::vector<std::string> files;
     static int threads = 0;
     static bool exact = false, verbose = false, no_tie_align = false;
+    static std::string dump_dir;
     sub->add_option("files", files, "golden .safetensors files")->required();
     add_threads_option(sub, threads);
     sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
     sub->add_flag("-v,--verbose", verbose, "print the first mismatches of passing outputs too");
     sub->add_flag("--no-tie-align", no_tie_align,
                   "dino: compare the engine's own top-k order (no near-tie alignment, docs/dino.md)");
+    sub->add_option("--dump", dump_dir,
+                    "write the engine's outputs of each golden to DIR/<file name> (safetensors, bit for bit)");
     sub->callback([] {
         apply_threads(threads);
         int passed = 0, failed = 0;
@@ -30,6 +34,7 @@ void add_golden_cmd(CLI::App& app) {
                 GoldenOptions o;
                 o.exact = exact;
                 o.tie_align = !no_tie_align;
+                if (!dump_dir.empty()) o.dump = dump_dir + "/" + std::filesystem::path(f).filename().string();
                 r = run_golden(f, o);
             } catch (const InputError&) {
                 throw;  // malformed/unknown file: one line, exit 2

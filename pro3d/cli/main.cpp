@@ -3,7 +3,11 @@
 #include <cstdio>
 #include <exception>
 
+#include <string>
+
 #include "engine/check.h"
+#include "engine/cpu_features.h"
+#include "engine/kernels/gemm.h"
 #include "engine/parallel.h"
 #include "pro3d/api/pro3d.h"
 #include "pro3d/cli/cli.h"
@@ -23,6 +27,10 @@ void apply_threads(int threads) {
 
 int main(int argc, char** argv) {
     CLI::App app{"pro3d: roadside monocular 3D detection prompted by 2D detection (CPU engine)"};
+    // e.g. "pro3d 0.5.0 (P3D_ARCH=dispatch, kernels avx512)": the build and the kernels that run.
+    const std::string version = std::string("pro3d ") + pro3d::version() + " (P3D_ARCH=" + p3d::build_arch() +
+                                ", kernels " + p3d::isa_name(p3d::KernelIsa::best) + ")";
+    app.set_version_flag("--version", version, "print the version, the build's ISA and the kernels that run");
     app.require_subcommand(1);
     app.fallthrough(false);
     p3d::cli::add_golden_cmd(app);
@@ -41,6 +49,9 @@ int main(int argc, char** argv) {
         return 0;
     } catch (const CLI::CallForAllHelp&) {
         std::fputs(app.help("", CLI::AppFormatMode::All).c_str(), stdout);
+        return 0;
+    } catch (const CLI::CallForVersion& e) {
+        std::printf("%s\n", e.what());
         return 0;
     } catch (const CLI::ParseError& e) {
         std::fprintf(stderr, "pro3d: error: %s (see --help)\n", e.what());

@@ -2,6 +2,7 @@
 
 #include "engine/check.h"
 #include "weights_io/json_depth.h"
+#include "weights_io/tensor_file.h"
 
 namespace p3d {
 
@@ -103,6 +104,15 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
         }
         rep.pass = rep.pass && r.pass;
         rep.outputs.push_back(std::move(r));
+    }
+    if (!opt.dump.empty()) {
+        TensorWriter w;
+        for (auto& [name, info] : expected) {
+            auto it = got.find(name);
+            if (it != got.end()) w.add(name, it->second);
+        }
+        w.set_meta("golden", path);
+        w.save(opt.dump);
     }
     return rep;
 }

@@ -65,6 +65,9 @@ struct GoldenOptions {
     // dino: align the engine's top-k order with the reference's where they differ only by
     // near-ties (pro3d/tools/golden/golden_dino.cpp); false = compare the engine's own selection.
     bool tie_align = true;
+    // When set: the engine's outputs (those the golden holds) are written to this safetensors
+    // file, bit for bit (tests/isa_paths.sh compares kernel paths and builds with it).
+    std::string dump;
 };
 // Throws InputError for a malformed or unknown file; comparison failures are in the report.
 GoldenReport run_golden(const std::string& path, const GoldenOptions& opt = {});
