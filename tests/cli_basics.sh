@@ -29,5 +29,11 @@ done
 check "threads must be >= 1" 2 "$cli" golden --threads 0 tests/golden/manifest.json
 check "threads not a number" 2 "$cli" golden --threads abc tests/golden/manifest.json
 check "golden on a non-safetensors file" 2 "$cli" golden tests/golden/manifest.json
+check "golden --dump into a missing folder" 2 "$cli" golden --dump /nonexistent/dir tests/golden/layers_relu.safetensors
+# --version: one line naming the version, the build's P3D_ARCH and the kernels that run.
+check "--version" 0 "$cli" --version
+v=$("$cli" --version)
+[[ $v =~ ^pro3d\ [0-9]+\.[0-9]+\.[0-9]+\ \(P3D_ARCH=[a-z0-9.]+,\ kernels\ (avx512|avx2|scalar|neon)\)$ ]] ||
+  { echo "FAIL --version: '$v'"; fail=$((fail+1)); }
 echo "$pass passed, $fail failed"
 [ "$fail" -eq 0 ]
