@@ -1,6 +1,8 @@
 // Softmax over rows, with a vectorised exp (Cephes-style expf: range reduction by ln 2 in two
 // parts, degree-5 polynomial, scale by 2^n). Max error ~2 ulp against std::exp; inputs below
 // -87.3 (including -inf from masks) give exactly 0, so masked keys get probability 0; inputs above 88 saturate at exp(88).
+// The AVX-512, AVX2 and NEON exp_v give the same bits lane for lane (same operations; NaN gives
+// exp(88) on all three); the row sums differ between them by lane count (16, 8, 4 partials).
 #include "engine/kernels/softmax.h"
 
 #include <cmath>
@@ -75,6 +77,38 @@ inline __m256i maskn(int n) {
 }
 inline __m256 loadn(const float* p, int n) { return _mm256_maskload_ps(p, maskn(n)); }
 inline void storen(float* p, __m256 v, int n) { _mm256_maskstore_ps(p, maskn(n), v); }
+#elif defined(__aarch64__) && defined(__ARM_NEON)
+constexpr int kW = 4;
+// The AVX2 exp_v, operation for operation (vfmsq/vfmaq where it has fnmadd/fmadd: the same single
+// rounding), so every lane equals the AVX2 lane bit for bit; min/max take x86's NaN rule (the
+// non-NaN second operand, as VecNeon's min/max), so NaN gives exp(88) there as on x86.
+inline float32x4_t exp_v(float32x4_t x) {
+    const float32x4_t hi = vdupq_n_f32(kExpHi), lo = vdupq_n_f32(kExpLo);
+    const uint32x4_t under = vcltq_f32(x, lo);  // false for NaN
+    x = vbslq_f32(vcltq_f32(x, hi), x, hi);
+    x = vbslq_f32(vcgtq_f32(x, lo), x, lo);
+    const float32x4_t n = vrndnq_f32(vmulq_f32(x, vdupq_n_f32(1.44269504088896341f)));  // ties to even
+    float32x4_t r = vfmsq_f32(x, n, vdupq_n_f32(0.693359375f));
+    r = vfmsq_f32(r, n, vdupq_n_f32(-2.12194440e-4f));
+    float32x4_t p = vdupq_n_f32(1.9875691500e-4f);
+    p = vfmaq_f32(vdupq_n_f32(1.3981999507e-3f), p, r);
+    p = vfmaq_f32(vdupq_n_f32(8.3334519073e-3f), p, r);
+    p = vfmaq_f32(vdupq_n_f32(4.1665795894e-2f), p, r);
+    p = vfmaq_f32(vdupq_n_f32(1.6666665459e-1f), p, r);
+    p = vfmaq_f32(vdupq_n_f32(5.0000001201e-1f), p, r);
+    const float32x4_t r2 = vmulq_f32(r, r);
+    p = vfmaq_f32(vaddq_f32(r, vdupq_n_f32(1.f)), p, r2);
+    // 2^n via the exponent bits, n in [-126, 127] (n is integral: the conversion is exact)
+    const int32x4_t e = vshlq_n_s32(vaddq_s32(vcvtq_s32_f32(n), vdupq_n_s32(127)), 23);
+    const float32x4_t y = vmulq_f32(p, vreinterpretq_f32_s32(e));
+    return vreinterpretq_f32_u32(vbicq_u32(vreinterpretq_u32_f32(y), under));
+}
+inline float32x4_t loadn(const float* p, int n) { return simd::VecNeon::load_n(p, n).v; }
+inline void storen(float* p, float32x4_t v, int n) { simd::VecNeon{v}.store_n(p, n); }
+inline uint32x4_t maskn(int n) {  // lanes < n all ones
+    const uint32_t idx[4] = {0, 1, 2, 3};
+    return vcltq_u32(vld1q_u32(idx), vdupq_n_u32((uint32_t)n));
+}
 #else
 constexpr int kW = 1;
 #endif
@@ -116,6 +150,23 @@ inline float exp_sub_sum(int64_t n, const float* x, float m, float* y) {
     }
     simd::Vec256 a{acc};
     return a.hsum();
+#elif defined(__aarch64__) && defined(__ARM_NEON)
+    const float32x4_t mv = vdupq_n_f32(m);
+    float32x4_t acc = vdupq_n_f32(0.f);
+    int64_t i = 0;
+    for (; i + kW <= n; i += kW) {
+        const float32x4_t e = exp_v(vsubq_f32(vld1q_f32(x + i), mv));
+        vst1q_f32(y + i, e);
+        acc = vaddq_f32(acc, e);
+    }
+    if (i < n) {
+        const int r = (int)(n - i);
+        float32x4_t e = exp_v(vsubq_f32(loadn(x + i, r), mv));
+        e = vreinterpretq_f32_u32(vandq_u32(vreinterpretq_u32_f32(e), maskn(r)));
+        storen(y + i, e, r);
+        acc = vaddq_f32(acc, e);
+    }
+    return simd::VecNeon{acc}.hsum();  // (a0 + a1) + (a2 + a3)
 #else
     float s = 0.f;
     for (int64_t i = 0; i < n; ++i) {
@@ -158,6 +209,10 @@ void exp_f32(int64_t n, const float* x, float* y) {
 #elif defined(__AVX2__) && defined(__FMA__)
     int64_t i = 0;
     for (; i + kW <= n; i += kW) _mm256_storeu_ps(y + i, exp_v(_mm256_loadu_ps(x + i)));
+    if (i < n) storen(y + i, exp_v(loadn(x + i, (int)(n - i))), (int)(n - i));
+#elif defined(__aarch64__) && defined(__ARM_NEON)
+    int64_t i = 0;
+    for (; i + kW <= n; i += kW) vst1q_f32(y + i, exp_v(vld1q_f32(x + i)));
     if (i < n) storen(y + i, exp_v(loadn(x + i, (int)(n - i))), (int)(n - i));
 #else
     for (int64_t i = 0; i < n; ++i) y[i] = exp_scalar(x[i]);
