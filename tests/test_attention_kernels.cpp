@@ -18,6 +18,14 @@
 #include "engine/kernels/norm.h"
 #include "engine/kernels/softmax.h"
 #include "engine/parallel.h"
+#include "test_shapes.h"
+
+namespace p3d {
+// Defined in engine/kernels/deform_attn.cpp, not in its header: ms_deform_attn_f32 with the
+// scalar tap pass and one fma chain per channel (the plain twin of the vector paths).
+void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
+                              const float* offsets, const float* logits, float* out);
+}  // namespace p3d
 
 using namespace p3d;
 
@@ -489,7 +497,66 @@ std::vector<float> msda_out(const MsdaData& d, bool ref_impl) {
     return o;
 }
 
+std::vector<float> msda_plain(const MsdaData& d) {
+    std::vector<float> o(d.s.batch * d.s.lq * d.s.heads * d.s.dh, 9.f);
+    ms_deform_attn_f32_plain(d.s, d.lv, d.value.data(), d.ref.data(), d.off.data(), d.logits.data(), o.data());
+    return o;
+}
+
+// The vector paths against the plain one: bit for bit, except the AVX-512 16-sample tap pass,
+// which is held to the tolerance the naive twin gets (its equality is not promised).
+void check_fast_vs_plain(const MsdaData& d) {
+    const auto fast = msda_out(d, false), plain = msda_plain(d);
+    const int64_t LP = d.lv.n * d.s.points;
+#if defined(__x86_64__)
+    if (LP == 16) {
+        CHECK(close(fast, plain, 2e-6, 1e-5));
+        return;
+    }
+#endif
+    (void)LP;
+    CHECK(bits_equal(fast, plain));
+}
+
 }  // namespace
+
+TEST_CASE("ms_deform_attn_f32: the vector tap pass and gather give the plain path's bits", "[kernel][attention]") {
+    // L*P = 1 .. 25 (every remainder mod 4: NEON's padded last group of samples), odd head dims
+    uint32_t seed = 700;
+    const std::vector<std::vector<int64_t>> levels = {{1, 1},
+                                                      {5, 7, 1, 1},
+                                                      {17, 23, 9, 12, 3, 1, 1, 1},
+                                                      {2, 2, 4, 4, 8, 8, 16, 16, 1, 3},
+                                                      {3, 2, 2, 5, 1, 1, 4, 3, 2, 2}};
+    const bool reduced = testutil::reduced_shapes();
+    for (const auto& hw : levels)
+        for (int64_t P : {1, 2, 3, 4, 5})
+            for (int64_t dh : {1, 3, 5, 17, 31, 32, 33, 150}) {
+                if (reduced && (dh == 31 || dh == 150) && P != 3) continue;
+                for (int ref_dim : {2, 4}) {
+                    const bool sf = (seed & 1) != 0;
+                    MsdaData d = make_msda(sf ? 2 : 1, 5, dh > 32 ? 2 : 3, P, dh, hw, ref_dim, sf, seed++);
+                    INFO("levels " << hw.size() / 2 << " points " << P << " dh " << dh << " ref_dim " << ref_dim
+                                   << " seq_first " << sf);
+                    check_fast_vs_plain(d);
+                }
+            }
+    // DINO's configuration with non-finite and huge offsets, and samples on pixel centres and
+    // borders (integer and half-integer h_im, w_im: floor and the skip rule at their edges)
+    for (int rd : {4, 2}) {
+        MsdaData d = make_msda(2, 33, 8, 4, 32, {20, 36, 10, 18, 5, 9, 3, 5}, rd, rd == 2, 177 + rd);
+        d.off[3] = std::numeric_limits<float>::quiet_NaN();
+        d.off[40] = kInf;
+        d.off[77] = -kInf;
+        d.off[100] = 1e30f;
+        d.off[101] = -1e30f;
+        for (size_t i = 200; i < 1200; ++i) d.off[i] = std::round(d.off[i] * 2.f) * 0.5f;
+        for (size_t i = 0; i < d.ref.size(); i += 7) d.ref[i] = std::round(d.ref[i] * 8.f) / 8.f;
+        INFO("DINO config, ref_dim " << rd);
+        check_fast_vs_plain(d);
+        CHECK(close(msda_out(d, false), msda_out(d, true), 2e-6, 1e-5));
+    }
+}
 
 TEST_CASE("ms_deform_attn_f32 matches its twin", "[kernel][attention]") {
     uint32_t seed = 500;

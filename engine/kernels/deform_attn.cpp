@@ -1,12 +1,14 @@
 // Multi-scale deformable attention core. One query row per work item; per head: softmax of the
 // L*P logits, sampling locations, then the four bilinear taps of each sample accumulated into
-// Dh-wide vector registers (Dh = 32: two AVX-512 or four AVX2 vectors). The location arithmetic
+// Dh-wide vector registers (Dh = 32: two AVX-512, four AVX2 or eight NEON vectors). The tap pass
+// is vectorised over samples for L*P = 16 on AVX-512 and for any L*P on NEON. The location arithmetic
 // follows ms_deform_attn_core_pytorch's order (ref + off / (W, H), then the CUDA kernel's
 // h_im = loc_y * H - 0.5), and the skip rule is the CUDA kernel's.
 #include "engine/kernels/deform_attn.h"
 
 #include <cassert>
 #include <cmath>
+#include <cstring>
 
 #include "engine/check.h"
 #include "engine/kernels/softmax.h"
@@ -56,7 +58,8 @@ inline void sample_pos(int ref_dim, const float* ref_l, const float* off, float 
 // Two passes per head. Pass 1 (head_taps: scalar, branch-free so that no border test is
 // mispredicted): for each of the L*P samples, its four taps' value offsets and weights (attention
 // weight x bilinear weight); weight 0 and offset 0 for a skipped sample or a tap outside the map.
-// Pass 2 (gather_slice): 4*L*P independent gathers of a Dh slice, FMA'd into NV vectors.
+// Pass 2 (gather_slice): 4*L*P independent gathers of a Dh slice, FMA'd into NV vectors (per
+// channel the fma chain of gather_plain, in tap order, on every ISA).
 int64_t head_taps(const MsdaShape& s, const MsdaLevels& lv, int64_t v_row, const float* ref, const float* off,
                   const float* a, int64_t m, int64_t* tap_off, float* tap_w) {
     const int64_t L = lv.n, P = s.points;
@@ -159,6 +162,100 @@ inline int64_t head_taps16(const MsdaShape& s, const Taps16& t, const float* ref
 }
 #endif
 
+#if defined(__aarch64__) && defined(__ARM_NEON)
+// head_taps for any L*P, four samples per NEON vector (the last group padded): the scalar
+// head_taps' IEEE operations in the same order, written as the same mul / add / sub expressions so
+// that GCC's -ffp-contract=fast fuses both alike (tested bit for bit). int32 offsets, guarded as
+// on AVX-512. TapsNeon: each sample's level constants, padded to a multiple of 4 (level 0's).
+struct TapsNeon {
+    int64_t lp4 = 0;
+    int lvl[kMaxLP];
+    float wf[kMaxLP], hf[kMaxLP];
+    int32_t wi[kMaxLP], hi[kMaxLP], st[kMaxLP];
+};
+struct RefNeon {  // each sample's reference (x, y, w, h) for one query row
+    float rx[kMaxLP], ry[kMaxLP], rw[kMaxLP], rh[kMaxLP];
+};
+inline void fill_ref_neon(const MsdaShape& s, const TapsNeon& t, const float* ref, RefNeon& r) {
+    for (int64_t k = 0; k < t.lp4; ++k) {
+        const float* rl = ref + t.lvl[k] * s.ref_dim;
+        r.rx[k] = rl[0];
+        r.ry[k] = rl[1];
+        r.rw[k] = s.ref_dim == 4 ? rl[2] : 0.f;
+        r.rh[k] = s.ref_dim == 4 ? rl[3] : 0.f;
+    }
+}
+inline uint32x4_t andm(uint32x4_t a, uint32x4_t b) { return vandq_u32(a, b); }
+inline float32x4_t maskz(uint32x4_t m, float32x4_t v) {
+    return vreinterpretq_f32_u32(vandq_u32(m, vreinterpretq_u32_f32(v)));
+}
+inline int32x4_t maskz(uint32x4_t m, int32x4_t v) { return vandq_s32(vreinterpretq_s32_u32(m), v); }
+// off: the head's L*P (x, y) offsets; a: its L*P attention weights, readable up to lp4.
+int64_t head_taps_neon(const MsdaShape& s, const TapsNeon& t, const RefNeon& rr, int64_t LP, const float* off,
+                       const float* a, int64_t v_row, int64_t* tap_off, float* tap_w) {
+    const float32x4_t pf = vdupq_n_f32((float)s.points), half = vdupq_n_f32(0.5f), m1 = vdupq_n_f32(-1.f),
+                      one = vdupq_n_f32(1.f);
+    const int32x4_t vr = vdupq_n_s32((int32_t)v_row), zero = vdupq_n_s32(0), i1 = vdupq_n_s32(1);
+    for (int64_t k = 0; k < LP; k += 4) {
+        float32x4x2_t o;
+        if (k + 4 <= LP) {
+            o = vld2q_f32(off + 2 * k);
+        } else {
+            float b[8] = {0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f, 0.f};
+            std::memcpy(b, off + 2 * k, sizeof(float) * 2 * (size_t)(LP - k));
+            o = vld2q_f32(b);
+        }
+        const float32x4_t wf = vld1q_f32(t.wf + k), hf = vld1q_f32(t.hf + k);
+        float32x4_t lx, ly;
+        if (s.ref_dim == 2) {
+            lx = vaddq_f32(vld1q_f32(rr.rx + k), vdivq_f32(o.val[0], wf));
+            ly = vaddq_f32(vld1q_f32(rr.ry + k), vdivq_f32(o.val[1], hf));
+        } else {
+            lx = vaddq_f32(vld1q_f32(rr.rx + k),
+                           vmulq_f32(vmulq_f32(vdivq_f32(o.val[0], pf), vld1q_f32(rr.rw + k)), half));
+            ly = vaddq_f32(vld1q_f32(rr.ry + k),
+                           vmulq_f32(vmulq_f32(vdivq_f32(o.val[1], pf), vld1q_f32(rr.rh + k)), half));
+        }
+        const float32x4_t w_im = vsubq_f32(vmulq_f32(lx, wf), half), h_im = vsubq_f32(vmulq_f32(ly, hf), half);
+        const uint32x4_t inside = andm(andm(vcgtq_f32(h_im, m1), vcgtq_f32(w_im, m1)),
+                                       andm(vcltq_f32(h_im, hf), vcltq_f32(w_im, wf)));  // false for NaN
+        const float32x4_t h0f = maskz(inside, vrndmq_f32(h_im)), w0f = maskz(inside, vrndmq_f32(w_im));
+        const float32x4_t lh = maskz(inside, vsubq_f32(h_im, h0f)), lw = maskz(inside, vsubq_f32(w_im, w0f));
+        const float32x4_t aw = maskz(inside, vld1q_f32(a + k));
+        const int32x4_t h0 = vcvtq_s32_f32(h0f), w0 = vcvtq_s32_f32(w0f);  // integral: exact
+        const int32x4_t wi = vld1q_s32(t.wi + k);
+        const uint32x4_t y0 = vcgeq_s32(h0, zero), y1 = vcltq_s32(vaddq_s32(h0, i1), vld1q_s32(t.hi + k));
+        const uint32x4_t x0 = vcgeq_s32(w0, zero), x1 = vcltq_s32(vaddq_s32(w0, i1), wi);
+        const int32x4_t base = vmulq_s32(vaddq_s32(vaddq_s32(vld1q_s32(t.st + k), vmulq_s32(h0, wi)), w0), vr);
+        const int32x4_t row = vmulq_s32(wi, vr);
+        const float32x4_t hy0 = vmulq_f32(vsubq_f32(one, lh), aw), hy1 = vmulq_f32(lh, aw);
+        const float32x4_t wx0 = vsubq_f32(one, lw);
+        // tap q of sample k at [4k + q]: ST4 interleaves the four tap vectors
+        float32x4x4_t w;
+        w.val[0] = maskz(andm(y0, x0), vmulq_f32(hy0, wx0));
+        w.val[1] = maskz(andm(y0, x1), vmulq_f32(hy0, lw));
+        w.val[2] = maskz(andm(y1, x0), vmulq_f32(hy1, wx0));
+        w.val[3] = maskz(andm(y1, x1), vmulq_f32(hy1, lw));
+        vst4q_f32(tap_w + 4 * k, w);
+        const int32x4_t o0 = maskz(andm(y0, x0), base), o1 = maskz(andm(y0, x1), vaddq_s32(base, vr)),
+                        o2 = maskz(andm(y1, x0), vaddq_s32(base, row)),
+                        o3 = maskz(andm(y1, x1), vaddq_s32(base, vaddq_s32(row, vr)));
+        int64x2x4_t q;
+        q.val[0] = vmovl_s32(vget_low_s32(o0));
+        q.val[1] = vmovl_s32(vget_low_s32(o1));
+        q.val[2] = vmovl_s32(vget_low_s32(o2));
+        q.val[3] = vmovl_s32(vget_low_s32(o3));
+        vst4q_s64(tap_off + 4 * k, q);
+        q.val[0] = vmovl_high_s32(o0);
+        q.val[1] = vmovl_high_s32(o1);
+        q.val[2] = vmovl_high_s32(o2);
+        q.val[3] = vmovl_high_s32(o3);
+        vst4q_s64(tap_off + 4 * k + 8, q);
+    }
+    return 4 * LP;
+}
+#endif
+
 // out[0..len) = sum_k tap_w[k] * vh[tap_off[k] + 0..len), len <= NV * W.
 template <int NV>
 void gather_slice(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
@@ -179,8 +276,55 @@ void gather_slice(const float* vh, const int64_t* tap_off, const float* tap_w, i
     }
 }
 
+// The plain twin of gather_slice: out[t] = the same fma chain over the taps, one channel at a time.
+void gather_plain(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
+    for (int64_t t = 0; t < len; ++t) {
+        float acc = 0.f;
+        for (int64_t k = 0; k < ntap; ++k) acc = std::fma(tap_w[k], vh[tap_off[k] + t], acc);
+        out[t] = acc;
+    }
+}
+
 using SliceFn = void (*)(const float*, const int64_t*, const float*, int64_t, int64_t, float*);
 
+#if defined(__aarch64__) && defined(__ARM_NEON)
+// gather_slice without a partial vector (NEON has no masked load: VecNeon::load_n is a memcpy,
+// and a call per tap would spill the accumulators): out[0..NV*4) by full vectors, the len % 4
+// channels left by gather_plain (the same fma chains), NV = len / 4.
+template <int NV>
+void gather_slice_neon(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len,
+                       float* out) {
+    if constexpr (NV > 0) {
+        // unrolled by pragma: without it GCC 12 also stores the accumulators to the stack every tap
+        Vec acc[NV];
+#pragma GCC unroll 8
+        for (int c = 0; c < NV; ++c) acc[c] = Vec::zero();
+        for (int64_t k = 0; k < ntap; ++k) {
+            const float* vp = vh + tap_off[k];
+            const Vec wv = Vec::set1(tap_w[k]);
+#pragma GCC unroll 8
+            for (int c = 0; c < NV; ++c) acc[c] = fma(wv, Vec::load(vp + c * W), acc[c]);
+        }
+#pragma GCC unroll 8
+        for (int c = 0; c < NV; ++c) acc[c].store(out + c * W);
+    }
+    if (len > NV * W) gather_plain(vh + NV * W, tap_off, tap_w, ntap, len - NV * W, out + NV * W);
+}
+
+SliceFn pick_slice_fn(int64_t len) {
+    switch (len / W) {
+        case 0: return gather_slice_neon<0>;
+        case 1: return gather_slice_neon<1>;
+        case 2: return gather_slice_neon<2>;
+        case 3: return gather_slice_neon<3>;
+        case 4: return gather_slice_neon<4>;
+        case 5: return gather_slice_neon<5>;
+        case 6: return gather_slice_neon<6>;
+        case 7: return gather_slice_neon<7>;
+        default: return gather_slice_neon<8>;
+    }
+}
+#else
 SliceFn pick_slice_fn(int64_t len) {
     switch ((len + W - 1) / W) {
         case 1: return gather_slice<1>;
@@ -193,23 +337,24 @@ SliceFn pick_slice_fn(int64_t len) {
         default: return gather_slice<8>;
     }
 }
+#endif
 
-}  // namespace
-
-void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
-                        const float* offsets, const float* logits, float* out) {
+// plain: the scalar tap pass and gather_plain for every head (the test twin of the vector paths).
+void msda_run(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref, const float* offsets,
+              const float* logits, float* out, bool plain) {
     const int64_t M = s.heads, L = lv.n, P = s.points, LP = L * P, C = M * s.dh;
     P3D_CHECK(LP <= kMaxLP, "deformable attention: levels*points = ", LP, " > ", kMaxLP);
     P3D_CHECK(s.dh > 0, "deformable attention: head dim ", s.dh);
     // Dh in slices of at most kMaxNV vectors (one slice for Dh <= 128 with AVX-512, 64 with AVX2)
-    const int64_t slice = kMaxNV * W;
+    const int64_t slice = plain ? s.dh : kMaxNV * W;
     const int64_t nslice = (s.dh + slice - 1) / slice;
-    const SliceFn full = pick_slice_fn(slice < s.dh ? slice : s.dh);
-    const SliceFn tail = pick_slice_fn(s.dh - (nslice - 1) * slice);
+    const SliceFn full = plain ? gather_plain : pick_slice_fn(slice < s.dh ? slice : s.dh);
+    const SliceFn tail = plain ? gather_plain : pick_slice_fn(s.dh - (nslice - 1) * slice);
     const int64_t rows = s.batch * s.lq;
+    // int32 offsets in the vector tap paths: one batch's value rows must fit
+    [[maybe_unused]] const bool fit32 = lv.tokens() * s.v_st * C < (int64_t(1) << 31);
 #if defined(__AVX512F__)
-    // int32 offsets in the vector path: one batch's value rows must fit
-    const bool use16 = LP == 16 && lv.tokens() * s.v_st * C < (int64_t(1) << 31);
+    const bool use16 = !plain && LP == 16 && fit32;
     Taps16 t16{};
     if (use16) {
         alignas(64) float wf[16], hf[16];
@@ -228,10 +373,27 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
         t16.hi = _mm512_load_si512(hi);
         t16.start = _mm512_load_si512(st);
     }
+#elif defined(__aarch64__) && defined(__ARM_NEON)
+    const bool useneon = !plain && fit32;
+    TapsNeon tn;
+    tn.lp4 = (LP + 3) / 4 * 4;
+    for (int64_t k = 0; k < tn.lp4; ++k) {
+        const int64_t l = k < LP ? k / P : 0;
+        tn.lvl[k] = (int)l;
+        tn.wf[k] = (float)lv.w[l];
+        tn.hf[k] = (float)lv.h[l];
+        tn.wi[k] = (int32_t)lv.w[l];
+        tn.hi[k] = (int32_t)lv.h[l];
+        tn.st[k] = (int32_t)lv.start[l];
+    }
 #endif
     parallel_for_range(rows, 8, [&](int64_t r0, int64_t r1) {
         float a[kMaxLP], tap_w[4 * kMaxLP];
         int64_t tap_off[4 * kMaxLP];
+#if defined(__aarch64__) && defined(__ARM_NEON)
+        RefNeon rn;
+        for (int64_t k = LP; k < tn.lp4; ++k) a[k] = 0.f;  // the padded lanes of the last group
+#endif
         for (int64_t r = r0; r < r1; ++r) {
             const int64_t b = r / s.lq, i = r % s.lq;
             const int64_t row = b * s.q_sb + i * s.q_st;
@@ -240,12 +402,19 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
             const float* lg = logits + row * M * LP;
             float* o = out + row * C;
             const float* vb = value + b * s.v_sb * C;
+#if defined(__aarch64__) && defined(__ARM_NEON)
+            if (useneon) fill_ref_neon(s, tn, rf, rn);
+#endif
             for (int64_t m = 0; m < M; ++m) {
                 for (int64_t k = 0; k < LP; ++k) a[k] = lg[m * LP + k];
                 softmax_row_inplace_f32(LP, a);
 #if defined(__AVX512F__)
                 const int64_t ntap = use16 ? head_taps16(s, t16, rf, of + m * 32, a, s.v_st * C, tap_off, tap_w)
                                            : head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
+#elif defined(__aarch64__) && defined(__ARM_NEON)
+                const int64_t ntap =
+                    useneon ? head_taps_neon(s, tn, rn, LP, of + m * LP * 2, a, s.v_st * C, tap_off, tap_w)
+                            : head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
 #else
                 const int64_t ntap = head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
 #endif
@@ -256,6 +425,21 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
             }
         }
     });
+}
+
+}  // namespace
+
+void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
+                        const float* offsets, const float* logits, float* out) {
+    msda_run(s, lv, value, ref, offsets, logits, out, false);
+}
+
+// Not in deform_attn.h: the test twin of ms_deform_attn_f32's vector tap passes and gather
+// (tests/test_attention_kernels.cpp declares it). Same sampling, the scalar tap pass (head_taps)
+// and one fma chain per channel; the vector paths promise its bits (docs/arm.md).
+void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
+                              const float* offsets, const float* logits, float* out) {
+    msda_run(s, lv, value, ref, offsets, logits, out, true);
 }
 
 #if defined(__aarch64__) && !defined(__clang__) && __GNUC__ == 12
