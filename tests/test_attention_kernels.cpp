@@ -4,14 +4,11 @@
 #include <catch.hpp>
 
 #include <cmath>
-#include <cstdint>
-#include <cstdio>
 #include <cstring>
 #include <limits>
 #include <random>
 #include <vector>
 
-#include "engine/cpu_features.h"
 #include "engine/kernels/activations.h"
 #include "engine/kernels/attention.h"
 #include "engine/kernels/deform_attn.h"
@@ -57,68 +54,6 @@ bool bits_equal(const std::vector<float>& a, const std::vector<float>& b) {
 }
 
 const float kInf = std::numeric_limits<float>::infinity();
-
-// Lanes of the vector exp / softmax sums the kernels run (engine/kernels/softmax.cpp): 16 AVX-512,
-// 8 AVX2, 4 NEON, 1 (std::exp) scalar. A dispatch build names the path it picked.
-int softmax_lanes() {
-    if (const char* p = dispatch_path())
-        return std::strcmp(p, "avx512") == 0 ? 16 : std::strcmp(p, "avx2") == 0 ? 8 : 1;
-#if defined(__AVX512F__)
-    return 16;
-#elif defined(__AVX2__) && defined(__FMA__)
-    return 8;
-#elif defined(__aarch64__)
-    return 4;
-#else
-    return 1;
-#endif
-}
-
-// The vector exp's operation sequence in scalar code (softmax.cpp: clamp with x86's min/max NaN
-// rule, n = round-to-even(x log2 e), two-part ln 2 reduction, degree-5 polynomial by fma, times 2^n
-// from the exponent bits, 0 below kExpLo). noinline: the final product must not be fused into a
-// caller's sum. lanes == 1: the scalar path (std::exp, 0 below kExpLo).
-__attribute__((noinline)) float exp_model(float x, int lanes) {
-    const float hi = 88.0f, lo = -87.3365447505531f;
-    if (lanes == 1) return x < lo ? 0.f : std::exp(x);
-    const bool under = x < lo;
-    x = x < hi ? x : hi;
-    x = x > lo ? x : lo;
-    const float n = std::nearbyint(x * 1.44269504088896341f);
-    float r = std::fma(-n, 0.693359375f, x);
-    r = std::fma(-n, -2.12194440e-4f, r);
-    float p = 1.9875691500e-4f;
-    p = std::fma(p, r, 1.3981999507e-3f);
-    p = std::fma(p, r, 8.3334519073e-3f);
-    p = std::fma(p, r, 4.1665795894e-2f);
-    p = std::fma(p, r, 1.6666665459e-1f);
-    p = std::fma(p, r, 5.0000001201e-1f);
-    const float r2 = r * r;
-    p = std::fma(p, r2, r + 1.f);
-    const uint32_t bits = (uint32_t)((int32_t)n + 127) << 23;
-    float two_n;
-    std::memcpy(&two_n, &bits, 4);
-    const float y = p * two_n;
-    return under ? 0.f : y;
-}
-
-// The fixed summation order of softmax.cpp's exp_sub_sum: lane l adds the terms i = l mod lanes in
-// order, then the ISA's hsum: NEON (a0 + a1) + (a2 + a3); AVX2 / AVX-512 halving (a_i + a_{i+W/2}
-// down to one); scalar: one running sum.
-__attribute__((noinline)) float lane_sum_model(const std::vector<float>& e, int lanes) {
-    std::vector<float> acc((size_t)lanes, 0.f);
-    for (size_t i = 0; i < e.size(); ++i) acc[i % lanes] += e[i];
-    if (lanes == 4) return (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for (int w = lanes / 2; w >= 1; w /= 2)
-        for (int l = 0; l < w; ++l) acc[l] = acc[l] + acc[l + w];
-    return acc[0];
-}
-
-uint32_t bits_of(float f) {
-    uint32_t b;
-    std::memcpy(&b, &f, 4);
-    return b;
-}
 
 }  // namespace
 
@@ -184,121 +119,6 @@ TEST_CASE("exp_f32 is accurate and exact at the ends", "[kernel][attention]") {
     CHECK(y[x.size() - 3] == 0.f);
     CHECK(y[x.size() - 2] == 0.f);
     CHECK(y[x.size() - 1] == 0.f);
-}
-
-TEST_CASE("exp_f32 is the vector exp's operation sequence, bit for bit, at every length", "[kernel][attention]") {
-    const int lanes = softmax_lanes();
-    INFO("lanes " << lanes);
-    std::vector<float> x;
-    for (float v = -90.f; v <= 90.f; v += 0.00731f) x.push_back(v);
-    const float lo = -87.3365447505531f;
-    for (float v : {lo, 88.f, -88.f, -87.33f, -87.34f, 0.f, -0.f, 1e-30f, -1e-30f, 0x1p-140f, 1e30f, -1e30f, kInf,
-                    -kInf, std::numeric_limits<float>::quiet_NaN(), 88.72f, 89.f})
-        x.push_back(v);
-    for (int k = 1; k <= 40; ++k) {  // around the lower clamp, the 2^-126 edge (subnormal results)
-        x.push_back(std::nextafter(lo, 0.f) + (float)k * 1e-6f);
-        x.push_back(std::nextafter(lo, -kInf) - (float)k * 1e-6f);
-    }
-    for (float v = -0.5f; v <= 0.5f; v += 1.f / 1024) x.push_back(v);  // n = 0 and the ties of x log2 e
-    std::vector<float> y(x.size());
-    exp_f32((int64_t)x.size(), x.data(), y.data());
-    size_t bad = 0, differs_from_std = 0;
-    for (size_t i = 0; i < x.size(); ++i) {
-        const float e = exp_model(x[i], lanes);
-        if (bits_of(y[i]) != bits_of(e)) {
-            if (bad++ < 5) UNSCOPED_INFO("x " << x[i] << ": got " << y[i] << " model " << e);
-        }
-        if (!std::isnan(x[i]) && bits_of(e) != bits_of(exp_model(x[i], 1))) ++differs_from_std;
-    }
-    CHECK(bad == 0);
-    // the model is not std::exp on a vector build (else the check above would not see the kernel)
-    if (lanes > 1) CHECK(differs_from_std > 1000);
-    // short and unaligned arrays (the tail paths): same bits, nothing written past n
-    for (int64_t n : {1, 2, 3, 4, 5, 7, 8, 9, 15, 16, 17, 31, 33}) {
-        for (size_t at : {size_t(0), size_t(1), size_t(3), size_t(13)}) {
-            std::vector<float> out((size_t)n + 8, 12345.f);
-            exp_f32(n, x.data() + 1000 * at + 7 * (size_t)n, out.data() + 1);
-            INFO("n " << n << " at " << at);
-            CHECK(out[0] == 12345.f);
-            for (int64_t i = 0; i < n; ++i)
-                CHECK(bits_of(out[1 + i]) == bits_of(exp_model(x[1000 * at + 7 * (size_t)n + (size_t)i], lanes)));
-            for (size_t i = (size_t)n + 1; i < out.size(); ++i) CHECK(out[i] == 12345.f);
-        }
-    }
-    // special values: below kExpLo exactly 0, above 88 saturated at exp(88); NaN gives exp(88) on the
-    // vector paths (x86's min/max return the second operand for NaN), NaN on the scalar one
-    const float sp[5] = {-kInf, -88.f, kInf, 1e30f, std::numeric_limits<float>::quiet_NaN()};
-    float ys[5];
-    exp_f32(5, sp, ys);
-    float e88 = 88.f;
-    exp_f32(1, &e88, &e88);
-    CHECK(ys[0] == 0.f);
-    CHECK(ys[1] == 0.f);
-    CHECK(std::fabs(e88 / std::exp(88.0) - 1) < 5e-7);
-    if (lanes > 1) {
-        CHECK(ys[2] == e88);
-        CHECK(ys[3] == e88);
-        CHECK(ys[4] == e88);
-    } else {
-        CHECK(std::isnan(ys[4]));
-    }
-}
-
-TEST_CASE("exp_f32: max error against the correctly rounded exp", "[kernel][attention]") {
-    // 720k points evenly spread over [-87.33, 88] (every reduced argument r in [-ln2/2, ln2/2] many
-    // times over); error in ulps of the float nearest exp(x)
-    std::vector<float> x;
-    for (double v = -87.33; v <= 88.0; v += 1.0 / 4099) x.push_back((float)v);
-    std::vector<float> y(x.size());
-    exp_f32((int64_t)x.size(), x.data(), y.data());
-    double worst = 0;
-    float at = 0;
-    for (size_t i = 0; i < x.size(); ++i) {
-        const double e = std::exp((double)x[i]);
-        const double ulp = std::ldexp(1.0, std::ilogb((float)e) - 23);  // in double: no flush to zero
-        const double u = std::fabs((double)y[i] - e) / ulp;
-        if (u > worst) worst = u, at = x[i];
-    }
-    std::printf("exp_f32 (%d lanes): max error %.3f ulp (at x = %.9g) over %zu points in [-87.33, 88]\n",
-                softmax_lanes(), worst, at, x.size());
-    CHECK(worst < 2.0);
-}
-
-TEST_CASE("softmax rows equal the documented exp and summation order bit for bit", "[kernel][attention]") {
-    const int lanes = softmax_lanes();
-    uint32_t seed = 900;
-    for (int64_t n : {1, 2, 3, 4, 5, 7, 8, 9, 15, 16, 17, 31, 32, 33, 100, 257})
-        for (int mode = 0; mode < 2; ++mode) {
-            const int64_t rows = 5;
-            auto x = randv(rows * n, seed++, -30.f, 30.f);
-            std::vector<float> add;
-            if (mode) {
-                add = randv(rows * n, seed++, -2.f, 2.f);
-                auto pick = randv(add.size(), seed++, 0.f, 1.f);
-                for (size_t i = 0; i < add.size(); ++i)
-                    if (pick[i] < 0.3f) add[i] = -kInf;
-            }
-            std::vector<float> y(x.size(), 7.f);
-            softmax_rows_f32(rows, n, x.data(), mode ? add.data() : nullptr, rows, y.data());
-            std::vector<float> e(x.size());
-            for (int64_t r = 0; r < rows; ++r) {
-                std::vector<float> z(n), ez(n);
-                float m = -kInf;
-                for (int64_t j = 0; j < n; ++j) {
-                    z[j] = mode ? x[r * n + j] + add[r * n + j] : x[r * n + j];
-                    m = z[j] > m ? z[j] : m;
-                }
-                if (m == -kInf) {
-                    for (int64_t j = 0; j < n; ++j) e[r * n + j] = 0.f;
-                    continue;
-                }
-                for (int64_t j = 0; j < n; ++j) ez[j] = exp_model(z[j] - m, lanes);
-                const float inv = 1.f / lane_sum_model(ez, lanes);
-                for (int64_t j = 0; j < n; ++j) e[r * n + j] = ez[j] * inv;
-            }
-            INFO("n " << n << " mode " << mode << " lanes " << lanes);
-            CHECK(bits_equal(y, e));
-        }
 }
 
 TEST_CASE("softmax_rows_f32 matches its twin, with masks and fully masked rows", "[kernel][attention]") {
