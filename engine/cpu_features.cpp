@@ -131,7 +131,7 @@ __attribute__((constructor(101))) void pick_kernels() {
 __attribute__((constructor(101))) void check_cpu_features() {
     __builtin_cpu_init();
     std::string missing;
-    auto need = [&](bool have, const char* name) {
+    [[maybe_unused]] auto need = [&](bool have, const char* name) {
         if (!have) missing += (missing.empty() ? "" : " ") + std::string(name);
     };
 #if defined(P3D_BUILD_AVX2)

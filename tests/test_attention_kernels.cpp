@@ -17,13 +17,6 @@
 #include "engine/parallel.h"
 #include "test_shapes.h"
 
-namespace p3d {
-// Defined in engine/kernels/deform_attn.cpp, not in its header: ms_deform_attn_f32 with the
-// scalar tap pass and one fma chain per channel (the plain twin of the vector paths).
-void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
-                              const float* offsets, const float* logits, float* out);
-}  // namespace p3d
-
 using namespace p3d;
 
 namespace {

@@ -92,8 +92,9 @@ int64_t head_taps(const MsdaShape& s, const MsdaLevels& lv, int64_t v_row, const
 
 #if defined(__AVX512F__)
 // head_taps for L*P == 16 (DINO: 4 levels x 4 points) with one AVX-512 vector per quantity: the
-// same IEEE operations in the same order as the scalar head_taps (ISO C++ mode: no FMA
-// contraction there), so both give identical taps. lvl_* hold each sample's level constants.
+// same IEEE operations in the same order as the scalar head_taps (whose multiply-adds GCC's
+// default -ffp-contract=fast fuses into FMAs the same way), so both give identical taps. lvl_*
+// hold each sample's level constants.
 struct Taps16 {
     __m512 wf, hf;             // level W, H as float
     __m512i wi, hi, start;     // level W, H, start token
@@ -434,9 +435,7 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
     msda_run(s, lv, value, ref, offsets, logits, out, false);
 }
 
-// Not in deform_attn.h: the test twin of ms_deform_attn_f32's vector tap passes and gather
-// (tests/test_attention_kernels.cpp declares it). Same sampling, the scalar tap pass (head_taps)
-// and one fma chain per channel; the vector paths promise its bits (docs/arm.md).
+// y = ms_deform_attn_f32's result through the scalar tap pass (head_taps), one fma chain per channel.
 void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
                               const float* offsets, const float* logits, float* out) {
     msda_run(s, lv, value, ref, offsets, logits, out, true);

@@ -38,5 +38,9 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
                         const float* offsets, const float* logits, float* out);
 void ms_deform_attn_f32_ref(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
                             const float* offsets, const float* logits, float* out);
+// The plain twin of ms_deform_attn_f32's vector tap passes and gather: the same sampling with the
+// scalar tap pass and one fma chain per channel; the vector paths promise its bits (docs/arm.md).
+void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
+                              const float* offsets, const float* logits, float* out);
 
 }  // namespace p3d

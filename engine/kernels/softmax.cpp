@@ -26,7 +26,7 @@ inline float exp_scalar(float x) {
 constexpr int kW = 16;
 inline __m512 exp_v(__m512 x) {
     const __m512 hi = _mm512_set1_ps(kExpHi), lo = _mm512_set1_ps(kExpLo);
-    __mmask16 under = _mm512_cmp_ps_mask(x, lo, _CMP_LT_OQ);  // also false for NaN: NaN propagates
+    __mmask16 under = _mm512_cmp_ps_mask(x, lo, _CMP_LT_OQ);  // false for NaN; min/max then give exp(88)
     x = _mm512_min_ps(x, hi);
     x = _mm512_max_ps(x, lo);
     __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
