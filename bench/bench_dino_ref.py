@@ -113,6 +113,22 @@ def timed_forward(model, x):
     return {k: v * 1e3 for k, v in t.items()}
 
 
+def build(cfg, seed, h, w):
+    """The bench's DINO (config cfg over dino.DEFAULT_CONFIG, weights dino.random_init(seed), eval
+    mode) and its input image [1, 3, h, w] (normal, seed + 1). Also used by bench/compare/dino_export.py."""
+    model = D.DINO(cfg).eval()
+    D.random_init(model, seed)
+    x = torch.randn(1, 3, h, w, generator=torch.Generator().manual_seed(seed + 1))
+    return model, x
+
+
+def write(model, x, weights, image):
+    """The engine weights file (graph "dino", the state dict verbatim) and the input tensor file ("image")."""
+    st.save(weights, {k: v.contiguous() for k, v in model.state_dict().items()},
+            {"graph": "dino", "config": json.dumps(model.cfg, sort_keys=True)})
+    st.save(image, {"image": x})
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--weights", required=True)
@@ -128,12 +144,8 @@ def main():
     ap.add_argument("--no-flops", action="store_true", help="with --no-time: no reference forward at all")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    model = D.DINO(json.loads(a.config)).eval()
-    D.random_init(model, a.seed)
-    st.save(a.weights, {k: v.contiguous() for k, v in model.state_dict().items()},
-            {"graph": "dino", "config": json.dumps(model.cfg, sort_keys=True)})
-    x = torch.randn(1, 3, a.h, a.w, generator=torch.Generator().manual_seed(a.seed + 1))
-    st.save(a.input, {"image": x})
+    model, x = build(json.loads(a.config), a.seed, a.h, a.w)
+    write(model, x, a.weights, a.input)
     # FLOPs are counted by hooks during the first run (warm-up, or the first timed run: the hooks
     # cost microseconds against seconds of compute), so a slow machine pays for no extra forward.
     flops = {k: 0.0 for k in ["backbone", "neck", "encoder", "query_select", "decoder", "post_process"]}
