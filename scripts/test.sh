@@ -16,10 +16,12 @@ bash scripts/build.sh build native
 step "native build done"
 (cd build && ctest --output-on-failure -j"$(nproc)" --timeout 1500)
 step "native tests done"
+portable=()  # the fixed portable builds of this run, compared with the dispatch build below
 if [ "${P3D_TEST_PORTABLE:-1}" = "1" ]; then
   archs="avx2 generic"
   [ "${P3D_TEST_SANITIZE:-1}" = "1" ] && archs="generic"  # avx2: the ASan + UBSan build below
   for arch in $archs; do
+    portable+=("build-$arch/pro3d")
     echo "== portable build: P3D_ARCH=$arch =="
     P3D_CMAKE_ARGS=-DP3D_BUILD_BENCH=OFF bash scripts/build.sh "build-$arch" "$arch"
     # The script tests (Python reference, CLI) do not depend on the ISA and ran above.
@@ -33,9 +35,7 @@ if [ "${P3D_TEST_DISPATCH:-1}" = "1" ]; then
   echo "== dispatch build: P3D_ARCH=dispatch, scripts/test_isa_paths.sh =="
   bash scripts/setup.sh isa
   P3D_CMAKE_ARGS=-DP3D_BUILD_BENCH=OFF bash scripts/build.sh build-dispatch dispatch pro3d test_kernels_arm
-  fixed=(build/pro3d)
-  [ -x build-generic/pro3d ] && [ "${P3D_TEST_PORTABLE:-1}" = "1" ] && fixed+=(build-generic/pro3d)
-  bash scripts/test_isa_paths.sh build-dispatch/pro3d "${fixed[@]}"
+  bash scripts/test_isa_paths.sh build-dispatch/pro3d build/pro3d "${portable[@]}"
   step "dispatch done"
 fi
 if [ "${P3D_TEST_ARM:-1}" = "1" ]; then
