@@ -19,18 +19,7 @@ SIZES=${SIZES:-864x1536} THREADS=${THREADS:-2} REPS=${REPS:-2} WARMUP=${WARMUP:-
 TORCH_REPS=${TORCH_REPS:-$REPS} TORCH_WARMUP=${TORCH_WARMUP:-$WARMUP} CONFIG=${CONFIG:-'{}'} SEED=${SEED:-0}
 mkdir -p "$WORK"
 
-need_apt=()
-/usr/bin/python3 -c "import torch, numpy" 2>/dev/null || need_apt+=(python3-torch python3-numpy)
-command -v node >/dev/null || need_apt+=(nodejs npm)
-if [ ${#need_apt[@]} -gt 0 ]; then
-    echo "installing ${need_apt[*]}" >&2
-    apt-get update -qq && apt-get install -y -qq "${need_apt[@]}" >&2
-fi
-if [ ! -d "$WORK/node_modules/onnxruntime-node" ]; then
-    echo "installing onnxruntime-node" >&2
-    (cd "$WORK" && { [ -f package.json ] || echo '{"name":"p3d-compare","private":true}' >package.json; } &&
-        ONNXRUNTIME_NODE_INSTALL=skip npm install --no-audit --no-fund onnxruntime-node >&2)
-fi
+bash "$SRC/bench/compare/setup_peers.sh" "$WORK"
 
 echo "building bench_dino, bench_layers in $BUILD" >&2
 cmake -S "$SRC" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release >/dev/null

@@ -17,19 +17,7 @@ WORK=${P3D_COMPARE_DIR:-/tmp/p3d_compare}
 export DEPTHS=${DEPTHS:-18,50,101} SIZES=${SIZES:-224x224,432x768,864x1536} THREADS=${THREADS:-1,2} REPS=${REPS:-5} ROUNDS=${ROUNDS:-3}
 mkdir -p "$WORK"
 
-need_apt=()
-[ -e /usr/lib/x86_64-linux-gnu/libjemalloc.so.2 ] || need_apt+=(libjemalloc2)
-/usr/bin/python3 -c "import torch, torchvision" 2>/dev/null || need_apt+=(python3-torch python3-torchvision)
-command -v node >/dev/null || need_apt+=(nodejs npm)
-if [ ${#need_apt[@]} -gt 0 ]; then
-    echo "installing ${need_apt[*]}" >&2
-    apt-get update -qq && apt-get install -y -qq "${need_apt[@]}" >&2
-fi
-if [ ! -d "$WORK/node_modules/onnxruntime-node" ]; then
-    echo "installing onnxruntime-node" >&2
-    (cd "$WORK" && { [ -f package.json ] || echo '{"name":"p3d-compare","private":true}' >package.json; } &&
-        ONNXRUNTIME_NODE_INSTALL=skip npm install --no-audit --no-fund onnxruntime-node >&2)
-fi
+bash "$SRC/bench/compare/setup_peers.sh" "$WORK"
 
 echo "building bench_resnet in $BUILD" >&2
 cmake -S "$SRC" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release >/dev/null
