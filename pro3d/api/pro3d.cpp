@@ -169,7 +169,12 @@ Detector Detector::open(const Model& model, const Options& opt) {
         impl->kind = w.kind;
         impl->threads = opt.threads;
         if (w.bev) impl->bev.emplace(w.bev);
-        if (w.pro3d) impl->pro3d.emplace(w.pro3d);
+        if (opt.drift_interval < 0)
+            p3d::throw_input("Options::drift_interval ", opt.drift_interval, ": must be >= 0 (0 = never)");
+        if (w.pro3d) {
+            impl->pro3d.emplace(w.pro3d);
+            impl->pro3d->drift_interval = opt.drift_interval;
+        }
         if (w.dino) impl->dino.emplace(w.dino);
         return Detector(std::move(impl));
     });

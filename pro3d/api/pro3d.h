@@ -25,8 +25,8 @@
 // * Results are bit-identical for any thread count and on any thread.
 // Memory: after the first frame of a given size (and prompt count), run() makes no heap
 // allocation when the same Result is passed again (its vectors and strings are reused). One
-// exception: a Pro3D frame with a scene prior measures the camera drift with OpenCV's phase
-// correlation, which allocates its buffers.
+// exception: a Pro3D frame with a scene prior that measures the camera drift (every frame by
+// default, Options::drift_interval) does so with OpenCV's phase correlation, which allocates.
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -69,6 +69,10 @@ struct Options {
     // Baselines: a JSON file of the baseline's config keys (proj_prior: "prior" {class: {w, l,
     // h, yaw}}, "yaw_prior", "max_range", "score_threshold"); empty = the defaults.
     std::string baseline_config;
+    // Pro3D with a scene prior: measure the camera drift on every drift_interval-th frame (the
+    // first included; Result::drift_px = -1 on the others); 0 = never. Frames that measure it
+    // allocate (OpenCV's phase correlation); the others make no heap allocation.
+    int drift_interval = 1;
 };
 
 // A camera's calibration: intrinsics, ego (virtual LiDAR) -> camera, ground plane.

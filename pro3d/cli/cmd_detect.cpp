@@ -122,7 +122,7 @@ void add_detect_cmd(CLI::App& app) {
     static std::string weights, image, calib, list, format = "dair", out, prompts, prior, prior_night, det2d,
         baseline, baseline_cfg;
     static double thresh2d = 0.3, night_luma = 60;
-    static int threads = 0;
+    static int threads = 0, drift_every = 1;
     static bool exact = false, quiet = false, exif_rotate = false, resume = false;
     static StreamSpec stream;
     sub->add_option("--weights", weights, "weights file written by reference/export.py --ckpt");
@@ -142,6 +142,8 @@ void add_detect_cmd(CLI::App& app) {
     sub->add_option("--night-luma", night_luma, "with --prior-night: night below this mean luma, 0-255 (default 60)")
         ->check(CLI::Range(0.0, 255.0));
     sub->add_option("--detector2d", det2d, "Pro3D: DINO weights that make the prompts when none are given");
+    sub->add_option("--drift-every", drift_every,
+                    "Pro3D with --prior: measure the camera drift on every N-th frame (default 1; 0 = never)");
     sub->add_option("--score-thresh-2d", thresh2d, "Pro3D: 2D detections kept as prompts (default 0.3)");
     sub->add_option("--format", format, "calibration format: dair | kitti | rope3d");
     sub->add_option("--out", out, "output folder (--image / --list)");
@@ -222,6 +224,7 @@ void add_detect_cmd(CLI::App& app) {
         opt.label_format = afmt;
         opt.detector2d = det2d;
         opt.baseline_config = baseline_cfg;
+        opt.drift_interval = drift_every;
         pro3d::Detector det = baseline.empty() ? pro3d::Detector::open(weights, opt)
                                                : pro3d::Detector::open_baseline(pro3d::Baseline::proj_prior, opt);
         if (det.kind() == pro3d::ModelKind::dino)

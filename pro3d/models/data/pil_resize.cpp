@@ -118,13 +118,27 @@ void PilResizer::run(const cv::Mat& src, cv::Mat& dst) {
     }
     dst.create(out_h_, out_w_, CV_8UC3);
     const int W = v_in->cols;
+    // Row by row: acc[x] = round + sum_i k[i] * in[ymin + i][x] over a chunk of the row (contiguous,
+    // so it vectorises); integer sums, so the order of the taps does not change the result.
     parallel_for(out_h_, [&](int64_t yy) {
         const int ymin = vy_.bounds[2 * yy] - v_off, ymax = vy_.bounds[2 * yy + 1];
         const int32_t* k = vy_.k.data() + (size_t)yy * vy_.ksize;
         uint8_t* out = dst.ptr<uint8_t>((int)yy);
         const uint8_t* in = v_in->ptr<uint8_t>(ymin);
         const ptrdiff_t step = (ptrdiff_t)v_in->step[0];
-        for (int xx = 0; xx < W; ++xx) resample3(in + xx * 3, step, k, ymax, out + xx * 3);
+        constexpr int kChunk = 1024;
+        int32_t acc[kChunk];
+        const int n = W * 3;
+        for (int x0 = 0; x0 < n; x0 += kChunk) {
+            const int m = n - x0 < kChunk ? n - x0 : kChunk;
+            for (int x = 0; x < m; ++x) acc[x] = 1 << (kPrecisionBits - 1);
+            for (int i = 0; i < ymax; ++i) {
+                const uint8_t* r = in + i * step + x0;
+                const int32_t ki = k[i];
+                for (int x = 0; x < m; ++x) acc[x] += (int32_t)r[x] * ki;
+            }
+            for (int x = 0; x < m; ++x) out[x0 + x] = clip8(acc[x]);
+        }
     });
 }
 

@@ -23,6 +23,8 @@ class PilResizer {
     PilResizer(int in_w, int in_h, int out_w, int out_h, PilFilter filter = PilFilter::Bicubic);
     // src: 8-bit 3-channel in_w x in_h; dst is (re)allocated once to out_w x out_h.
     void run(const cv::Mat& src, cv::Mat& dst);
+    int in_w() const { return in_w_; }
+    int in_h() const { return in_h_; }
     int out_w() const { return out_w_; }
     int out_h() const { return out_h_; }
 

@@ -32,7 +32,7 @@ void DinoDetector::run(const cv::Mat& bgr, float thresh, std::vector<Detection2D
 
 void DinoDetector::run(const cv::Mat& bgr, float thresh, std::vector<Detection2D>& out, const std::string& where,
                        Ctx& ctx) {
-    DinoImage img = preprocess_dino(bgr, w_->cfg, ctx, where);
+    DinoImage img = pre_.run(bgr, w_->cfg, ctx, where);
     DinoOutput o = w_->model.forward(img.x, ctx);
     Tensor dets = w_->model.post_process(o, (float)img.orig_h, (float)img.orig_w, ctx);
     out.clear();

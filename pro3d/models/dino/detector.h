@@ -11,6 +11,7 @@
 #include "engine/pack_options.h"
 #include "pro3d/models/dino/config.h"
 #include "pro3d/models/dino/dino_model.h"
+#include "pro3d/models/dino/preprocess.h"
 #include "weights_io/tensor_file.h"
 
 namespace p3d::dino {
@@ -48,6 +49,7 @@ class DinoDetector {
   private:
     std::shared_ptr<const DinoWeights> w_;
     Ctx ctx_;
+    DinoPreprocessor pre_;
 };
 
 }  // namespace p3d::dino

@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/check.h"
+#include "engine/parallel.h"
 #include "pro3d/models/data/image_io.h"
 #include "pro3d/models/data/pil_resize.h"
 
@@ -40,6 +41,11 @@ DinoImage load_dino_image(const std::string& path, const DinoConfig& cfg, Ctx& c
 }
 
 DinoImage preprocess_dino(const cv::Mat& img, const DinoConfig& cfg, Ctx& ctx, const std::string& path) {
+    DinoPreprocessor pre;
+    return pre.run(img, cfg, ctx, path);
+}
+
+DinoImage DinoPreprocessor::run(const cv::Mat& img, const DinoConfig& cfg, Ctx& ctx, const std::string& path) {
     if (img.depth() != CV_8U || img.channels() != 3) throw_input(path, ": image must decode to 8-bit colour");
     if (img.rows < 2 || img.cols < 2) throw_input(path, ": image is too small (", img.cols, "x", img.rows, ")");
     DinoImage out;
@@ -48,26 +54,31 @@ DinoImage preprocess_dino(const cv::Mat& img, const DinoConfig& cfg, Ctx& ctx, c
     int oh = 0, ow = 0;
     dino_resize_hw(img.rows, img.cols, cfg.resize_short, cfg.resize_max, oh, ow);
     if (oh < 1 || ow < 1) throw_input(path, ": image ", img.cols, "x", img.rows, " resizes to an empty size");
-    cv::Mat rgb;
-    cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+    const cv::Mat* src = &img;
     if (oh != img.rows || ow != img.cols) {
-        cv::Mat r;
-        if (cfg.resize == "cv_linear") cv::resize(rgb, r, cv::Size(ow, oh), 0, 0, cv::INTER_LINEAR);
-        else r = pil_resize(rgb, ow, oh, PilFilter::Bilinear);
-        rgb = r;
+        if (cfg.resize == "cv_linear") {
+            cv::resize(img, resized_, cv::Size(ow, oh), 0, 0, cv::INTER_LINEAR);
+        } else {
+            if (!pil_ || pil_->in_w() != img.cols || pil_->in_h() != img.rows || pil_->out_w() != ow ||
+                pil_->out_h() != oh)
+                pil_ = std::make_unique<PilResizer>(img.cols, img.rows, ow, oh, PilFilter::Bilinear);
+            pil_->run(img, resized_);
+        }
+        src = &resized_;
     }
     out.x = ctx.arena.alloc({1, 3, oh, ow});
     float* x = out.x.data();
     const int64_t plane = (int64_t)oh * ow;
-    for (int i = 0; i < oh; ++i) {
-        const uint8_t* row = rgb.ptr<uint8_t>(i);
-        for (int j = 0; j < ow; ++j)
-            for (int c = 0; c < 3; ++c) {
-                // numpy: (x.astype(f32) / f32(255) - mean) / std, all float32
-                const float v = (float)row[j * 3 + c] / 255.f;
-                x[c * plane + (int64_t)i * ow + j] = (v - cfg.mean[(size_t)c]) / cfg.std[(size_t)c];
-            }
-    }
+    const float mean[3] = {cfg.mean[0], cfg.mean[1], cfg.mean[2]}, sd[3] = {cfg.std[0], cfg.std[1], cfg.std[2]};
+    parallel_for(oh, [&](int64_t i) {
+        const uint8_t* row = src->ptr<uint8_t>((int)i);
+        for (int c = 0; c < 3; ++c) {  // RGB channel c is BGR channel 2 - c
+            float* o = x + c * plane + i * ow;
+            const uint8_t* p = row + (2 - c);
+            // numpy: (x.astype(f32) / f32(255) - mean) / std, all float32
+            for (int j = 0; j < ow; ++j) o[j] = ((float)p[j * 3] / 255.f - mean[c]) / sd[c];
+        }
+    });
     return out;
 }
 

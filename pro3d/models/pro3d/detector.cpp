@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstring>
 
 #include "engine/check.h"
 #include "pro3d/models/bev/frame_util.h"
@@ -9,6 +10,18 @@
 #include "weights_io/weight_store.h"
 
 namespace p3d {
+
+namespace {
+
+bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
+    if (a.empty() || a.size() != b.size() || a.type() != b.type()) return false;
+    const size_t row = (size_t)a.cols * a.elemSize();
+    for (int y = 0; y < a.rows; ++y)
+        if (std::memcmp(a.ptr(y), b.ptr(y), row) != 0) return false;
+    return true;
+}
+
+}  // namespace
 
 LabelExportConfig pro3d_label_export(CalibFormat fmt) {
     LabelExportConfig c = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
@@ -84,11 +97,18 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
                     "x", bgr.rows);
     plan_.update(cam, pre_.aug(), cfg.bev.grid());
     pre_.run(bgr, img_.data(), where);
-    if (prior) pre_.run(*prior, prior_.data(), where_.assign(where).append(" (scene prior)"));
+    // A camera's prior is the same image frame after frame: preprocessed again only when its
+    // pixels differ from the last one's (a byte compare, ~1 % of the resize).
+    if (prior && !same_pixels(*prior, prior_src_)) {
+        pre_.run(*prior, prior_.data(), where_.assign(where).append(" (scene prior)"));
+        prior->copyTo(prior_src_);  // reuses the buffer while the size stays
+    }
     out.ms_preprocess = ms_since(t0);
     // A bumped camera invalidates both the prior and the calibration: score every frame.
     out.drift_px = -1, out.drift_response = 0, out.drift_warning = false;
-    if (prior && bgr.cols >= 64 && bgr.rows >= 32) {
+    const bool drift_frame = drift_interval > 0 && prior_frames_ % drift_interval == 0;
+    if (prior) ++prior_frames_;
+    if (prior && drift_frame && bgr.cols >= 64 && bgr.rows >= 32) {
         t0 = std::chrono::steady_clock::now();
         DriftEstimate est;
         out.drift_px = drift_score(bgr, *prior, &est);

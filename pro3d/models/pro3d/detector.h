@@ -78,6 +78,10 @@ class Pro3DDetector {
     bool has_detector2d() const { return dino_.has_value(); }
     Ctx& ctx() { return ctx_; }
     float score_threshold_2d = 0.3f;    // the 2D detector's boxes kept as prompts (paper's cut)
+    // Camera drift against the scene prior is measured on every drift_interval-th frame with a
+    // prior (the first included); 0: never. OpenCV's phase correlation allocates its buffers, so
+    // only frames without the measurement are allocation-free.
+    int drift_interval = 1;
     // bgr / prior_bgr: 8-bit, source size; prompts: external (original-image pixels; validated
     // and clipped here) or null for the bundled 2D detector's.
     void run(const cv::Mat& bgr, const cv::Mat* prior_bgr, const CameraModel& cam,
@@ -91,6 +95,8 @@ class Pro3DDetector {
     std::optional<dino::DinoDetector> dino_;
     Ctx ctx_;
     Tensor img_, prior_;                // preprocessed [1, 3, H, W] each
+    long prior_frames_ = 0;             // frames run with a prior (drift_interval's counter)
+    cv::Mat prior_src_;                 // the prior prior_ was preprocessed from (8-bit, source size)
     PlanCache plan_;
     BevHeadOutputs heads_;
     std::vector<dino::Detection2D> dets_;
