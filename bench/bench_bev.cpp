@@ -1,12 +1,15 @@
 // bench_bev: the BEVHeight network (full-size R101 config, 864x1536, random weights) in this
 // engine and in the PyTorch reference of the same graph, side by side in one invocation.
 //   bench_bev [--dir D] [--threads 2] [--rounds 2] [--reps 3] [--warmup 1] [--preset r101_256x256]
-//             [--no-ref] [--jemalloc] [--wino-weights per-call|stored]
+//             [--no-ref] [--jemalloc] [--wino-weights per-call|stored] [--dump PREFIX]
 // D (default /tmp/p3d_bench_bev) is filled once by `bench/bench_bev_ref.py prepare` (weights file
 // in the export format + one frame). Each round runs the reference (a child python process:
 // bench/bench_bev_ref.py run) and then the engine, alternating, so both see similar machine load.
 // Prints per stage the median ms of each, the ratio, peak RSS of each, output agreement, and a
 // JSON summary as the last line.
+// --dump PREFIX: after the timed rounds (and the peak-RSS reading), one more forward with stage
+// taps writes PREFIX_<name>.f32 (raw float32): neck, logits, context, bev, task<t>.<branch>
+// (bench/compare/bev.sh compares them with ONNX Runtime and PyTorch).
 #include <sys/stat.h>
 
 #include <algorithm>
@@ -77,7 +80,7 @@ double vm_hwm_mb() {  // peak resident set of this process
 }  // namespace
 
 int main(int argc, char** argv) {
-    std::string dir = "/tmp/p3d_bench_bev", preset = "r101_256x256";
+    std::string dir = "/tmp/p3d_bench_bev", preset = "r101_256x256", dump;
     int threads = 2, rounds = 2, reps = 3, warmup = 1;
     bool ref = true, jemalloc = false;
     WinoWeights store = WinoWeights::per_call;
@@ -98,6 +101,7 @@ int main(int argc, char** argv) {
         else if (a == "--preset") preset = next();
         else if (a == "--no-ref") ref = false;
         else if (a == "--jemalloc") jemalloc = true;
+        else if (a == "--dump") dump = next();
         else if (a == "--wino-weights") {
             if (!bench::parse_wino_weights(next(), store)) {
                 std::fprintf(stderr, "bench_bev: --wino-weights: per-call or stored\n");
@@ -173,6 +177,22 @@ int main(int argc, char** argv) {
         std::fflush(stdout);
     }
     const double eng_rss = vm_hwm_mb();
+    if (!dump.empty()) {
+        BevHeightTaps taps;
+        BevHeadOutputs o;
+        model.forward(img, cam, plan, ctx, o, &taps);
+        bench::write_f32(dump + "_neck.f32", taps.img_neck);
+        bench::write_f32(dump + "_logits.f32", taps.height_logits);
+        bench::write_f32(dump + "_context.f32", taps.context);
+        bench::write_f32(dump + "_bev.f32", taps.bev);
+        const char* br[6] = {"reg", "height", "dim", "rot", "vel", "heatmap"};
+        for (int t = 0; t < o.num_tasks; ++t) {
+            const Tensor* mine[6] = {&o.tasks[t].reg, &o.tasks[t].height, &o.tasks[t].dim,
+                                     &o.tasks[t].rot, &o.tasks[t].vel,    &o.tasks[t].heatmap};
+            for (int b = 0; b < 6; ++b)
+                bench::write_f32(dump + "_task" + std::to_string(t) + "." + br[b] + ".f32", *mine[b]);
+        }
+    }
 
     // agreement with the reference's last forward (same weights and frame)
     double max_rel = -1;

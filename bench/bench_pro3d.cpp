@@ -1,6 +1,7 @@
 // bench_pro3d: the Pro3D 3D branch (docs/pro3d.md) at full size (pro3d_r101: R101, 864x1536,
 // 6-channel stem, d = 512, 256x256 BEV, single-conv BEV encoder, 3 tasks; random weights).
 //   bench_pro3d [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--ks 1,10,50,100] [--sample 10] [--no-ref]
+//               [--frame-only] [--dump PREFIX]
 // D (default /tmp/p3d_bench_pro3d) is filled once by bench/bench_pro3d_ref.py prepare (weights in
 // the export format, one frame + prior + 100 prompts, per-stage GFLOP from torch's counter).
 // Prints the FMA peak, then
@@ -11,7 +12,10 @@
 //     passes and scales their cost by K / sample (each pass costs the same: 3 tokens).
 // beside the PyTorch reference's cost of the same side for each K and mode (bench_pro3d_ref.py
 // run, a child process in the same invocation, before the engine's runs; not with --no-ref),
-// and a JSON summary as the last line.
+// and a JSON summary as the last line (with the engine's peak RSS).
+// --frame-only: part 1 only (no reference run, no side-over-K table). --dump PREFIX: after the
+// timed runs, one more joint frame (K = 10) with stage taps writes PREFIX_<name>.f32 (raw
+// float32): neck, fused, logits, context, bev, task<t>.<branch> (bench/compare/bev.sh).
 #include <sys/stat.h>
 
 #include <algorithm>
@@ -67,9 +71,9 @@ double fusion_gflop(const Pro3DConfig& c, int64_t T, bool image_side) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    std::string dir = "/tmp/p3d_bench_pro3d", ks_arg = "1,10,50,100";
+    std::string dir = "/tmp/p3d_bench_pro3d", ks_arg = "1,10,50,100", dump;
     int threads = 2, reps = 3, warmup = 1, sample = 10;
-    bool ref = true;
+    bool ref = true, frame_only = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -86,6 +90,8 @@ int main(int argc, char** argv) {
         else if (a == "--ks") ks_arg = next();
         else if (a == "--sample") sample = std::atoi(next().c_str());
         else if (a == "--no-ref") ref = false;
+        else if (a == "--frame-only") frame_only = true;
+        else if (a == "--dump") dump = next();
         else {
             std::fprintf(stderr, "bench_pro3d: unknown option %s\n", a.c_str());
             return 2;
@@ -120,6 +126,7 @@ int main(int argc, char** argv) {
         }
     }
     std::map<int, std::pair<double, double>> ref_ms;  // K -> (joint, per_prompt) of the reference
+    if (frame_only) ref = false;
     if (ref) {
         const std::string cmd = bench::reference_python() + " " + root + "/bench/bench_pro3d_ref.py run --dir " + dir +
                                 " --threads " + std::to_string(threads) + " --reps " + std::to_string(reps) +
@@ -222,6 +229,26 @@ int main(int argc, char** argv) {
                 100 * tot_gf / (frame_ms / 1e3) / peak);
     std::fflush(stdout);
 
+    const double eng_rss = bench::peak_rss_mb();
+    if (!dump.empty()) {
+        Pro3DTaps taps;
+        BevHeadOutputs o;
+        Tensor x = model.image_input(img, &prior, ctx);
+        model.forward(x, cam, plan, pb.data(), classes.data(), k_frame, ctx, o, &taps);
+        bench::write_f32(dump + "_neck.f32", taps.bev.img_neck);
+        bench::write_f32(dump + "_fused.f32", taps.fused);
+        bench::write_f32(dump + "_logits.f32", taps.bev.height_logits);
+        bench::write_f32(dump + "_context.f32", taps.bev.context);
+        bench::write_f32(dump + "_bev.f32", taps.bev.bev);
+        const char* br[6] = {"reg", "height", "dim", "rot", "vel", "heatmap"};
+        for (int t = 0; t < o.num_tasks; ++t) {
+            const Tensor* mine[6] = {&o.tasks[t].reg, &o.tasks[t].height, &o.tasks[t].dim,
+                                     &o.tasks[t].rot, &o.tasks[t].vel,    &o.tasks[t].heatmap};
+            for (int b = 0; b < 6; ++b)
+                bench::write_f32(dump + "_task" + std::to_string(t) + "." + br[b] + ".f32", *mine[b]);
+        }
+    }
+
     // 2. fusion + 3D side over K
     auto side_ms = [&](const std::map<std::string, double>& m) {
         double s = 0;
@@ -236,7 +263,7 @@ int main(int argc, char** argv) {
                 "joint", "per_prompt", "pp fusion", "torch joint", "torch pp", "j x", "pp x");
     nlohmann::json js_k = nlohmann::json::array();
     std::map<int, std::pair<double, double>> pp_cache;  // passes run -> (side ms, fusion ms)
-    for (int k : ks) {
+    for (int k : frame_only ? std::vector<int>{} : ks) {
         measure([&] { joint(k); }, sm);
         const double j_ms = side_ms(sm);
         const int run = std::min(k, sample);
@@ -265,6 +292,7 @@ int main(int argc, char** argv) {
                          {"fma_peak_gflops", peak},
                          {"frame_k", k_frame},
                          {"frame_ms", frame_ms},
+                         {"engine_rss_mb", eng_rss},
                          {"stages", js_st},
                          {"side_over_k", js_k}};
     std::printf("%s\n", js.dump().c_str());

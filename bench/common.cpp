@@ -414,6 +414,16 @@ bool parse_wino_weights(const std::string& v, WinoWeights& out) {
     return true;
 }
 
+void write_f32(const std::string& path, const Tensor& t) {
+    FILE* f = std::fopen(path.c_str(), "wb");
+    const size_t n = (size_t)t.numel();
+    const bool ok = f && std::fwrite(t.data(), sizeof(float), n, f) == n;
+    if (!f || std::fclose(f) != 0 || !ok) {
+        std::fprintf(stderr, "%s: cannot write %zu floats\n", path.c_str(), n);
+        std::exit(1);
+    }
+}
+
 std::string source_root() {
     if (const char* sd = std::getenv("P3D_SOURCE_DIR"); sd && *sd) return sd;
     return P3D_BENCH_SOURCE_DIR;  // the checkout CMake configured (bench/CMakeLists.txt)

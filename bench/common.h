@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "engine/kernels/conv2d.h"
+#include "engine/tensor.h"
 
 namespace p3d::bench {
 
@@ -55,6 +56,9 @@ std::string source_root();
 std::string reference_python();
 // The value of --wino-weights ("per-call" or "stored"); false for anything else.
 bool parse_wino_weights(const std::string& v, WinoWeights& out);
+// Writes t's values (contiguous, row-major) as raw float32 to path (bench/compare's tensor files);
+// exits with status 1 naming the path if it cannot be written.
+void write_f32(const std::string& path, const Tensor& t);
 
 // One conv of a torchvision ResNet (v1.5: stride on the 3x3) and how often it occurs.
 struct ConvCase {

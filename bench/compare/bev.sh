@@ -2,7 +2,7 @@
 # The BEVHeight (R101, 864x1536, 256x256 BEV) and Pro3D (pro3d_r101, 6-channel stem, K prompts,
 # joint) 3D branches in the engine vs ONNX Runtime vs PyTorch, part by part (bev_parts.py: image
 # backbone + neck, Pro3D's prompt encoder + two-way fusion, HeightNet with its DCN as ONNX
-# DeformConv-19, lift + voxel pooling as ONNX ScatterND-add, BEV trunk/neck/encoder + heads), same
+# DeformConv-19, lift + voxel pooling as ONNX ScatterElements-add, BEV trunk/neck/encoder + heads), same
 # random weights and frame:  bash bench/compare/bev.sh
 # Env: KINDS (bevheight,pro3d) THREADS (2) REPS (2 timed runs after WARMUP (1) warm-ups, per
 # process; TORCH_REPS / TORCH_WARMUP override them for PyTorch, ~20 s a frame here) ROUNDS (2: each

@@ -23,6 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bev_parts as P  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+FORMAT = 2  # bumped when a part's graph changes: an older DIR/parts.json is re-exported
 # ops whose opset-18 form moved an attribute to an input (a graph of opset 17 using them would
 # mean something else under opset 19)
 CHANGED_18 = {"ReduceMean", "ReduceMax", "ReduceMin", "ReduceProd", "ReduceL1", "ReduceL2", "ReduceLogSum",
@@ -55,8 +56,10 @@ def main():
     if kind not in P.PARTS:
         raise SystemExit(f"bev_export.py: KIND must be one of {sorted(P.PARTS)}")
     man = os.path.join(d, "parts.json")
-    if os.path.exists(man) and json.load(open(man)).get("K") == k:
-        return
+    if os.path.exists(man):
+        old = json.load(open(man))
+        if old.get("K") == k and old.get("format") == FORMAT:
+            return
     if not os.path.exists(os.path.join(d, "inputs.safetensors")):
         ref = "bench_bev_ref.py" if kind == "bevheight" else "bench_pro3d_ref.py"
         subprocess.run([sys.executable, os.path.join(HERE, "..", ref), "prepare", "--dir", d], check=True)
@@ -66,7 +69,7 @@ def main():
     model, cfg, inp = P.load(kind, d)
     parts, frame = P.parts(kind, model, cfg, inp, k)
     t = dict(frame)
-    out = {"K": k, "kind": kind, "parts": {}}
+    out = {"K": k, "kind": kind, "format": FORMAT, "parts": {}}
     with torch.no_grad():
         for name in P.PARTS[kind]:
             mod, fn, ins, outs = parts[name]

@@ -13,7 +13,7 @@ own modules (p3d_ref.bev_model / pro3d_model), unmodified, except where a graph 
   lift_pool   logits, context -> bev [1, C, Y, X]: softmax over bins, outer product, sum pooling
               of the fixed camera's frustum points (cells precomputed once, as engine and
               reference do); PyTorch times bev_geom.lift_and_pool (index_add_), the graph uses
-              ONNX ScatterND (reduction add) over the same cells
+              ONNX ScatterElements (reduction add) over the same cells
   bev_head    bev -> task{t}.{reg,height,dim,rot,vel,heatmap} (BEVHeight: trunk + BEV FPN +
               CenterHead; Pro3D: bev_encoder + shared conv + heads)
 ENGINE_STAGES maps a part to the engine profiler's stages it sums."""
@@ -67,8 +67,11 @@ def cells(model, geom_xyz):
 
 
 class _ScatterAddRows(torch.autograd.Function):
-    """out[cell[i]] += vals[i] over rows of a zero [n, C] table; exported as ONNX ScatterND
-    (reduction add, opset 16: the index is [P, 1], no per-channel copy as ScatterElements needs)."""
+    """out[cell[i]] += vals[i] over rows of a zero [n, C] table; exported as ONNX ScatterElements
+    (axis 0, reduction add, opset 16) with the [P, 1] index expanded to [P, C] in the graph.
+    Not ScatterND (reduction add), which needs no expanded index: onnxruntime 1.31.1 runs it on
+    several threads without guarding repeated indices, so sums into a shared cell are lost
+    (wrong, run-to-run different BEV maps at 2 intra-op threads; exact at 1; docs/perf.md)."""
 
     @staticmethod
     def forward(ctx, vals, cell, n):
@@ -76,13 +79,12 @@ class _ScatterAddRows(torch.autograd.Function):
 
     @staticmethod
     def symbolic(g, vals, cell, n):
-        zeros = g.op("ConstantOfShape", g.op("Constant", value_t=torch.tensor([n, 1], dtype=torch.int64)),
-                     value_t=torch.tensor([0.0]))
         shape = g.op("Concat", g.op("Constant", value_t=torch.tensor([n], dtype=torch.int64)),
                      g.op("Slice", g.op("Shape", vals), g.op("Constant", value_t=torch.tensor([1])),
                           g.op("Constant", value_t=torch.tensor([2]))), axis_i=0)
-        table = g.op("Expand", zeros, shape)
-        return g.op("ScatterND", table, cell, vals, reduction_s="add")
+        table = g.op("ConstantOfShape", shape, value_t=torch.tensor([0.0]))
+        index = g.op("Expand", cell, g.op("Shape", vals))
+        return g.op("ScatterElements", table, index, vals, axis_i=0, reduction_s="add")
 
 
 class LiftPoolGraph(torch.nn.Module):
