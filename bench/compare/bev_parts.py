@@ -69,9 +69,9 @@ def cells(model, geom_xyz):
 class _ScatterAddRows(torch.autograd.Function):
     """out[cell[i]] += vals[i] over rows of a zero [n, C] table; exported as ONNX ScatterElements
     (axis 0, reduction add, opset 16) with the [P, 1] index expanded to [P, C] in the graph.
-    Not ScatterND (reduction add), which needs no expanded index: onnxruntime 1.31.1 runs it on
-    several threads without guarding repeated indices, so sums into a shared cell are lost
-    (wrong, run-to-run different BEV maps at 2 intra-op threads; exact at 1; docs/perf.md)."""
+    Not ScatterND (reduction add), which needs no expanded index: with it onnxruntime 1.31.1
+    loses sums into shared cells at 2 intra-op threads (wrong, run-to-run different BEV maps;
+    exact at 1 thread; docs/perf.md)."""
 
     @staticmethod
     def forward(ctx, vals, cell, n):
