@@ -76,7 +76,8 @@ def main():
             op = os.path.join(d, f"{name}.onnx")
             have = [os.path.join(d, f"ref_{o}.f32") for o in outs]
             if os.path.exists(op) and all(os.path.exists(h) for h in have) and os.path.exists(man + ".partial"):
-                part = json.load(open(man + ".partial"))["parts"].get(name)
+                prev = json.load(open(man + ".partial"))
+                part = prev["parts"].get(name) if prev.get("K") == k and prev.get("format") == FORMAT else None
                 if part:  # an earlier, interrupted export: reuse this part
                     for (o, shape), h in zip(part["outputs"], have):
                         t[o] = torch.from_numpy(np.fromfile(h, dtype=np.float32).reshape(shape))
