@@ -6,7 +6,7 @@ Per part and peer: the median ms (median of the round medians). The engine runs 
 (bench_bev / bench_pro3d, profiler stages summed per part as bev_parts.ENGINE_STAGES); ORT runs
 each part as its own graph on the reference chain's inputs (one session at a time); PyTorch runs
 the reference's parts chained. Peak RSS: the engine's and PyTorch's whole frame; ORT's largest
-over its parts (one session resident at a time).
+over its parts (the process's peak, one session resident at a time).
 
 Agreement per part output, max |a - b| and max |a - b| / max |ref| (the largest over the part's
 outputs), for engine vs torch, ORT vs torch and engine vs ORT. "torch" = the reference chain of
@@ -170,7 +170,7 @@ def report(c):
     print(f"{'sum':<12}{e:>11.1f}{o_:>10.1f}{t_:>11.1f}{o_ / e:>9.2f}{t_ / e:>10.2f}")
     print(f"engine whole frame {c['engine_frame_ms']:.1f} ms; rounds (ms) {c['round_ms']}")
     print(f"peak RSS MB: engine {c['engine_rss_mb']:.0f} (frame), ORT {c['ort_rss_mb']:.0f} (largest part), "
-          f"torch {c['torch_rss_mb']:.0f} (frame)")
+          f"torch {c['torch_rss_mb']:.0f} (frame)")  # ORT: the process peak up to its largest part
     worst = max(v["torch_run_vs_torch_export"]["max_abs"] for v in c["agreement"].values())
     print(f"torch runner vs the exported reference chain: max |d| {worst:.3g}")
 
