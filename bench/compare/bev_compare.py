@@ -169,8 +169,8 @@ def report(c):
     e, o_, t_ = c["engine_parts_ms"], c["ort_parts_ms"], c["torch_parts_ms"]
     print(f"{'sum':<12}{e:>11.1f}{o_:>10.1f}{t_:>11.1f}{o_ / e:>9.2f}{t_ / e:>10.2f}")
     print(f"engine whole frame {c['engine_frame_ms']:.1f} ms; rounds (ms) {c['round_ms']}")
-    print(f"peak RSS MB: engine {c['engine_rss_mb']:.0f} (frame), ORT {c['ort_rss_mb']:.0f} (largest part), "
-          f"torch {c['torch_rss_mb']:.0f} (frame)")  # ORT: the process peak up to its largest part
+    print(f"peak RSS MB: engine {c['engine_rss_mb']:.0f} (frame), ORT {c['ort_rss_mb']:.0f} (peak over its parts), "
+          f"torch {c['torch_rss_mb']:.0f} (frame)")
     worst = max(v["torch_run_vs_torch_export"]["max_abs"] for v in c["agreement"].values())
     print(f"torch runner vs the exported reference chain: max |d| {worst:.3g}")
 
