@@ -87,6 +87,12 @@ class Progress:
             sys.stderr.write("\n")
 
 
+def check_eval_cli(path):
+    """--eval-cli must name an executable file (checked before training, not at the first validation)."""
+    if path and not (os.path.isfile(path) and os.access(path, os.X_OK)):
+        raise td.DataError(f"{path}: --eval-cli is not an executable file")
+
+
 def validate(model, kind, cfg, vset, out_dir, eval_cli, data_root):
     """Reference model + decode on every val frame -> KITTI lines in out_dir, scored by
     `pro3d eval` (KITTI R40, BEVHeight's DAIR-V2X-I protocol): mean 3D moderate AP (loose) of Car,
@@ -113,8 +119,11 @@ def validate(model, kind, cfg, vset, out_dir, eval_cli, data_root):
     if not eval_cli:
         return None, None
     js = os.path.join(out_dir, "metrics.json")
-    r = subprocess.run([eval_cli, "eval", "--gt", data_root, "--pred", out_dir, "--json", js, "-q"],
-                       capture_output=True, text=True)
+    try:
+        r = subprocess.run([eval_cli, "eval", "--gt", data_root, "--pred", out_dir, "--json", js, "-q"],
+                           capture_output=True, text=True)
+    except OSError as e:
+        raise td.DataError(f"{eval_cli}: cannot run the eval program ({e.strerror})") from None
     if r.returncode != 0:
         raise td.DataError(f"{eval_cli} eval failed: {(r.stderr or r.stdout).strip().splitlines()[-1:]}")
     with open(js) as fh:
@@ -130,6 +139,7 @@ def run(a, kind, cfg):
     random.seed(a.seed)
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(a.threads)
+    check_eval_cli(a.eval_cli)
     opts = dict(aug=a.aug, jitter=a.jitter, prior=a.prior, prompts_dir=a.prompts, seed=a.seed, score_thr=0.3)
     names, cmap = tm.head_names(kind, cfg), tm.class_map(kind, cfg)
     tset = td.TrainSet(a.data, a.train_split, cfg, kind, cmap, names, opts)
