@@ -11,6 +11,7 @@
 
 #include "engine/check.h"
 #include "pro3d/models/data/labels.h"
+#include "pro3d/models/data/mat_f32.h"
 #include "weights_io/json_depth.h"
 
 namespace p3d {
@@ -76,11 +77,24 @@ CameraModel make_camera(const Mat3& K, const Mat4& l2c, const std::array<double,
         if (!(l > 1e-9)) throw_input(where, ": ground plane normal is zero");
         c.denorm = {n[0] / l, n[1] / l, n[2] / l, (*denorm_in)[3] / l};
     } else {
-        // DAIR rule: ground = ego plane z = 0; up normal = R e_z, d = -(R e_z) . t (camera height).
-        Vec3 up{R[2], R[5], R[8]};
-        Vec3 t{l2c[3], l2c[7], l2c[11]};
-        double l = vec3_norm(up);
-        c.denorm = {up[0] / l, up[1] / l, up[2] / l, -vec3_dot(up, t) / l};
+        // DAIR rule: ground = ego plane z = 0 in the camera frame. As BEVHeight's dataset (and the
+        // reference, bev_geom.camera_mats / get_denorm) computes it: through the float32
+        // sensor2ego and its float32 torch inverse, then the plane through the ego points
+        // (0,0,0), (0,1,0), (1,1,0) in double. The float32 round trip moves the plane by ~1e-6 m;
+        // a frustum point on a voxel-cell border sees that (docs/models.md "Engine vs reference").
+        const Mat4 e2s = mat4_inverse_f32_torch(mat4_round_f32(c.cam2lidar));
+        Vec3 p0, p1, p2;
+        for (int r = 0; r < 3; ++r) {
+            const double* row = e2s.data() + r * 4;
+            p0[r] = row[3];
+            p1[r] = row[1] + row[3];
+            p2[r] = (row[0] + row[1]) + row[3];
+        }
+        const Vec3 n = vec3_cross({p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]},
+                                  {p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]});
+        const Vec3 up{-n[0], -n[1], -n[2]};
+        const double l = vec3_norm(up);
+        c.denorm = {up[0] / l, up[1] / l, up[2] / l, vec3_dot(n, p0) / l};  // d = -(-n . p0)
     }
     c.ref_height = std::fabs(c.denorm[3]);
     if (!(c.denorm[3] > 1e-6))
