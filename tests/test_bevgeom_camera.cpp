@@ -10,6 +10,7 @@
 
 #include "engine/check.h"
 #include "pro3d/models/data/camera.h"
+#include "pro3d/models/data/mat_f32.h"
 
 using namespace p3d;
 
@@ -56,13 +57,14 @@ TEST_CASE("DAIR calibration: model members follow BEVHeight's rules", "[io]") {
     CameraModel c = read_dair_camera(kDir + "dair_intrinsic.json", kDir + "dair_l2c.json");
     CHECK(c.K[0] == Approx(2183.375));
     CHECK(c.K[5] == Approx(567.568));
-    // the test camera sits 6.2 m above the ego plane z = 0 (tests/data/calib was built that way)
-    CHECK(c.denorm[3] == Approx(6.2).epsilon(1e-9));
-    CHECK(c.ref_height == Approx(6.2).epsilon(1e-9));
+    // the test camera sits 6.2 m above the ego plane z = 0 (tests/data/calib was built that way);
+    // the plane goes through BEVHeight's float32 sensor2ego round trip (next test), so to ~1e-7
+    CHECK(c.denorm[3] == Approx(6.2).margin(1e-6));
+    CHECK(c.ref_height == Approx(6.2).margin(1e-6));
     // denorm[:3] = ego up axis in camera coordinates = third column of R_l2c
-    CHECK(c.denorm[0] == Approx(c.lidar2cam[2]).margin(1e-12));
-    CHECK(c.denorm[1] == Approx(c.lidar2cam[6]).margin(1e-12));
-    CHECK(c.denorm[2] == Approx(c.lidar2cam[10]).margin(1e-12));
+    CHECK(c.denorm[0] == Approx(c.lidar2cam[2]).margin(1e-6));
+    CHECK(c.denorm[1] == Approx(c.lidar2cam[6]).margin(1e-6));
+    CHECK(c.denorm[2] == Approx(c.lidar2cam[10]).margin(1e-6));
     CHECK(max_abs_diff(mat4_mul(c.cam2lidar, c.lidar2cam), mat4_identity()) < 1e-12);
     // R_v maps the down normal onto +y
     Vec3 d = mat3_apply(c.sensor2virtual, c.down_normal());
@@ -74,6 +76,52 @@ TEST_CASE("DAIR calibration: model members follow BEVHeight's rules", "[io]") {
     CHECK(o[0] == Approx(0.5).margin(1e-9));
     CHECK(o[1] == Approx(-0.3).margin(1e-9));
     CHECK(o[2] == Approx(6.2).margin(1e-9));
+}
+
+// Expected values: the reference (reference/p3d_ref/bev_geom.py camera_mats: float32
+// sensor2ego, torch.inverse in float32, get_denorm in float64) on these files, printed with 17
+// digits. synroad_*_far: the camera of SynRoad frame 500002 (scripts/demo.sh), whose plane from the
+// float64 extrinsics is 7.5e-6 m off the reference's and put a far frustum point into another
+// voxel cell (test_bevgeom_geometry "a far frustum point on a voxel border").
+TEST_CASE("DAIR ground plane: the reference's float32 round trip, to the last digits", "[io]") {
+    struct Case {
+        const char* intr;
+        const char* l2c;
+        double denorm[4];
+        float ref_h;
+    } cases[] = {{"dair_intrinsic.json", "dair_l2c.json",
+                  {1.0678070825335722e-09, -0.98162718371228563, -0.19080899401518456, 6.1999999732273405}, 6.19999981f},
+                 {"synroad_intrinsic_far.json", "synroad_l2c_far.json",
+                  {0.0085812662748157697, -0.89885100906437965, -0.43817031548596175, 7.9403112049982454}, 7.94031143f}};
+    for (const Case& k : cases) {
+        INFO(k.l2c);
+        CameraModel c = read_dair_camera(kDir + k.intr, kDir + k.l2c);
+        for (int i = 0; i < 4; ++i) CHECK(c.denorm[i] == Approx(k.denorm[i]).margin(1e-12));
+        CHECK((float)c.ref_height == k.ref_h);
+    }
+}
+
+TEST_CASE("mat4_inverse_f32_torch: torch.inverse of a float32 sensor2ego, bit for bit", "[io]") {
+    // sensor2ego (float32) of synroad_l2c_far.json and torch 1.13's inverse of it (reference values)
+    const float s2e[16] = {0.00661619147f, -0.438126355f, 0.898889065f,  -0.95492655f, -0.999941289f, -0.0106126377f,
+                           0.00218728534f, -0.470563293f, 0.00858127698f, -0.898850739f, -0.43817085f, 7.94031811f,
+                           0.f,            0.f,           0.f,            1.f};
+    const float inv[16] = {0.00661616772f, -0.99994123f,   0.00858126581f, -0.532355666f,
+                           -0.438125819f,  -0.0106126247f, -0.898849964f,  6.71378279f,
+                           0.898889303f,   0.00218729209f, -0.438170463f,  4.33861542f,
+                           8.94069672e-08f, 9.31322575e-10f, 2.98023224e-08f, 1.f};
+    Mat4 a;
+    for (int i = 0; i < 16; ++i) a[i] = s2e[i];
+    const Mat4 r = mat4_inverse_f32_torch(a);
+    for (int i = 0; i < 16; ++i) {
+        INFO("element " << i);
+        CHECK((float)r[i] == inv[i]);
+    }
+    // the float64 inverse differs in the last digits (what the engine used before)
+    const Mat4 d = mat4_inverse(a);
+    int differ = 0;
+    for (int i = 0; i < 16; ++i) differ += (float)d[i] != inv[i];
+    CHECK(differ > 0);
 }
 
 TEST_CASE("DAIR calibration: numbers as strings inside 'transform' read the same", "[io]") {

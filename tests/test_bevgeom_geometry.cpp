@@ -223,6 +223,34 @@ TEST_CASE("voxel cells from the engine's geometry match the reference's, except 
     CHECK(border <= 2);
 }
 
+TEST_CASE("a far frustum point on a voxel border lands in the reference's cell (SynRoad camera)", "[layer]") {
+    // SynRoad frame 500002 (tests/data/calib/synroad_*_far.json) with the Pro3D-tiny grid: the
+    // frustum point (height bin 29, row 1, column 26) of the reference (bev_geom.get_geometry on
+    // bev_geom.camera_mats, float32) is at ego x = 32.0000038, 4e-6 m past the border of cells 19 /
+    // 20; the reference puts it into cell (x 20, y 25, z 0). With the ground plane from the float64
+    // extrinsics the engine had x = 31.99996 (cell 19) and the scores of the boxes near it moved by
+    // ~0.01 (docs/models.md "Engine vs reference").
+    CameraModel c = read_dair_camera("tests/data/calib/synroad_intrinsic_far.json", "tests/data/calib/synroad_l2c_far.json");
+    BevGridConfig g;
+    g.x_bound = {0.0, 102.4, 1.6};
+    g.y_bound = {-51.2, 51.2, 1.6};
+    g.d_bound = {-2.0, 0.0, 30};
+    g.final_h = 288, g.final_w = 512;
+    PreprocessConfig pc;
+    pc.final_h = 288, pc.final_w = 512;
+    ImageAug aug = test_time_aug(pc);
+    std::vector<float> xyz((size_t)g.depth() * g.fh() * g.fw() * 3);
+    compute_geometry(c, aug.ida, mat4_identity(), g, xyz.data());
+    const float* p = xyz.data() + (((int64_t)29 * g.fh() + 1) * g.fw() + 26) * 3;
+    CHECK(p[0] == Approx(32.0000038).margin(2e-5));
+    CHECK(p[1] == Approx(-10.635988).margin(2e-5));
+    int32_t id[3];
+    VoxelIndexer(g).ids(p, 1, id);
+    CHECK(id[0] == 20);
+    CHECK(id[1] == 25);
+    CHECK(id[2] == 0);
+}
+
 TEST_CASE("preprocessing config: image sizes are whole numbers in [1, 32768]", "[bevgeom][config]") {
     auto err = [](const nlohmann::json& j) -> std::string {
         try {
