@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The paper's ablation rows on held-out SynRoad frames, scored by `pro3d eval` on the engine's
 # output, each 3D row also run by the reference pipeline (reference/ref_detect.py) on the same
-# frames and prompts to compare the engine's AP with the reference's (docs/models.md "Ablation").
+# frames and prompts to compare the engine's AP with the reference's (docs/models.md "Ablation"):
+# reference/parity.py, the largest |AP engine - reference| over the 18 3D / BEV values, raw and with
+# the lines within 1e-3 above the 0.3 label cut removed from both sides ("banded").
 # usage: scripts/ablation.sh PRO3D_BINARY DEMO_DIR      (DEMO_DIR: a finished scripts/demo.sh run:
 #        its frames, priors and Pro3D predictions are reused). Writes DEMO_DIR/ablation/ and
 #        prints one table: rows x (3D and BEV AP R40 moderate, loose set, per class) + night rows.
@@ -69,9 +71,9 @@ run_rows() {
     cp "$DEMO"/pred/*.txt "$A/e_pro3d/"
 }
 run_rows
-"${PY[@]}" - "$P" "$DEMO" "$A" <<'PY'
+"${PY[@]}" - "$P" "$DEMO" "$A" "$SRC" <<'PY'
 import json, os, subprocess, sys, tempfile
-P, demo, A = sys.argv[1:]
+P, demo, A, src = sys.argv[1:]
 info = json.load(open(os.path.join(demo, "data/data_info.json")))
 night = {os.path.basename(e["image_path"])[:-4] for e in info if e["night"]}
 def ev(pred, subset=None):
@@ -90,7 +92,7 @@ rows = [("proj. w/ class prior (DINO-tiny prompts)", "e_projprior", None),
         ("Pro3D-tiny + scene prior, DINO-tiny prompts, joint", "e_pro3d", "r_pro3d"),
         ("Pro3D-tiny + scene prior, ground-truth prompts", "e_pro3d_gt", "r_pro3d_gt")]
 cls = ("Car", "Pedestrian", "Cyclist")
-print("| row | frames | " + " | ".join(f"{c} 3D" for c in cls) + " | " + " | ".join(f"{c} BEV" for c in cls) + " | engine - reference (max) |")
+print("| row | frames | " + " | ".join(f"{c} 3D" for c in cls) + " | " + " | ".join(f"{c} BEV" for c in cls) + " | engine - reference (max; raw / banded) |")
 print("|---|---|" + "---|" * 7)
 out = {}
 for name, e, r in rows:
@@ -98,10 +100,15 @@ for name, e, r in rows:
         m = ev(os.path.join(A, e), sub)
         vals = [m[f"KITTI/{c}_{k}_moderate_loose"] for k in ("3D", "BEV") for c in cls]
         diff = "-"
-        if r:
-            mr = ev(os.path.join(A, r), sub)
-            keys = [f"KITTI/{c}_{k}_{lv}_loose" for c in cls for k in ("3D", "BEV") for lv in ("easy", "moderate", "hard")]
-            diff = "%.4f" % max(abs(m[k] - mr[k]) for k in keys)
+        if r:  # reference/parity.py: raw and cut-banded max |AP engine - reference| over the 18 values
+            js = os.path.join(A, "parity_%s_%s.json" % (r, "night" if sub else "all"))
+            ids = sorted(f[:-4] for f in os.listdir(os.path.join(A, e)) if f.endswith(".txt") and (sub is None or f[:-4] in sub))
+            subprocess.run([sys.executable, os.path.join(src, "reference/parity.py"), "--cli", P, "--gt",
+                            os.path.join(demo, "data"), "--eng", os.path.join(A, e), "--ref", os.path.join(A, r),
+                            "--frames", ",".join(ids), "--json", js], check=True, capture_output=True)
+            pj = json.load(open(js))
+            diff = "%.4f / %.4f (%d lone, %d at the cut)" % (pj["max_diff_raw"], pj["max_diff_banded"], len(pj["lone"]),
+                                                          len(pj["at_cut"]))
         label = name + (" (night)" if sub else "")
         out[label] = dict(zip([f"{c}_{k}" for k in ("3D", "BEV") for c in cls], vals), parity=diff)
         print(f"| {label} | {'night' if sub else 'all'} | " + " | ".join("%.2f" % v for v in vals) + f" | {diff} |")
