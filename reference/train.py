@@ -1,12 +1,14 @@
 #!/usr/bin/python3
-"""Trains the 3D branch (BEVHeight or Pro3D) on a DAIR-V2X-I-layout folder (docs/training.md).
+"""Trains the 3D branch (BEVHeight or Pro3D) or the 2D detector (DINO, --config dino_tiny) on a
+DAIR-V2X-I-layout folder (docs/training.md).
 
   PYTHONPATH=reference /usr/bin/python3 reference/train.py --data DIR --config pro3d_tiny --out RUN
       [--prior 'DIR/background/cam{camera:02d}_{tod}.png'] [--epochs N] [--batch B] [--resume RUN/last.pt]
   torchrun --nproc_per_node 2 reference/train.py ...          data-parallel (gloo on CPU, nccl on GPUs)
 
 Writes RUN/log.jsonl (one line per step, one per epoch with validation AP), RUN/last.pt (resumable),
-RUN/best.pt (best validation AP), RUN/model_config.json and RUN/preprocess.json for reference/export.py.
+RUN/best.pt (best validation AP: 3D, or 2D for DINO), RUN/model_config.json and RUN/preprocess.json
+(DINO: RUN/dino.pth) for reference/export.py.
 Bad input: one line on stderr, exit status 2."""
 import argparse
 import json
