@@ -70,7 +70,7 @@ target_link_libraries(p3d_layers PUBLIC p3d_engine p3d_weights_io)
 # pro3d CLI. P3D_TEST_SHAPES=reduced (scripts/test_arm.sh) shrinks the few long shape sweeps.
 set(P3D_ENGINE_TESTS test_engine_core test_engine_frames test_kernels_gemm test_kernels_conv
   test_kernels_conv_small test_attention_kernels test_layers_kernels test_layers_linear
-  test_bev_deform_conv test_weights_io test_kernels_arm)
+  test_bev_deform_conv test_weights_io test_kernels_arm test_gemm_f16_arm)
 if(P3D_BUILD_TESTS)
   enable_testing()
   add_library(p3d_catch_main OBJECT tests/catch_main.cpp)
