@@ -84,3 +84,13 @@ if(P3D_BUILD_TESTS)
       "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR};P3D_TEST_SHAPES=$ENV{P3D_TEST_SHAPES}")
   endforeach()
 endif()
+
+# pro3d/ (models, CLI) on aarch64: with the arm64 OpenCV sysroot of scripts/setup_arm_opencv.sh,
+# e.g. -DP3D_ARM_SYSROOT=/opt/p3d-arm64-sysroot (cmake/arm_pro3d.cmake). Empty: engine-only.
+set(P3D_ARM_SYSROOT "" CACHE PATH "arm64 OpenCV sysroot for building pro3d/ on aarch64 (empty: engine only)")
+if(P3D_ARM_SYSROOT)
+  if(NOT P3D_ARCH MATCHES "^armv8")
+    message(FATAL_ERROR "P3D_ARM_SYSROOT is for the aarch64 builds (P3D_ARCH=armv8 / armv8.2)")
+  endif()
+  include(cmake/arm_pro3d.cmake)
+endif()

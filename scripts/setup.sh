@@ -27,3 +27,5 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
+# `setup.sh arm` also unpacks Debian's arm64 OpenCV into /opt/p3d-arm64-sysroot (pro3d/ on ARM).
+if [ "${1:-}" = "arm" ]; then bash "$(dirname "$0")/setup_arm_opencv.sh"; fi
