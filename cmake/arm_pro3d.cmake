@@ -22,10 +22,11 @@ foreach(m core imgproc imgcodecs videoio)
   endif()
   target_link_libraries(p3d_opencv INTERFACE ${P3D_SYSROOT_LIB}/libopencv_${m}.so)
 endforeach()
-# The libraries OpenCV needs (gdal, tbb, ffmpeg, ...) are resolved in the sysroot at link time; at
+# The libraries OpenCV needs (gdal, tbb, ffmpeg, ...; a few, e.g. armadillo, in usr/lib) are
+# resolved in the sysroot at link time; at
 # run time by the box's own libraries, or under qemu by `qemu-aarch64 -L ${P3D_ARM_SYSROOT}`.
 target_link_options(p3d_opencv INTERFACE
-  "LINKER:-rpath-link,${P3D_SYSROOT_LIB}:${P3D_ARM_SYSROOT}/lib/aarch64-linux-gnu")
+  "LINKER:-rpath-link,${P3D_SYSROOT_LIB}:${P3D_ARM_SYSROOT}/lib/aarch64-linux-gnu:${P3D_ARM_SYSROOT}/usr/lib")
 
 # pro3d/api/version.h; only on the pro3d/ targets, so that the engine objects keep the engine-only
 # build's flags (and its ccache entries).
