@@ -9,6 +9,7 @@
 //  - on aarch64, the start-up CPU feature check ran (engine/cpu_features.cpp).
 #include <catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -136,20 +137,27 @@ TEST_CASE("GEMM and direct conv: every ISA gives the scalar kernels' bits", "[ke
             CHECK(std::memcmp(c.data(), ref.data(), c.size() * 4) == 0);
         }
     }
-    Conv2dGeom g;
-    g.cin = 13, g.cout = 21, g.kh = g.kw = 3, g.ph = g.pw = 1;
-    Conv2dShape s{g, 2, 17, 23};
-    auto x = rnd((size_t)2 * 13 * 17 * 23, 3), w = rnd((size_t)21 * 13 * 9, 4), b = rnd(21, 5);
-    Arena arena;
-    std::vector<float> ref((size_t)2 * 21 * s.oh() * s.ow());
-    const PackedConv ps = conv2d_pack(g, w.data(), KernelIsa::scalar, WinoMode::never);
-    conv2d_nchw_f32(s, x.data(), ps, b.data(), nullptr, Act::relu, ref.data(), arena, true);
-    for (KernelIsa isa : isas()) {
-        INFO("isa " << isa_name(isa));
-        const PackedConv pc = conv2d_pack(g, w.data(), isa, WinoMode::never);
-        std::vector<float> y(ref.size(), std::nanf(""));
-        conv2d_nchw_f32(s, x.data(), pc, b.data(), nullptr, Act::relu, y.data(), arena, true);
-        CHECK(std::memcmp(y.data(), ref.data(), y.size() * 4) == 0);
+    // stride 2 over 53 columns: whole stride-2 B-panel rows (the AVX-512 / NEON gathers of put_run)
+    for (int st : {1, 2}) {
+        Conv2dGeom g;
+        g.cin = 13, g.cout = 21, g.kh = g.kw = 3, g.ph = g.pw = 1, g.sh = g.sw = st;
+        const int W = st == 1 ? 23 : 53;
+        Conv2dShape s{g, 2, 17, W};
+        auto x = rnd((size_t)2 * 13 * 17 * W, 3), w = rnd((size_t)21 * 13 * 9, 4), b = rnd(21, 5);
+        Arena arena;
+        std::vector<float> ref((size_t)2 * 21 * s.oh() * s.ow());
+        const PackedConv ps = conv2d_pack(g, w.data(), KernelIsa::scalar, WinoMode::never);
+        conv2d_nchw_f32(s, x.data(), ps, b.data(), nullptr, Act::relu, ref.data(), arena, true);
+        for (KernelIsa isa : isas()) {
+            INFO("isa " << isa_name(isa) << " stride " << st);
+            const PackedConv pc = conv2d_pack(g, w.data(), isa, WinoMode::never);
+            std::vector<float> y(ref.size(), std::nanf(""));
+            conv2d_nchw_f32(s, x.data(), pc, b.data(), nullptr, Act::relu, y.data(), arena, true);
+            CHECK(std::memcmp(y.data(), ref.data(), y.size() * 4) == 0);
+            std::fill(y.begin(), y.end(), std::nanf(""));  // the im2col packing itself (put_run), not the phased copy
+            conv2d_implicit_gemm_f32(s, x.data(), pc, b.data(), nullptr, Act::relu, y.data(), arena);
+            CHECK(std::memcmp(y.data(), ref.data(), y.size() * 4) == 0);
+        }
     }
 }
 

@@ -79,6 +79,18 @@ static inline void put_run(float* drow, int64_t pstride, int col, int len, const
             _mm512_storeu_ps(d + 16, _mm512_permutex2var_ps(a2, ev, a3));
             src += 2 * NR;
 #endif
+#ifdef P3D_HAVE_VECNEON
+        } else if (NR == 12 && src && st == 2 && run == NR) {
+            // stride-2 panel row: even lanes of src[0..22]: two de-interleaving loads (LD2) for
+            // src[0..15], then (16, 18, 20, 22) from src[16..19] and src[19..22] (nothing past
+            // src[22] is touched); a copy, so the plain loop's values
+            const float32x4_t e0 = vld2q_f32(src).val[0], e1 = vld2q_f32(src + 8).val[0];
+            const float32x4_t lo = vld1q_f32(src + 16), hi = vld1q_f32(src + 19);
+            vst1q_f32(d, e0);
+            vst1q_f32(d + 4, e1);
+            vst1q_f32(d + 8, vuzp1q_f32(lo, vextq_f32(hi, hi, 1)));
+            src += 2 * NR;
+#endif
         } else if (!src) {
             for (int t = 0; t < run; ++t) d[t] = 0.f;
         } else if (st == 1) {

@@ -89,6 +89,26 @@ static void maxpool_plane(const Pool2dShape& s, const float* x, float* y) {
             }
         }
 #endif
+#ifdef P3D_HAVE_VECNEON
+        if (s.kw == 3 && s.sw == 2 && s.dw == 1) {
+            // The same 3x3/2 interior, 4 outputs at a time: taps j = 0, 1 are the even and odd
+            // lanes of a de-interleaving load (LD2) of b[0..7], tap 2 the even lanes shifted by
+            // one with b[8] (loads stay inside the taps); same (i, j) order and update rule.
+            for (; ow_v + 4 <= ow_hi; ow_v += 4) {
+                float32x4_t m = vdupq_n_f32(ninf);
+                for (int i = i0; i < i1; ++i) {
+                    const float* b = x + (int64_t)(oh * s.sh - s.ph + i * s.dh) * s.w + (int64_t)ow_v * 2 - s.pw;
+                    const float32x4x2_t eo = vld2q_f32(b);
+                    const float32x4_t tap[3] = {eo.val[0], eo.val[1], vextq_f32(eo.val[0], vdupq_n_f32(b[8]), 1)};
+                    for (int j = 0; j < 3; ++j) {  // take = tap > m || tap is NaN
+                        const uint32x4_t take = vorrq_u32(vcgtq_f32(tap[j], m), vmvnq_u32(vceqq_f32(tap[j], tap[j])));
+                        m = vbslq_f32(take, tap[j], m);
+                    }
+                }
+                vst1q_f32(yr + ow_v, m);
+            }
+        }
+#endif
         for (int ow = ow_v; ow < ow_hi; ++ow) yr[ow] = ninf;
         for (int i = i0; i < i1; ++i) {
             const float* xr = x + (int64_t)(oh * s.sh - s.ph + i * s.dh) * s.w;
