@@ -49,3 +49,6 @@ file(GLOB P3D_CLI_SRC CONFIGURE_DEPENDS pro3d/cli/*.cpp)
 add_executable(pro3d ${P3D_CLI_SRC})
 target_link_libraries(pro3d PRIVATE p3d_api p3d_tools p3d_host_headers)
 message(STATUS "pro3d: pro3d/ and the pro3d CLI against the arm64 OpenCV in ${P3D_ARM_SYSROOT}")
+# No build-tree RPATH into the sysroot (cmake would add one for the full library paths): on the
+# box the system's OpenCV is found by the loader, under qemu through -L.
+set_target_properties(pro3d PROPERTIES SKIP_BUILD_RPATH ON)

@@ -57,7 +57,7 @@ TEST_CASE("fp16 FMA GEMM equals its scalar fp16 twin bit for bit", "[kernel][f16
         const int64_t lda = d.k + 3, ldc = d.n + 5;
         auto A = testutil::rnd((size_t)(d.m * lda), 21), B = testutil::rnd((size_t)(d.n * d.k), 22);
         auto bias = testutil::rnd((size_t)d.n, 23);
-        const bool big = d.m * d.n * d.k > 1000000;  // reduced: one layout, two chunks (scalar twin under qemu)
+        const bool big = d.m * d.n * d.k > 300000;  // reduced: one layout, two chunks (scalar twin under qemu)
         for (bool trans : {false, true}) {
             if (testutil::reduced_shapes() && big && trans) continue;
             const PackedBH p = gemm_pack_b_h(d.k, d.n, B.data(), trans ? d.k : d.n, trans);
@@ -96,7 +96,7 @@ TEST_CASE("fp16 FMA GEMM: 1, 2 and 3 threads give the same bits", "[kernel][f16]
 }
 
 // Error against the fp32 GEMM (double-accumulated reference on the unrounded A, B, plus bias),
-// worst over kDims, for each chunk length; "floor": the same with A and B rounded to fp16 but
+// worst over kDims (reduced shapes: without 64x256x1024), for each chunk length; "floor": the same with A and B rounded to fp16 but
 // accumulated exactly (what no accumulation scheme can beat). Inputs: A and B uniform in [-1, 1)
 // (as docs/arm.md's fp16-storage table), and A in [0, 4) (post-ReLU-like, partial sums grow
 // without cancelling: the hard case for fp16 accumulation).
@@ -107,6 +107,7 @@ TEST_CASE("fp16 FMA GEMM: error against fp32 per chunk length", "[kernel][f16]")
         std::vector<double> worst(std::size(chunks), 0.0);
         double floor_err = 0;
         for (const D& d : kDims) {
+            if (testutil::reduced_shapes() && d.m * d.n * d.k > 10000000) continue;  // the double reference under qemu
             auto A = testutil::rnd((size_t)(d.m * d.k), 41), B = testutil::rnd((size_t)(d.k * d.n), 42);
             auto bias = testutil::rnd((size_t)d.n, 43);
             if (input == 1)
