@@ -80,8 +80,10 @@ if(P3D_BUILD_TESTS)
     target_link_libraries(${name} PRIVATE p3d_catch_main p3d_layers)
     add_test(NAME ${name} COMMAND ${name} --order rand --rng-seed 1234 ~[cli]
              WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+    # P3D_TEST_SHAPES is not set here: the tests inherit ctest's own (`P3D_TEST_SHAPES=reduced ctest`);
+    # a configure-time copy would pin the value cmake saw (empty in scripts/test_arm.sh).
     set_tests_properties(${name} PROPERTIES ENVIRONMENT
-      "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR};P3D_TEST_SHAPES=$ENV{P3D_TEST_SHAPES}")
+      "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR}")
   endforeach()
 endif()
 
