@@ -30,7 +30,7 @@ mapfile -t pkgs < <(apt-get install -s --no-install-recommends "${WANT[@]}" 2>/d
                     awk '$1 == "Inst" && $2 ~ /:arm64$/ {print $2}')
 [ ${#pkgs[@]} -gt 0 ] || { echo "[setup] arm64 OpenCV: apt resolved no packages" >&2; exit 1; }
 tmp=$(mktemp -d)
-chmod 755 "$tmp"  # apt downloads as _apt
+chown _apt "$tmp" 2>/dev/null || chmod 777 "$tmp"  # apt downloads as the _apt user
 trap 'rm -rf "$tmp"' EXIT
 echo "[setup] arm64 OpenCV sysroot $ROOT: downloading ${#pkgs[@]} packages"
 (cd "$tmp" && apt-get download -qq "${pkgs[@]}" >/dev/null)
