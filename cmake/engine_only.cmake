@@ -70,7 +70,7 @@ target_link_libraries(p3d_layers PUBLIC p3d_engine p3d_weights_io)
 # pro3d CLI. P3D_TEST_SHAPES=reduced (scripts/test_arm.sh) shrinks the few long shape sweeps.
 set(P3D_ENGINE_TESTS test_engine_core test_engine_frames test_kernels_gemm test_kernels_conv
   test_kernels_conv_small test_attention_kernels test_layers_kernels test_layers_linear
-  test_bev_deform_conv test_weights_io test_kernels_arm)
+  test_bev_deform_conv test_weights_io test_kernels_arm test_gemm_f16_arm)
 if(P3D_BUILD_TESTS)
   enable_testing()
   add_library(p3d_catch_main OBJECT tests/catch_main.cpp)
@@ -80,7 +80,19 @@ if(P3D_BUILD_TESTS)
     target_link_libraries(${name} PRIVATE p3d_catch_main p3d_layers)
     add_test(NAME ${name} COMMAND ${name} --order rand --rng-seed 1234 ~[cli]
              WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+    # P3D_TEST_SHAPES is not set here: the tests inherit ctest's own (`P3D_TEST_SHAPES=reduced ctest`);
+    # a configure-time copy would pin the value cmake saw (empty in scripts/test_arm.sh).
     set_tests_properties(${name} PROPERTIES ENVIRONMENT
-      "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR};P3D_TEST_SHAPES=$ENV{P3D_TEST_SHAPES}")
+      "P3D_SOURCE_DIR=${CMAKE_SOURCE_DIR};P3D_BINARY_DIR=${CMAKE_BINARY_DIR}")
   endforeach()
+endif()
+
+# pro3d/ (models, CLI) on aarch64: with the arm64 OpenCV sysroot of scripts/setup_arm_opencv.sh,
+# e.g. -DP3D_ARM_SYSROOT=/opt/p3d-arm64-sysroot (cmake/arm_pro3d.cmake). Empty: engine-only.
+set(P3D_ARM_SYSROOT "" CACHE PATH "arm64 OpenCV sysroot for building pro3d/ on aarch64 (empty: engine only)")
+if(P3D_ARM_SYSROOT)
+  if(NOT P3D_ARCH MATCHES "^armv8")
+    message(FATAL_ERROR "P3D_ARM_SYSROOT is for the aarch64 builds (P3D_ARCH=armv8 / armv8.2)")
+  endif()
+  include(cmake/arm_pro3d.cmake)
 endif()
