@@ -7,6 +7,7 @@
 #include <cstring>
 
 #include "engine/check.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/parallel.h"
 
 
@@ -175,6 +176,11 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
                      Act act, float* C, int64_t ldc) {
     const int64_t N = B.N, K = B.K;
     if (M <= 0 || N <= 0) return;
+    if (B.bf16) {
+        warm_thread_scratch();
+        gemm_bf16_packed(M, A, lda, B, bias, act, C, ldc);
+        return;
+    }
     gk::dispatch(B.isa, [&]<class V>() {
         constexpr int NR = gk::Cfg<V>::NV * V::W;
         const int64_t npad = (N + NR - 1) / NR * NR;

@@ -23,6 +23,7 @@ struct PackedB {
     int64_t K = 0, N = 0;
     KernelIsa isa = KernelIsa::scalar;  // kernel family the panels are laid out for
     bool f16 = false;                   // panels hold fp16 bit patterns (gemm_pack_b_f16)
+    bool bf16 = false;                  // panels hold bf16 pairs (gemm_pack_b_bf16, gemm_bf16.h)
     Tensor panels;                      // per k-block: [N/NR][kc][NR], zero-padded (gemm.cpp)
 };
 PackedB gemm_pack_b(int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b,
@@ -36,6 +37,7 @@ PackedB gemm_pack_b_f16(int64_t K, int64_t N, const float* B, int64_t ldb, bool 
 // The value gemm_pack_b_f16 stores for b, as a float.
 float gemm_round_f16(float b);
 
+// With a bf16 B (gemm_pack_b_bf16) this runs gemm_bf16_packed: A is rounded to bf16 too.
 void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias,
                      Act act, float* C, int64_t ldc);
 
