@@ -81,6 +81,7 @@ int main(int argc, char** argv) {
     int threads = 2, rounds = 2, reps = 3, warmup = 1;
     bool ref = true, jemalloc = false;
     WinoWeights store = WinoWeights::per_call;
+    Precision prec = Precision::fp32;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -98,6 +99,7 @@ int main(int argc, char** argv) {
         else if (a == "--preset") preset = next();
         else if (a == "--no-ref") ref = false;
         else if (a == "--jemalloc") jemalloc = true;
+        else if (a == "--precision") prec = bench::parse_precision_or_exit(next(), "bench_bev");
         else if (a == "--wino-weights") {
             if (!bench::parse_wino_weights(next(), store)) {
                 std::fprintf(stderr, "bench_bev: --wino-weights: per-call or stored\n");
@@ -133,6 +135,7 @@ int main(int argc, char** argv) {
         for (const TensorInfo& t : f.tensors()) weights_mb += (double)(t.end - t.begin) / (1024.0 * 1024.0);
         WeightStore ws(f);
         ws.wino_weights = store;
+        ws.precision = prec;
         model.load(ws);
     }
     const double rss_after_load = vm_hwm_mb();

@@ -82,6 +82,7 @@ static nlohmann::json run_case(const std::string& name, const std::string& cfg, 
     set_num_threads(threads);
     TensorFile f = TensorFile::open(wpath);
     WeightStore ws(f);
+    ws.precision = g_precision;
     dino::DinoModel m;
     m.load(ws, dino::DinoConfig::from_json(ws.config(), wpath));
     ws.check_all_used();
@@ -136,6 +137,8 @@ static nlohmann::json run_case(const std::string& name, const std::string& cfg, 
     out["total"] = {{"gflop", tot_gf}, {"engine_ms", te}, {"ref_ms", tr}, {"ratio", tr / te}};
     return out;
 }
+
+static Precision g_precision = Precision::fp32;  // --precision: every model this bench loads
 
 struct FileOpts {
     std::string weights, input, output, topk_in;
@@ -198,6 +201,7 @@ static int run_files(const FileOpts& o) {
     set_num_threads(o.threads);
     TensorFile f = TensorFile::open(o.weights);
     WeightStore ws(f);
+    ws.precision = g_precision;
     dino::DinoModel m;
     m.load(ws, dino::DinoConfig::from_json(ws.config(), o.weights));
     ws.check_all_used();
@@ -298,6 +302,7 @@ int main(int argc, char** argv) {
         else if (a == "--topk-in") fo.topk_in = next();
         else if (a == "--warmup") fo.warmup = std::atoi(next().c_str());
         else if (a == "--encoder-gemms") fo.encoder_gemms = true;
+        else if (a == "--precision") g_precision = bench::parse_precision_or_exit(next(), "bench_dino");
         else {
             std::fprintf(stderr, "bench_dino: unknown argument %s\n", a.c_str());
             return 2;

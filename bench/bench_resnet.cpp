@@ -96,10 +96,11 @@ struct Runner {
     Ctx ctx;
     // The file is closed after loading (the layers hold packed copies), so its mapping does not
     // count in the peak RSS.
-    Runner(const std::string& path, int depth, bool exact, WinoWeights store) {
+    Runner(const std::string& path, int depth, bool exact, WinoWeights store, Precision prec = Precision::fp32) {
         TensorFile file = TensorFile::open(path);
         WeightStore ws(file);
         ws.wino_weights = exact ? WinoWeights::none : store;
+        ws.precision = prec;
         ResNetConfig cfg;
         cfg.depth = depth;
         net.load(ws, "", cfg);
@@ -127,6 +128,7 @@ int main(int argc, char** argv) {
     int depth = 0, H = 0, W = 0, threads = 0, reps = 0;
     bool exact = false;
     WinoWeights store = WinoWeights::per_call;
+    Precision prec = Precision::fp32;
     bool profile = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -146,6 +148,7 @@ int main(int argc, char** argv) {
         else if (a == "--threads") threads = std::atoi(next().c_str());
         else if (a == "--reps") reps = std::atoi(next().c_str());
         else if (a == "--exact") exact = true;
+        else if (a == "--precision") prec = parse_precision_or_exit(next(), "bench_resnet");
         else if (a == "--profile") profile = true;
         else if (a == "--wino-weights") {
             if (!parse_wino_weights(next(), store)) {
@@ -163,7 +166,7 @@ int main(int argc, char** argv) {
             return 2;
         }
         set_num_threads(threads);
-        Runner r(weights, depth, exact, store);
+        Runner r(weights, depth, exact, store, prec);
         Tensor x = r.ctx.arena.alloc({1, 3, H, W});
         if (!input.empty()) {
             auto v = read_f32(input, (size_t)x.numel());
@@ -205,7 +208,7 @@ int main(int argc, char** argv) {
     for (int d : {18, 50, 101}) {
         const std::string path = "/tmp/p3d_bench_resnet" + std::to_string(d) + ".safetensors";
         write_random_resnet(d, path);
-        Runner r(path, d, exact, store);
+        Runner r(path, d, exact, store, prec);
         std::mt19937 rng(7);
         std::uniform_real_distribution<float> ud(-1.f, 1.f);
         for (const auto& sz : sizes) {

@@ -15,6 +15,8 @@
 #include <utility>
 
 #include "engine/arena.h"
+#include "engine/check.h"
+#include "layers/precision.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_kernel.h"
 #include "engine/kernels/winograd.h"
@@ -405,6 +407,24 @@ std::vector<ConvCase> resnet_conv_cases(int depth, int h, int w) {
         }
     }
     return out;
+}
+
+Precision parse_precision_or_exit(const std::string& v, const char* bench) {
+    Precision p;
+    if (v == "fp32") p = Precision::fp32;
+    else if (v == "bf16") p = Precision::bf16;
+    else if (v == "fp16") p = Precision::fp16;
+    else {
+        std::fprintf(stderr, "%s: --precision '%s': expected fp32, bf16 or fp16\n", bench, v.c_str());
+        std::exit(2);
+    }
+    try {
+        check_precision(p);
+    } catch (const UnsupportedError& e) {
+        std::fprintf(stderr, "%s: %s\n", bench, e.what());
+        std::exit(4);
+    }
+    return p;
 }
 
 bool parse_wino_weights(const std::string& v, WinoWeights& out) {

@@ -55,6 +55,9 @@ std::string source_root();
 std::string reference_python();
 // The value of --wino-weights ("per-call" or "stored"); false for anything else.
 bool parse_wino_weights(const std::string& v, WinoWeights& out);
+// The value of --precision ("fp32", "bf16", "fp16"): exits 2 on anything else, and 4 (one line)
+// when this build / CPU cannot run it (layers/precision.h check_precision).
+Precision parse_precision_or_exit(const std::string& v, const char* bench);
 
 // One conv of a torchvision ResNet (v1.5: stride on the 3x3) and how often it occurs.
 struct ConvCase {

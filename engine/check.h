@@ -16,6 +16,11 @@ struct Error : std::runtime_error {
 struct InputError : Error {
     using Error::Error;
 };
+// The CPU or the build lacks an instruction-set feature a requested option needs (e.g.
+// --precision bf16 without AVX512-BF16). Exit status 4 in the CLI, as the start-up CPU check.
+struct UnsupportedError : Error {
+    using Error::Error;
+};
 // An internal contract between layers was broken (a bug, or a config the model cannot run).
 struct ShapeError : Error {
     using Error::Error;

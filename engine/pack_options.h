@@ -1,5 +1,6 @@
 #pragma once
-// Load-time choice of how 3x3 convolution weights are kept (docs/perf.md, "Memory").
+// Load-time choices of how weights are kept: 3x3 convolution weights (docs/perf.md, "Memory")
+// and the arithmetic precision of the GEMM layers (docs/perf.md, "bf16").
 namespace p3d {
 
 enum class WinoWeights {
@@ -10,5 +11,15 @@ enum class WinoWeights {
     both,      // U and the direct panels (benchmarks and tests that compare the two paths)
     none,      // no Winograd weights: the direct (exact) path only
 };
+
+// Weights and products of the GEMM layers (Linear; Conv2d's direct GEMM paths). Accumulation is
+// fp32 in all three; everything else (norms, softmax, sampling, deformable convs) stays fp32.
+enum class Precision {
+    fp32,  // the default and the reference of record
+    bf16,  // weights rounded to bf16 once at load, activations rounded when read by the kernel:
+           // AVX512-BF16 (vdpbf16ps) only (gemm_bf16_available)
+    fp16,  // weights stored as fp16 (half the bytes), widened to fp32 on load: every ISA
+};
+inline const char* precision_name(Precision p) { return p == Precision::bf16 ? "bf16" : p == Precision::fp16 ? "fp16" : "fp32"; }
 
 }  // namespace p3d

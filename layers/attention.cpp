@@ -71,9 +71,9 @@ void MultiheadAttention::load(WeightStore& ws, const std::string& prefix, int64_
     heads = heads_;
     Tensor w = ws.get(prefix + ".in_proj_weight", {3 * d, d});
     Tensor b = ws.get(prefix + ".in_proj_bias", {3 * d});
-    q_proj.load_raw(w.data(), b.data(), d, d);
-    k_proj.load_raw(w.data() + d * d, b.data() + d, d, d);
-    v_proj.load_raw(w.data() + 2 * d * d, b.data() + 2 * d, d, d);
+    q_proj.load_raw(w.data(), b.data(), d, d, Act::none, ws.precision);
+    k_proj.load_raw(w.data() + d * d, b.data() + d, d, d, Act::none, ws.precision);
+    v_proj.load_raw(w.data() + 2 * d * d, b.data() + 2 * d, d, d, Act::none, ws.precision);
     out_proj.load(ws, prefix + ".out_proj", d, d, true);
 }
 

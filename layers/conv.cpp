@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "layers/precision.h"
+
 namespace p3d {
 
 void load_bn_affine(WeightStore& ws, const std::string& p, int64_t c, float eps, Tensor& scale, Tensor& shift) {
@@ -67,7 +69,8 @@ void Conv2d::load_stacked(WeightStore& ws, const std::vector<std::string>& prefi
     for (int i = 0; i < n; ++i)
         read_folded(ws, prefixes[i], geom, has_bias, bns[i], wt.data() + (int64_t)i * geom.cout * per,
                     bias.data() + (int64_t)i * geom.cout);
-    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights);
+    check_precision(ws.precision);
+    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights, 0, conv_precision(ws.precision));
 }
 
 Conv2dShape Conv2d::call_shape(const Tensor& x) const {
@@ -80,6 +83,7 @@ Conv2dShape Conv2d::call_shape(const Tensor& x) const {
 // Profiler stage of one call, by the path the kernel takes (names are literals).
 static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, bool exact) {
     if (conv2d_uses_winograd(s, w, exact)) return "conv.winograd";
+    if (w.bf16) return s.g.kh == 1 && s.g.kw == 1 ? "conv.bf16.1x1" : "conv.bf16.kxk";
     if (s.g.kh == 1 && s.g.kw == 1) return s.g.sh == 1 && s.g.sw == 1 ? "conv.1x1" : "conv.1x1.strided";
     return s.g.sh == 1 && s.g.sw == 1 ? "conv.kxk" : "conv.kxk.strided";
 }

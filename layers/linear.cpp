@@ -3,16 +3,17 @@
 #include <algorithm>
 
 #include "engine/parallel.h"
+#include "layers/precision.h"
 
 namespace p3d {
 
-void Linear::load_raw(const float* wt, const float* b, int64_t in_, int64_t out_, Act a) {
+void Linear::load_raw(const float* wt, const float* b, int64_t in_, int64_t out_, Act a, Precision prec) {
     P3D_CHECK(in_ > 0 && out_ > 0, "linear: bad size in=", in_, " out=", out_);
     in = in_;
     out = out_;
     act = a;
     // nn.Linear computes x W^T, W [out, in]: B = W^T is W read transposed (ldb = in).
-    w = gemm_pack_b(in, out, wt, in, /*trans_b=*/true);
+    w = pack_gemm_weights(prec, in, out, wt, in, /*trans_b=*/true);
     bias = Tensor::zeros({out});
     if (b) bias.copy_from(Tensor::view(b, {out}));
 }
@@ -22,7 +23,7 @@ void Linear::load(WeightStore& ws, const std::string& prefix, int64_t in_, int64
     Tensor wt = ws.get(prefix + ".weight", {out_, in_});
     Tensor b;
     if (has_bias) b = ws.get(prefix + ".bias", {out_});
-    load_raw(wt.data(), has_bias ? b.data() : nullptr, in_, out_, a);
+    load_raw(wt.data(), has_bias ? b.data() : nullptr, in_, out_, a, ws.precision);
 }
 
 void Linear::forward_rows(int64_t m, const float* x, int64_t lda, float* y, int64_t ldy) const {

@@ -34,6 +34,8 @@ class WeightStore {
     // How the layers keep 3x3 conv weights (engine/pack_options.h); set before loading a model.
     // Loading for `exact` runs: WinoWeights::none (or per_call, which keeps the direct panels too).
     WinoWeights wino_weights = WinoWeights::per_call;
+    // The GEMM layers' precision (engine/pack_options.h; layers/precision.h picks the packing).
+    Precision precision = Precision::fp32;
 
   private:
     const TensorInfo& info(const std::string& name) const;

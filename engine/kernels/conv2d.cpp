@@ -11,6 +11,7 @@
 #include "engine/kernels/conv2d_grid.h"
 #include "engine/kernels/conv2d_phased.h"
 #include "engine/kernels/conv2d_small.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/winograd.h"
 #include "engine/parallel.h"
 
@@ -35,7 +36,26 @@ static Tensor pack_conv_a(const Conv2dGeom& g, const float* w) {
     return t;
 }
 
-PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino, WinoWeights store, int wino_tile) {
+// [groups][npan][MR rows][ceil(K/2)] bf16 pairs of the weights (rows past cout_g: zeros).
+static Tensor pack_conv_a_bf16(const Conv2dGeom& g, const float* w) {
+    constexpr int MR = gkb::MR;
+    const int opg = g.cout / g.groups;
+    const int64_t K = (int64_t)(g.cin / g.groups) * g.kh * g.kw, kpt = (K + 1) / 2;
+    const int64_t npan = (opg + MR - 1) / MR;
+    Tensor t = Tensor::zeros({(int64_t)g.groups * npan * MR * std::max<int64_t>(kpt, 1)});
+    uint32_t* d = reinterpret_cast<uint32_t*>(t.data());
+    for (int gr = 0; gr < g.groups; ++gr)
+        for (int o = 0; o < opg; ++o) {
+            const float* src = w + ((int64_t)gr * opg + o) * K;
+            uint32_t* dr = d + (((int64_t)gr * npan + o / MR) * MR + o % MR) * kpt;
+            for (int64_t k = 0; k < K; k += 2)
+                dr[k / 2] = (uint32_t)bf16_bits(src[k]) | ((uint32_t)(k + 1 < K ? bf16_bits(src[k + 1]) : 0) << 16);
+        }
+    return t;
+}
+
+PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino, WinoWeights store, int wino_tile,
+                       Precision prec) {
     P3D_CHECK(g.cin > 0 && g.cout > 0 && g.groups > 0 && g.cin % g.groups == 0 && g.cout % g.groups == 0 &&
                   g.kh > 0 && g.kw > 0 && g.sh > 0 && g.sw > 0 && g.dh > 0 && g.dw > 0 && g.ph >= 0 && g.pw >= 0,
               "bad conv geometry");
@@ -48,9 +68,14 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoM
     p.wino_tile = wino_tile ? wino_tile : winograd_choose_tile(g);
     // No copy of the original weights is kept (memory: peak RSS is a target). U is derived from
     // the direct panels, so per-call and stored U are the same numbers.
-    gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });
     p.wino_ok = store != WinoWeights::none && wino != WinoMode::never && winograd_qualifies(g) &&
                 (wino == WinoMode::always || winograd_pays_channels(g));
+    if (prec == Precision::bf16 && !p.wino_ok) {
+        p.bf16 = true;
+        p.packed = pack_conv_a_bf16(g, w);
+        return p;
+    }
+    gk::dispatch(p.isa, [&]<class V>() { p.packed = pack_conv_a<V>(g, w); });
     if (p.wino_ok && (store == WinoWeights::stored || store == WinoWeights::both)) {
         p.wino = winograd_pack(p);
         if (store == WinoWeights::stored) p.packed = Tensor();
@@ -250,6 +275,76 @@ static void conv_implicit_gemm(const Conv2dShape& s, const float* x, const Packe
     });
 }
 
+// The implicit GEMM in bf16 (PackedConv::bf16): the fp32 path's job grid; per K-block (even
+// length: pairs stay global) B's block is gathered (a 1x1 stride-1 conv reads x's rows, others the
+// fp32 im2col panels of the build's kernel family) and converted to bf16 pair panels.
+template <class V>
+static void conv_implicit_gemm_bf16(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
+                                    const float* residual, Act act, float* y, Arena& scratch) {
+    constexpr int MR = gkb::MR, NR = gkb::NR, NRV = gk::Cfg<V>::NV * V::W;
+    const Conv2dGeom& g = s.g;
+    const int opg = g.cout / g.groups, cpg = g.cin / g.groups;
+    const int64_t K = (int64_t)cpg * g.kh * g.kw, N = (int64_t)s.oh() * s.ow(), HW = (int64_t)s.h * s.w;
+    const int64_t npan = (opg + MR - 1) / MR, kpt = (K + 1) / 2;
+    const int64_t nt = num_threads(), outer = (int64_t)s.n * g.groups;
+    const gk::ConvGrid grid(outer, N, npan, MR, NR, nt);
+    const int64_t jm = grid.jm, jn = grid.jn;
+    const bool plain = conv_is_plain_1x1(g);
+    const int kcb = gemm_bf16_kblock(K);
+    const int64_t ncols = grid.pmax() * NR;  // the widest column block
+    const int64_t ffl = plain ? 0 : (int64_t)kcb * ((ncols + NRV - 1) / NRV * NRV), pfl = (int64_t)(kcb + 1) / 2 * ncols;
+    Tensor scr = scratch.alloc({nt * (ffl + pfl)});  // before the parallel region: Arena is not thread-safe
+    const uint32_t* apk = reinterpret_cast<const uint32_t*>(w.packed.data());
+    parallel_for(outer * jm * jn, [&](int64_t job) {
+        const int64_t ng = job / (jm * jn), rest = job % (jm * jn), mi = rest / jn, ci = rest % jn;
+        const int n = (int)(ng / g.groups), gr = (int)(ng % g.groups);
+        const int64_t m0 = grid.row0(mi, opg), m1 = grid.row0(mi + 1, opg);
+        const int64_t n0 = grid.col0(ci), n1 = grid.col0(ci + 1);
+        if (m1 <= m0 || n1 <= n0) return;
+        const int nb = (int)(n1 - n0);
+        const float* xg = x + ((int64_t)n * g.cin + (int64_t)gr * cpg) * HW;
+        const int64_t coff = ((int64_t)n * g.cout + (int64_t)gr * opg) * N;
+        float* fs = scr.data() + thread_index() * (ffl + pfl);
+        uint32_t* bp = reinterpret_cast<uint32_t*>(fs + ffl);
+        gk::Epi e;
+        e.bias_m = bias ? bias + (int64_t)gr * opg : nullptr;
+        e.res = residual ? residual + coff : nullptr;
+        e.ldr = N;
+        e.act = act;
+        for (int64_t k0 = 0; k0 < std::max<int64_t>(K, 1); k0 += kcb) {
+            const int kc = (int)std::min<int64_t>(kcb, K - k0), kp = (kc + 1) / 2;
+            const bool first = k0 == 0, last = k0 + kcb >= K;
+            if (plain) {
+                gkb::pack_b_pairs(xg + k0 * HW, HW, n0, nb, kc, bp);
+            } else {
+                pack_im2col<V>(s, xg, n0, nb, k0, kc, fs);  // [ceil(nb/NRV)][kc][NRV]
+                for (int p = 0; p < (nb + NR - 1) / NR; ++p) {
+                    if constexpr (NRV == NR) {
+                        gkb::pack_b_pairs(fs + (int64_t)p * kc * NR, NR, 0, std::min(NR, nb - p * NR), kc, bp + (int64_t)p * kp * NR);
+                    } else {  // re-panel the family's NRV-wide panels to NR columns (fp32), then pair
+                        float tmp[2 * NR];
+                        for (int q = 0; q < kp; ++q) {
+                            for (int r = 0; r < 2; ++r)
+                                for (int j = 0; j < NR; ++j) {
+                                    const int col = p * NR + j, k = 2 * q + r;
+                                    tmp[r * NR + j] = col < nb && k < kc ? fs[(int64_t)(col / NRV) * kc * NRV + k * NRV + col % NRV] : 0.f;
+                                }
+                            gkb::pack_b_pairs(tmp, NR, 0, NR, std::min(2, kc - 2 * q), bp + ((int64_t)p * kp + q) * NR);
+                        }
+                    }
+                }
+            }
+            for (int64_t m = m0; m < m1; m += MR) {
+                const int mr = (int)std::min<int64_t>(MR, m1 - m);
+                const uint32_t* a = apk + (((int64_t)gr * npan + m / MR) * MR) * kpt + k0 / 2;
+                for (int64_t c = n0; c < n1; c += NR)
+                    gkb::ukernel(mr, kp, a, kpt, bp + (c - n0) / NR * kp * NR, y + coff + m * N + c, N,
+                                 (int)std::min<int64_t>(NR, n1 - c), first, last, e, m, c);
+            }
+        }
+    });
+}
+
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact) {
     if (exact || !w.wino_ok) return false;
     if (w.wino_mode == WinoMode::always || !w.packed.defined()) return true;  // Winograd-only weights
@@ -258,6 +353,7 @@ bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact)
 
 bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool exact) {
     if (conv2d_uses_winograd(s, w, exact)) return true;
+    if (w.bf16) return gemm_bf16_kblock((int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw) >= (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
     if (conv2d_small_cout_applies(s.g)) return false;  // not needed there (no residual blocks so thin)
     if (conv2d_phased_applies(s)) return conv2d_phased_in_place_ok(s, w.isa);
     const int64_t K = (int64_t)(s.g.cin / s.g.groups) * s.g.kh * s.g.kw;
@@ -279,6 +375,10 @@ void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, 
     }
     P3D_CHECK(w.packed.defined(), "conv ", s.g.cin, "->", s.g.cout,
               ": the exact (direct) path was asked for, but the weights were loaded Winograd-only; load with exact");
+    if (w.bf16) {
+        gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm_bf16<V>(s, x, w, bias, residual, act, y, scratch); });
+        return;
+    }
     if (conv2d_small_cout_applies(s.g)) {  // bit-identical to the implicit GEMM, so also under exact
         conv2d_small_cout_f32(s, x, w, bias, residual, act, y);
         return;
@@ -294,6 +394,10 @@ void conv2d_implicit_gemm_f32(const Conv2dShape& s, const float* x, const Packed
                               const float* residual, Act act, float* y, Arena& scratch) {
     if (s.n <= 0 || s.oh() <= 0 || s.ow() <= 0) return;
     P3D_CHECK(w.packed.defined(), "conv: no direct panels (Winograd-only weights)");
+    if (w.bf16) {
+        gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm_bf16<V>(s, x, w, bias, residual, act, y, scratch); });
+        return;
+    }
     gk::dispatch(w.isa, [&]<class V>() { conv_implicit_gemm<V>(s, x, w, bias, residual, act, y, scratch); });
 }
 
@@ -331,6 +435,35 @@ void conv2d_nchw_f32_ref(const Conv2dShape& s, const float* x, const float* w, c
                          const float* residual, Act act, float* y) {
     for (int n = 0; n < s.n; ++n)
         for (int co = 0; co < s.g.cout; ++co) conv_one_channel(s, x, w, bias, residual, act, y, n, co);
+}
+
+void conv2d_nchw_bf16_ref(const Conv2dShape& s, const float* x, const float* w, const float* bias,
+                          const float* residual, Act act, float* y) {
+    const Conv2dGeom& g = s.g;
+    const int OH = s.oh(), OW = s.ow(), opg = g.cout / g.groups, cpg = g.cin / g.groups;
+    const int64_t K = (int64_t)cpg * g.kh * g.kw;
+    for (int n = 0; n < s.n; ++n)
+        for (int co = 0; co < g.cout; ++co) {
+            const int gr = co / opg;
+            for (int oh = 0; oh < OH; ++oh)
+                for (int ow = 0; ow < OW; ++ow) {
+                    auto xv = [&](int64_t k) -> uint16_t {  // B[k, n] of the implicit GEMM
+                        if (k >= K) return 0;
+                        const int ci = (int)(k / (g.kh * g.kw)), i = (int)(k / g.kw % g.kh), j = (int)(k % g.kw);
+                        const int ih = oh * g.sh - g.ph + i * g.dh, iw = ow * g.sw - g.pw + j * g.dw;
+                        if (ih < 0 || ih >= s.h || iw < 0 || iw >= s.w) return 0;
+                        return bf16_bits(x[(((int64_t)n * g.cin + gr * cpg + ci) * s.h + ih) * s.w + iw]);
+                    };
+                    auto wv = [&](int64_t k) -> uint16_t { return k < K ? bf16_bits(w[co * K + k]) : 0; };
+                    float acc = 0.f;
+                    for (int64_t k = 0; k < K; k += 2) acc = bf16_dot2(acc, wv(k), wv(k + 1), xv(k), xv(k + 1));
+                    const int64_t o = (((int64_t)n * g.cout + co) * OH + oh) * OW + ow;
+                    if (bias) acc = acc + bias[co];
+                    if (residual) acc = acc + residual[o];
+                    if (act == Act::relu) acc = acc > 0.f ? acc : 0.f;
+                    y[o] = acc;
+                }
+        }
 }
 
 }  // namespace p3d

@@ -18,8 +18,12 @@
 namespace p3d {
 // The original weights are not kept. `store` says which packed forms are built (pack_options.h).
 // wino_tile: 4 or 6 forces the Winograd tile, 0 picks it by geometry (winograd_choose_tile).
+// prec bf16: convs that may take Winograd keep fp32 (Winograd F(4x4) / F(6x6) does fewer
+// multiplies than bf16's 2x); the others are packed as bf16 pairs (PackedConv::bf16). fp16 and
+// fp32: fp32 panels (fp16 weight storage is for Linear only).
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
-                       WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both, int wino_tile = 0);
+                       WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both, int wino_tile = 0,
+                       Precision prec = Precision::fp32);
 
 // Fast path. `exact` forbids Winograd (direct summation order only).
 void conv2d_nchw_f32(const Conv2dShape& s, const float* x, const PackedConv& w, const float* bias,
@@ -38,6 +42,11 @@ bool conv2d_residual_in_place_ok(const Conv2dShape& s, const PackedConv& w, bool
 
 // Whether conv2d_nchw_f32 would run this call with Winograd (shape-based choice).
 bool conv2d_uses_winograd(const Conv2dShape& s, const PackedConv& w, bool exact);
+
+// Naive twin of the bf16 path (test oracle): per output, bf16_dot2 over the k pairs of
+// bf16(w) and bf16(x) (k = (ci*kh + i)*kw + j, zero padding read as +0), then + bias, + residual, act.
+void conv2d_nchw_bf16_ref(const Conv2dShape& s, const float* x, const float* w, const float* bias,
+                          const float* residual, Act act, float* y);
 
 // Naive twin (test oracle), w in [cout, cin/groups, kh, kw].
 void conv2d_nchw_f32_ref(const Conv2dShape& s, const float* x, const float* w, const float* bias,

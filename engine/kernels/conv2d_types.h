@@ -36,6 +36,10 @@ struct PackedConv {
     Tensor packed;  // [groups][ceil(cout_g/MR)][cin_g*kh*kw][MR], zero-padded rows (undefined when
                     // store == stored and Winograd is possible: then it always runs Winograd)
     int wino_tile = 4;  // Winograd output tile: F(4x4, 3x3) or F(6x6, 3x3) (winograd_choose_tile)
+    // bf16 (conv2d_pack with Precision::bf16, on convs that never take Winograd): `packed` holds
+    // [groups][ceil(cout_g/14)][14 rows][ceil(K/2)] bf16 pairs (gemm_bf16.h), and every call runs
+    // the bf16 implicit GEMM (conv2d.cpp conv_implicit_gemm_bf16).
+    bool bf16 = false;
     Tensor wino;    // U = G g G^T [(tile+2)^2][ceil(cout/MR)][cin][MR] (store == stored / both), else undefined
 };
 // K-block length of the direct paths for this call (longer where B is read in place: plain 1x1

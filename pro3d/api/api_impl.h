@@ -33,6 +33,8 @@ auto guarded(F&& fn) -> decltype(fn()) {
         throw;
     } catch (const p3d::InputError& e) {
         throw Error(Error::Kind::bad_input, e.what());
+    } catch (const p3d::UnsupportedError& e) {
+        throw Error(Error::Kind::unsupported, e.what());
     } catch (const std::bad_alloc&) {
         throw Error(Error::Kind::internal, "out of memory");
     } catch (const std::exception& e) {

@@ -10,6 +10,7 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
+#include "layers/precision.h"
 #include "pro3d/api/api_impl.h"
 #include "pro3d/models/bev/detector.h"
 #include "pro3d/models/dino/detector.h"
@@ -134,18 +135,22 @@ Model Model::load(const std::string& path, const Options& opt) {
         }
         auto impl = std::make_shared<Impl>();
         const bool exact = opt.winograd == Winograd::off;
+        const p3d::Precision prec = opt.precision == Precision::bf16   ? p3d::Precision::bf16
+                                    : opt.precision == Precision::fp16 ? p3d::Precision::fp16
+                                                                       : p3d::Precision::fp32;
+        p3d::check_precision(prec);  // before reading the weights: one line, Kind::unsupported
         if (!opt.detector2d.empty() && graph != "pro3d")
             p3d::throw_input(path, ": Options::detector2d is for Pro3D weights only");
         if (graph == "bevheight") {
             impl->kind = ModelKind::bevheight;
-            impl->bev = p3d::BevWeights::load(path, to_engine(opt.label_format), exact, wino_of(opt.winograd));
+            impl->bev = p3d::BevWeights::load(path, to_engine(opt.label_format), exact, wino_of(opt.winograd), prec);
         } else if (graph == "pro3d") {
             impl->kind = ModelKind::pro3d;
             impl->pro3d = p3d::Pro3DWeights::load(path, to_engine(opt.label_format), exact, wino_of(opt.winograd),
-                                                  opt.detector2d);
+                                                  opt.detector2d, prec);
         } else if (graph == "dino") {
             impl->kind = ModelKind::dino;
-            impl->dino = p3d::dino::DinoWeights::load(path, wino_of(opt.winograd), exact);
+            impl->dino = p3d::dino::DinoWeights::load(path, wino_of(opt.winograd), exact, prec);
         } else {
             p3d::throw_input(path, ": metadata graph is '", graph, "'; this engine runs 'bevheight', 'pro3d' and 'dino' weights");
         }

@@ -40,11 +40,12 @@
 namespace pro3d {
 
 // Every failure the API reports. bad_input: a file, value or frame the caller handed in is
-// wrong (the message names it); busy: concurrent run() on one instance; internal: a broken
-// engine invariant (a bug: please report it).
+// wrong (the message names it); busy: concurrent run() on one instance; unsupported: this CPU or
+// build lacks an instruction-set feature a requested option needs (Precision::bf16 without
+// AVX512-BF16; the CLI exits 4); internal: a broken engine invariant (a bug: please report it).
 class Error : public std::runtime_error {
   public:
-    enum class Kind { bad_input, busy, internal };
+    enum class Kind { bad_input, busy, internal, unsupported };
     Error(Kind k, const std::string& what) : std::runtime_error(what), kind_(k) {}
     Kind kind() const { return kind_; }
 
@@ -53,6 +54,12 @@ class Error : public std::runtime_error {
 };
 
 enum class Winograd { per_call, stored, off };  // off = direct summation order ("exact")
+// Arithmetic of the GEMM layers (Linear; convolutions on the direct GEMM path), chosen at
+// Model::load (docs/perf.md "bf16"). fp32: the default and the reference of record. bf16:
+// weights and activations rounded to bfloat16, products summed in fp32 (AVX512-BF16 only:
+// Model::load throws Error::Kind::unsupported elsewhere). fp16: weights stored as fp16 (half the
+// bytes), arithmetic fp32; any CPU. Norms, softmax, sampling and deformable convs stay fp32.
+enum class Precision { fp32, bf16, fp16 };
 enum class CalibFormat { dair, kitti, rope3d };
 enum class PixelFormat { bgr, rgb };            // 8-bit, 3 interleaved channels
 enum class ModelKind { bevheight, dino, pro3d, proj_prior };
@@ -64,6 +71,7 @@ enum class Baseline { proj_prior };
 struct Options {
     int threads = 0;                      // 0: keep the process setting
     Winograd winograd = Winograd::per_call;
+    Precision precision = Precision::fp32;  // read by Model::load
     CalibFormat label_format = CalibFormat::dair;  // KITTI class map of the label output
     std::string detector2d;               // Pro3D: DINO weights for its own prompts (optional)
     // Baselines: a JSON file of the baseline's config keys (proj_prior: "prior" {class: {w, l,

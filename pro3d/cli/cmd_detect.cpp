@@ -120,7 +120,7 @@ const pro3d::Image* PriorSet::pick(const cv::Mat& bgr, std::string& name) const 
 void add_detect_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("detect", "3D detection (BEVHeight or Pro3D weights): KITTI label + JSON per frame");
     static std::string weights, image, calib, list, format = "dair", out, prompts, prior, prior_night, det2d,
-        baseline, baseline_cfg;
+        baseline, baseline_cfg, precision;
     static double thresh2d = 0.3, night_luma = 60;
     static int threads = 0;
     static bool exact = false, quiet = false, exif_rotate = false, resume = false;
@@ -160,11 +160,13 @@ void add_detect_cmd(CLI::App& app) {
     sub->add_option("--max-frames", stream.max_frames, "stream: stop after this many frames (default: no limit)")
         ->check(CLI::NonNegativeNumber);
     add_threads_option(sub, threads);
+    add_precision_option(sub, precision);
     sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
     sub->add_flag("-q,--quiet", quiet, "no progress bar");
     sub->add_flag("--exif-rotate", exif_rotate, "apply a JPEG's EXIF Orientation tag (default: pixels as stored, as PIL's Image.open)");
     sub->callback([] {
         apply_threads(threads);
+        const Precision prec = parse_precision(precision);
         const CalibFormat fmt = parse_calib_format(format);
         if (weights.empty() == baseline.empty())
             throw_input("pro3d detect: give either --weights or --baseline proj-prior");
@@ -222,6 +224,8 @@ void add_detect_cmd(CLI::App& app) {
         opt.label_format = afmt;
         opt.detector2d = det2d;
         opt.baseline_config = baseline_cfg;
+        opt.precision = prec == Precision::bf16 ? pro3d::Precision::bf16
+                        : prec == Precision::fp16 ? pro3d::Precision::fp16 : pro3d::Precision::fp32;
         pro3d::Detector det = baseline.empty() ? pro3d::Detector::open(weights, opt)
                                                : pro3d::Detector::open_baseline(pro3d::Baseline::proj_prior, opt);
         if (det.kind() == pro3d::ModelKind::dino)

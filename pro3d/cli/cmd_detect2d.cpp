@@ -22,7 +22,7 @@ namespace p3d::cli {
 
 void add_detect2d_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("detect2d", "2D detection with the DINO detector (weights from export.py --dino)");
-    static std::string weights, image, out;
+    static std::string weights, image, out, precision;
     static int threads = 0;
     static double thresh = 0.0;
     static bool profile = false, exif_rotate = false;
@@ -33,6 +33,7 @@ void add_detect2d_cmd(CLI::App& app) {
     sub->add_flag("--profile", profile, "print per-stage times to stderr");
     sub->add_flag("--exif-rotate", exif_rotate, "apply a JPEG's EXIF Orientation tag (default: pixels as stored, as PIL's Image.open)");
     add_threads_option(sub, threads);
+    add_precision_option(sub, precision);
     sub->callback([] {
         apply_threads(threads);
         if (!std::isfinite(thresh) || thresh < 0 || thresh > 1)
@@ -42,7 +43,11 @@ void add_detect2d_cmd(CLI::App& app) {
             if (g != "dino")
                 throw_input(weights, ": metadata graph is '", g, "', expected 'dino' (weights from export.py --dino)");
         }
-        pro3d::Detector det = pro3d::Detector::open(weights);
+        pro3d::Options opt;
+        const Precision prec = parse_precision(precision);
+        opt.precision = prec == Precision::bf16 ? pro3d::Precision::bf16
+                        : prec == Precision::fp16 ? pro3d::Precision::fp16 : pro3d::Precision::fp32;
+        pro3d::Detector det = pro3d::Detector::open(weights, opt);
         if (det.kind() != pro3d::ModelKind::dino)
             throw_input(weights, ": not a 2D detector (metadata graph must be 'dino', from export.py --dino)");
         det.set_score_threshold_2d((float)thresh);  // the threshold as a float32 score

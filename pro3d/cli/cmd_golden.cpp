@@ -16,9 +16,10 @@ void add_golden_cmd(CLI::App& app) {
     static std::vector<std::string> files;
     static int threads = 0;
     static bool exact = false, verbose = false, no_tie_align = false;
-    static std::string dump_dir;
+    static std::string dump_dir, precision;
     sub->add_option("files", files, "golden .safetensors files")->required();
     add_threads_option(sub, threads);
+    add_precision_option(sub, precision);
     sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
     sub->add_flag("-v,--verbose", verbose, "print the first mismatches of passing outputs too");
     sub->add_flag("--no-tie-align", no_tie_align,
@@ -27,12 +28,17 @@ void add_golden_cmd(CLI::App& app) {
                     "write the engine's outputs of each golden to DIR/<file name> (safetensors, bit for bit)");
     sub->callback([] {
         apply_threads(threads);
+        const Precision prec = parse_precision(precision);
+        if (prec != Precision::fp32)
+            std::printf("precision %s: each output passes at NMSE <= %.1e (not the golden's fp32 tolerance)\n",
+                        precision_name(prec), reduced_precision_nmse_bound(prec));
         int passed = 0, failed = 0;
         for (const std::string& f : files) {
             GoldenReport r;
             try {
                 GoldenOptions o;
                 o.exact = exact;
+                o.precision = prec;
                 o.tie_align = !no_tie_align;
                 if (!dump_dir.empty()) o.dump = dump_dir + "/" + std::filesystem::path(f).filename().string();
                 r = run_golden(f, o);

@@ -1,5 +1,7 @@
 // pro3d: command-line entry point. Exit status: 0 success, 1 a check failed (e.g. a golden
-// mismatch), 2 bad input (file, config, flag), 3 internal error.
+// mismatch), 2 bad input (file, config, flag), 3 internal error, 4 the CPU lacks a feature (the
+// start-up check of a fixed-ISA build, engine/cpu_features.cpp; --precision bf16 without
+// AVX512-BF16).
 #include <cstdio>
 #include <exception>
 
@@ -21,6 +23,18 @@ void add_threads_option(CLI::App* sub, int& threads) {
 }
 void apply_threads(int threads) {
     if (threads > 0) set_num_threads(threads);
+}
+
+void add_precision_option(CLI::App* sub, std::string& precision) {
+    sub->add_option("--precision", precision,
+                    "GEMM layers' arithmetic: fp32 (default, the reference), bf16 (AVX512-BF16 CPUs), fp16 "
+                    "(fp16 weights)");
+}
+Precision parse_precision(const std::string& p) {
+    if (p.empty() || p == "fp32") return Precision::fp32;
+    if (p == "bf16") return Precision::bf16;
+    if (p == "fp16") return Precision::fp16;
+    throw_input("--precision '", p, "': expected fp32, bf16 or fp16");
 }
 
 }  // namespace p3d::cli
@@ -57,9 +71,12 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "pro3d: error: %s (see --help)\n", e.what());
         return 2;
     } catch (const pro3d::Error& e) {
-        std::fprintf(stderr, "pro3d: %s%s\n", e.kind() == pro3d::Error::Kind::bad_input ? "error: " : "internal error: ",
-                     e.what());
-        return e.kind() == pro3d::Error::Kind::bad_input ? 2 : 3;
+        const bool user = e.kind() == pro3d::Error::Kind::bad_input || e.kind() == pro3d::Error::Kind::unsupported;
+        std::fprintf(stderr, "pro3d: %s%s\n", user ? "error: " : "internal error: ", e.what());
+        return e.kind() == pro3d::Error::Kind::bad_input ? 2 : e.kind() == pro3d::Error::Kind::unsupported ? 4 : 3;
+    } catch (const p3d::UnsupportedError& e) {
+        std::fprintf(stderr, "pro3d: error: %s\n", e.what());
+        return 4;
     } catch (const p3d::InputError& e) {
         std::fprintf(stderr, "pro3d: error: %s\n", e.what());
         return 2;

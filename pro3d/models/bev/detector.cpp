@@ -19,13 +19,14 @@ PreprocessConfig preprocess_of(const TensorFile& f) {
 }  // namespace
 
 std::shared_ptr<const BevWeights> BevWeights::load(const std::string& path, CalibFormat fmt, bool exact,
-                                                   WinoWeights wino) {
+                                                   WinoWeights wino, Precision prec) {
     auto w = std::make_shared<BevWeights>();
     w->file = TensorFile::open(path);
     w->exact = exact;
     {
         WeightStore ws(w->file);
         ws.wino_weights = wino;
+        ws.precision = prec;
         w->model.load(ws);
     }
     const BevHeightConfig& mc = w->model.config();

@@ -41,7 +41,8 @@ struct BevWeights {
     // Opens and loads the weights (InputError on a bad file). `fmt` picks the default KITTI class
     // map (DAIR or Rope3D) unless the file carries "label_export".
     static std::shared_ptr<const BevWeights> load(const std::string& weights_path, CalibFormat fmt, bool exact,
-                                                  WinoWeights wino = WinoWeights::per_call);
+                                                  WinoWeights wino = WinoWeights::per_call,
+                                                  Precision prec = Precision::fp32);
 };
 
 // One instance: the shared weights plus its own activation pool, plan, preprocessing and decode

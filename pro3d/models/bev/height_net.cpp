@@ -6,6 +6,7 @@
 
 #include "engine/kernels/channel_ops.h"
 #include "engine/parallel.h"
+#include "layers/precision.h"
 
 namespace p3d {
 
@@ -30,7 +31,7 @@ void Aspp::load(WeightStore& ws, const std::string& p, int cin_, int mid_) {
         load_bn_affine(ws, p + ".global_avg_pool.2", mid, 1e-5f, sc, sh);
         for (int o = 0; o < mid; ++o)
             for (int i = 0; i < cin; ++i) w.data()[(int64_t)o * cin + i] *= sc.data()[o];
-        gp.load_raw(w.data(), sh.data(), cin, mid, Act::relu);
+        gp.load_raw(w.data(), sh.data(), cin, mid, Act::relu, ws.precision);
     }
     {
         Tensor w = ws.get(p + ".conv1.weight", {mid, 5 * mid, 1, 1});
@@ -47,8 +48,8 @@ void Aspp::load(WeightStore& ws, const std::string& p, int cin_, int mid_) {
         fuse.g = g;
         fuse.act = Act::relu;
         fuse.bias = sh;
-        fuse.w = conv2d_pack(g, w4.data());
-        gp_fuse.load_raw(w5.data(), nullptr, mid, mid);
+        fuse.w = conv2d_pack(g, w4.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::both, 0, conv_precision(ws.precision));
+        gp_fuse.load_raw(w5.data(), nullptr, mid, mid, Act::none, ws.precision);
     }
 }
 
@@ -103,7 +104,7 @@ void HeightNet::load(WeightStore& ws, const std::string& p, int cin_, int mid_, 
     auto se = [&](Linear& l, const std::string& name, Act a) {
         Tensor w = ws.get(name + ".weight", {mid, mid, 1, 1});
         Tensor b = ws.get(name + ".bias", {mid});
-        l.load_raw(w.data(), b.data(), mid, mid, a);
+        l.load_raw(w.data(), b.data(), mid, mid, a, ws.precision);
     };
     se(ctx_se_r, p + ".context_se.conv_reduce", Act::relu);
     se(ctx_se_e, p + ".context_se.conv_expand", Act::none);

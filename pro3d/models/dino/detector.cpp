@@ -6,7 +6,7 @@
 
 namespace p3d::dino {
 
-std::shared_ptr<const DinoWeights> DinoWeights::load(const std::string& path, WinoWeights wino, bool exact) {
+std::shared_ptr<const DinoWeights> DinoWeights::load(const std::string& path, WinoWeights wino, bool exact, Precision prec) {
     auto w = std::make_shared<DinoWeights>();
     w->file = TensorFile::open(path);
     if (w->file.meta("graph") != "dino")
@@ -14,6 +14,7 @@ std::shared_ptr<const DinoWeights> DinoWeights::load(const std::string& path, Wi
     w->exact = exact;
     WeightStore ws(w->file);
     ws.wino_weights = wino;
+    ws.precision = prec;
     w->cfg = DinoConfig::from_json(ws.config(), path);
     w->model.load(ws, w->cfg);
     ws.check_all_used();

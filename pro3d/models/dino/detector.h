@@ -28,7 +28,8 @@ struct DinoWeights {
     DinoModel model;
     bool exact = false;
     // Opens a weights file with metadata graph "dino" (InputError otherwise).
-    static std::shared_ptr<const DinoWeights> load(const std::string& weights_path, WinoWeights wino, bool exact);
+    static std::shared_ptr<const DinoWeights> load(const std::string& weights_path, WinoWeights wino, bool exact,
+                                                   Precision prec = Precision::fp32);
 };
 
 // One instance: the shared weights plus its own activation pool (one thread at a time).

@@ -18,7 +18,7 @@ LabelExportConfig pro3d_label_export(CalibFormat fmt) {
 }
 
 std::shared_ptr<const Pro3DWeights> Pro3DWeights::load(const std::string& path, CalibFormat fmt, bool exact,
-                                                       WinoWeights wino, const std::string& det2d) {
+                                                       WinoWeights wino, const std::string& det2d, Precision prec) {
     auto w = std::make_shared<Pro3DWeights>();
     w->file = TensorFile::open(path);
     if (w->file.meta("graph") != "pro3d")
@@ -27,6 +27,7 @@ std::shared_ptr<const Pro3DWeights> Pro3DWeights::load(const std::string& path, 
     {
         WeightStore ws(w->file);
         ws.wino_weights = wino;
+        ws.precision = prec;
         w->model.load(ws);
     }
     const BevHeightConfig& bc = w->model.config().bev;
@@ -42,7 +43,7 @@ std::shared_ptr<const Pro3DWeights> Pro3DWeights::load(const std::string& path, 
         w->label_export = LabelExportConfig::from_json(ej, path + " (metadata 'label_export')", w->label_export);
     w->group_label = w->model.config().group_labels();
     if (!det2d.empty()) {
-        w->dino = dino::DinoWeights::load(det2d, wino, exact);
+        w->dino = dino::DinoWeights::load(det2d, wino, exact, prec);
         const std::vector<std::string>& pcs = w->model.config().prompt_classes;
         int mapped = 0;
         for (int c = 0; c < w->dino->cfg.num_classes; ++c) {

@@ -61,7 +61,8 @@ struct Pro3DWeights {
     bool exact = false;
     // weights: graph "pro3d". detector2d: optional DINO weights for the frame's own prompts.
     static std::shared_ptr<const Pro3DWeights> load(const std::string& weights_path, CalibFormat fmt, bool exact,
-                                                    WinoWeights wino, const std::string& detector2d_path);
+                                                    WinoWeights wino, const std::string& detector2d_path,
+                                                    Precision prec = Precision::fp32);
 };
 
 // One instance: the shared weights plus its own activation pool, plan, preprocessing, decode and

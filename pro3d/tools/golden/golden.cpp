@@ -1,6 +1,9 @@
 #include "pro3d/tools/golden/golden.h"
 
+#include <cmath>
+
 #include "engine/check.h"
+#include "layers/precision.h"
 #include "weights_io/json_depth.h"
 #include "weights_io/tensor_file.h"
 
@@ -32,7 +35,9 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
     } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": metadata 'tolerance' is not valid JSON");
     }
+    check_precision(opt.precision);
     WeightStore ws(f);
+    ws.precision = opt.precision;
     nlohmann::json cfg;
     try {
         check_json_depth(f.meta("config"), path + ": metadata 'config'");
@@ -101,6 +106,10 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
             r.detail = "  the engine produced no output '" + name + "'\n";
         } else {
             r = compare_tensors(name, it->second, e, tol);
+            if (opt.precision != Precision::fp32) {  // the fp32 tolerance does not apply
+                r.pass = std::isfinite(r.nmse) && r.nmse <= reduced_precision_nmse_bound(opt.precision);
+                r.detail.clear();
+            }
         }
         rep.pass = rep.pass && r.pass;
         rep.outputs.push_back(std::move(r));
@@ -115,6 +124,15 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
         w.save(opt.dump);
     }
     return rep;
+}
+
+double reduced_precision_nmse_bound(Precision p) {
+    // Rounding x to a format of unit roundoff u (bf16: 2^-8, fp16: 2^-11) leaves a relative error
+    // of variance ~u^2/3 (uniform in +-u). A bf16 product rounds both operands: NMSE ~2u^2/3 per
+    // GEMM layer (fp16 rounds the weights only: u^2/3). Over a chain of up to 100 GEMM layers whose
+    // errors add in NMSE: bf16 100 * 2 * 2^-16 / 3 = 1.0e-3, fp16 100 * 2^-22 / 3 = 7.9e-6.
+    const double u = p == Precision::bf16 ? std::ldexp(1.0, -8) : std::ldexp(1.0, -11);
+    return p == Precision::fp32 ? 0.0 : 100.0 * (p == Precision::bf16 ? 2.0 : 1.0) * u * u / 3.0;
 }
 
 }  // namespace p3d

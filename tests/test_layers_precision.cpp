@@ -1,0 +1,72 @@
+// Precision at the layer level (layers/precision.h): Linear in bf16 equals the bf16 GEMM twin,
+// in fp16 equals fp32 arithmetic on the fp16-rounded weights; feed_forward in bf16 equals its
+// unfused form; check_precision refuses bf16 only where the kernels cannot run it.
+#include <catch.hpp>
+
+#include <cstring>
+#include <vector>
+
+#include "engine/check.h"
+#include "engine/ctx.h"
+#include "engine/kernels/gemm_bf16.h"
+#include "engine/parallel.h"
+#include "kernel_test_util.h"
+#include "layers/linear.h"
+#include "layers/precision.h"
+
+using namespace p3d;
+using testutil::rnd;
+
+TEST_CASE("Linear in bf16 and fp16 equals its twin", "[layer][bf16]") {
+    set_num_threads(2);
+    const int64_t M = 37, in = 75, out = 51;
+    auto x = rnd(M * in, 1), w = rnd(out * in, 2), b = rnd(out, 3);
+    Ctx ctx;
+    Tensor xt = Tensor::view(x.data(), {M, in});
+    {
+        Linear l;
+        l.load_raw(w.data(), b.data(), in, out, Act::relu, Precision::fp16);
+        std::vector<float> wr(w.size()), ref(M * out);
+        for (size_t i = 0; i < w.size(); ++i) wr[i] = gemm_round_f16(w[i]);
+        Linear r;
+        r.load_raw(wr.data(), b.data(), in, out, Act::relu, Precision::fp32);
+        Tensor y = l.forward(xt, ctx), yr = r.forward(xt, ctx);
+        CHECK(std::memcmp(y.data(), yr.data(), y.numel() * 4) == 0);
+    }
+    if (!gemm_bf16_available()) {
+        Linear l;
+        CHECK_THROWS_AS(l.load_raw(w.data(), b.data(), in, out, Act::none, Precision::bf16), UnsupportedError);
+        return;
+    }
+    Linear l;
+    l.load_raw(w.data(), b.data(), in, out, Act::relu, Precision::bf16);
+    CHECK(l.w.bf16);
+    std::vector<float> ref(M * out);
+    gemm_bf16_ref(M, out, in, x.data(), in, w.data(), in, true, b.data(), Act::relu, ref.data(), out);
+    Tensor y = l.forward(xt, ctx);
+    CHECK(std::memcmp(y.data(), ref.data(), ref.size() * 4) == 0);
+}
+
+TEST_CASE("feed_forward in bf16 equals down(up(x)) bit for bit", "[layer][bf16]") {
+    if (!gemm_bf16_available()) return;
+    set_num_threads(2);
+    const int64_t rows = 8 * 112 * 2 + 13, d = 40, hid = 96;  // enough rows for the fused path
+    auto x = rnd(rows * d, 5), w1 = rnd(hid * d, 6), b1 = rnd(hid, 7), w2 = rnd(d * hid, 8), b2 = rnd(d, 9);
+    Linear up, down;
+    up.load_raw(w1.data(), b1.data(), d, hid, Act::relu, Precision::bf16);
+    down.load_raw(w2.data(), b2.data(), hid, d, Act::none, Precision::bf16);
+    Ctx ctx;
+    Tensor xt = Tensor::view(x.data(), {rows, d});
+    Tensor fused = feed_forward(up, down, xt, ctx);
+    Tensor plain = down.forward(up.forward(xt, ctx), ctx);
+    CHECK(std::memcmp(fused.data(), plain.data(), fused.numel() * 4) == 0);
+}
+
+TEST_CASE("check_precision: fp32 and fp16 run everywhere, bf16 where gemm_bf16_available", "[layer][bf16]") {
+    CHECK_NOTHROW(check_precision(Precision::fp32));
+    CHECK_NOTHROW(check_precision(Precision::fp16));
+    if (gemm_bf16_available())
+        CHECK_NOTHROW(check_precision(Precision::bf16));
+    else
+        CHECK_THROWS_AS(check_precision(Precision::bf16), UnsupportedError);
+}
