@@ -45,7 +45,7 @@ GoldenReport run_golden(const std::string& path, const GoldenOptions& opt) {
     } catch (const nlohmann::json::exception& e) {
         throw_input(path, ": metadata 'config' is not valid JSON");
     }
-    GoldenCase c{f, ws, cfg, {}, opt.tie_align, {}};
+    GoldenCase c{f, ws, cfg, {}, opt.tie_align, opt.precision != Precision::fp32, {}};
     std::map<std::string, const TensorInfo*> expected;
     for (const TensorInfo& t : f.tensors()) {
         if (t.name.rfind("in/", 0) == 0) {

@@ -26,6 +26,10 @@ struct GoldenCase {
     nlohmann::json config;
     std::map<std::string, Tensor> inputs;  // without the "in/" prefix
     bool tie_align = true;                 // GoldenOptions::tie_align
+    // Reduced precision (GoldenOptions::precision not fp32): discrete selections (DINO's top-k)
+    // take the reference's choice whatever the engine's scores say, so the later stages are
+    // measured on the same queries; the runner notes how many slots its own choice differed in.
+    bool force_selection = false;
     std::vector<std::string> notes;        // runner remarks, copied to GoldenReport::notes
     const Tensor& input(const std::string& name) const;
 };

@@ -94,6 +94,16 @@ std::map<std::string, Tensor> run_dino(GoldenCase& c, Ctx& ctx) {
     dino::DinoModel::TopkHook hook = [&](int64_t N, const float* score, int64_t Q, int32_t* idx) {
         TieResult r = check_near_ties(N, score, Q, idx, ref, tie_tol);
         char buf[200];
+        if (c.force_selection) {
+            int64_t differ = 0;
+            for (int64_t q = 0; q < Q; ++q) differ += idx[q] != ref[q];
+            std::snprintf(buf, sizeof buf, "top-k: the reference's selection is used (reduced precision); the engine's own "
+                          "differs in %lld of %lld slots (%s)", (long long)differ, (long long)Q,
+                          r.ok ? "ties or near-ties only" : "beyond tie_tol");
+            c.notes.push_back(buf);
+            std::copy(ref.begin(), ref.end(), idx);
+            return;
+        }
         if (!r.ok) {
             c.notes.push_back("top-k: not aligned to the reference (" + r.why + ")");
             return;
