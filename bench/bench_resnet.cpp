@@ -8,6 +8,8 @@
 //   --weights FILE --depth D --h H --w W --threads T [--reps R] [--input X.f32] [--output Y.f32]
 //             one case on exported weights (bench/compare): prints one JSON line with the median
 //             and the peak RSS; --input/--output are raw float32 [1,3,H,W] / C5 tensors.
+//   default with --depth D and/or --h H --w W: only that depth / size (of the three).
+//   --precision fp32|bf16|fp16   the GEMM layers' precision (docs/perf.md "bf16"; default fp32)
 //   --exact   disables Winograd.
 //   --profile (one case) also prints, before the JSON line, the per-stage mean ms (stem, layer1-4)
 //   --wino-weights per-call|stored   how Winograd weights are kept (engine/pack_options.h; default per-call)
@@ -206,12 +208,14 @@ int main(int argc, char** argv) {
     bool first = true;
     const int sizes[3][2] = {{224, 224}, {432, 768}, {864, 1536}};
     for (int d : {18, 50, 101}) {
+        if (depth > 0 && d != depth) continue;  // --depth D: that depth only
         const std::string path = "/tmp/p3d_bench_resnet" + std::to_string(d) + ".safetensors";
         write_random_resnet(d, path);
         Runner r(path, d, exact, store, prec);
         std::mt19937 rng(7);
         std::uniform_real_distribution<float> ud(-1.f, 1.f);
         for (const auto& sz : sizes) {
+            if (H > 0 && W > 0 && (sz[0] != H || sz[1] != W)) continue;  // --h H --w W: that size only
             Tensor x = r.ctx.arena.alloc({1, 3, sz[0], sz[1]});
             for (int64_t i = 0; i < x.numel(); ++i) x.data()[i] = ud(rng);
             const double gf = model_gflop(d, sz[0], sz[1]), xgf = model_exec_gflop(d, sz[0], sz[1], exact);
