@@ -40,7 +40,10 @@
 #include "layers/linear.h"
 #include "pro3d/models/dino/dino_model.h"
 
+
 using namespace p3d;
+
+static Precision g_precision = Precision::fp32;  // --precision: every model this bench loads
 
 static std::string load_avg() {
     std::ifstream f("/proc/loadavg");
@@ -137,8 +140,6 @@ static nlohmann::json run_case(const std::string& name, const std::string& cfg, 
     out["total"] = {{"gflop", tot_gf}, {"engine_ms", te}, {"ref_ms", tr}, {"ratio", tr / te}};
     return out;
 }
-
-static Precision g_precision = Precision::fp32;  // --precision: every model this bench loads
 
 struct FileOpts {
     std::string weights, input, output, topk_in;
