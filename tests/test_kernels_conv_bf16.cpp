@@ -27,7 +27,7 @@ Conv2dGeom geom(int cin, int cout, int k, int s, int p, int d = 1, int groups = 
     return g;
 }
 const Case kCases[] = {
-    {geom(3, 5, 1, 1, 0), 1, 7, 9},       // 1x1, K odd (3 -> pair padding), N not a panel multiple
+    {geom(3, 15, 1, 1, 0), 1, 7, 9},      // 1x1, K odd (3 -> pair padding), N not a panel multiple
     {geom(64, 40, 1, 1, 0), 2, 16, 16},   // 1x1, batch 2, N = 256 (whole panels)
     {geom(33, 17, 1, 2, 0), 1, 13, 11},   // 1x1 stride 2 (im2col)
     {geom(3, 16, 7, 2, 3), 1, 30, 34},    // the ResNet stem shape, K = 147
@@ -81,4 +81,7 @@ TEST_CASE("bf16 conv: Winograd convs keep fp32 panels, others take bf16", "[kern
     PackedConv direct = conv2d_pack(geom(64, 64, 1, 1, 0), w.data(), KernelIsa::best, WinoMode::auto_,
                                     WinoWeights::per_call, 0, Precision::bf16);
     CHECK(direct.bf16);
+    PackedConv small = conv2d_pack(geom(64, 2, 3, 1, 1), w.data(), KernelIsa::best, WinoMode::auto_,
+                                   WinoWeights::per_call, 0, Precision::bf16);  // cout <= 8: small-cout path
+    CHECK(!small.bf16);
 }

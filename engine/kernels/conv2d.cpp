@@ -70,7 +70,7 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoM
     // the direct panels, so per-call and stored U are the same numbers.
     p.wino_ok = store != WinoWeights::none && wino != WinoMode::never && winograd_qualifies(g) &&
                 (wino == WinoMode::always || winograd_pays_channels(g));
-    if (prec == Precision::bf16 && !p.wino_ok) {
+    if (prec == Precision::bf16 && !p.wino_ok && !conv2d_small_cout_applies(g)) {
         p.bf16 = true;
         p.packed = pack_conv_a_bf16(g, w);
         return p;

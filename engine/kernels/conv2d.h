@@ -19,7 +19,9 @@ namespace p3d {
 // The original weights are not kept. `store` says which packed forms are built (pack_options.h).
 // wino_tile: 4 or 6 forces the Winograd tile, 0 picks it by geometry (winograd_choose_tile).
 // prec bf16: convs that may take Winograd keep fp32 (Winograd F(4x4) / F(6x6) does fewer
-// multiplies than bf16's 2x); the others are packed as bf16 pairs (PackedConv::bf16). fp16 and
+// multiplies than bf16's 2x), and so do small-cout convs (conv2d_small.h: a 14-row bf16 tile
+// would be mostly padding; measured 4x slower on BEVHeight's head outputs); the others are packed
+// as bf16 pairs (PackedConv::bf16). fp16 and
 // fp32: fp32 panels (fp16 weight storage is for Linear only).
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
                        WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both, int wino_tile = 0,
