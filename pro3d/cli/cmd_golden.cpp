@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "engine/check.h"
+#include "layers/precision.h"
 #include "pro3d/cli/cli.h"
 #include "pro3d/tools/golden/golden.h"
 
@@ -29,6 +30,7 @@ void add_golden_cmd(CLI::App& app) {
     sub->callback([] {
         apply_threads(threads);
         const Precision prec = parse_precision(precision);
+        check_precision(prec);  // one line and exit 4 before any output where bf16 cannot run
         if (prec != Precision::fp32)
             std::printf("precision %s: each output passes at NMSE <= %.1e (not the golden's fp32 tolerance)\n",
                         precision_name(prec), reduced_precision_nmse_bound(prec));
