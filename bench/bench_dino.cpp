@@ -40,7 +40,10 @@
 #include "layers/linear.h"
 #include "pro3d/models/dino/dino_model.h"
 
+
 using namespace p3d;
+
+static Precision g_precision = Precision::fp32;  // --precision: every model this bench loads
 
 static std::string load_avg() {
     std::ifstream f("/proc/loadavg");
@@ -82,6 +85,7 @@ static nlohmann::json run_case(const std::string& name, const std::string& cfg, 
     set_num_threads(threads);
     TensorFile f = TensorFile::open(wpath);
     WeightStore ws(f);
+    ws.precision = g_precision;
     dino::DinoModel m;
     m.load(ws, dino::DinoConfig::from_json(ws.config(), wpath));
     ws.check_all_used();
@@ -198,6 +202,7 @@ static int run_files(const FileOpts& o) {
     set_num_threads(o.threads);
     TensorFile f = TensorFile::open(o.weights);
     WeightStore ws(f);
+    ws.precision = g_precision;
     dino::DinoModel m;
     m.load(ws, dino::DinoConfig::from_json(ws.config(), o.weights));
     ws.check_all_used();
@@ -298,6 +303,7 @@ int main(int argc, char** argv) {
         else if (a == "--topk-in") fo.topk_in = next();
         else if (a == "--warmup") fo.warmup = std::atoi(next().c_str());
         else if (a == "--encoder-gemms") fo.encoder_gemms = true;
+        else if (a == "--precision") g_precision = bench::parse_precision_or_exit(next(), "bench_dino");
         else {
             std::fprintf(stderr, "bench_dino: unknown argument %s\n", a.c_str());
             return 2;

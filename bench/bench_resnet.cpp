@@ -8,6 +8,8 @@
 //   --weights FILE --depth D --h H --w W --threads T [--reps R] [--input X.f32] [--output Y.f32]
 //             one case on exported weights (bench/compare): prints one JSON line with the median
 //             and the peak RSS; --input/--output are raw float32 [1,3,H,W] / C5 tensors.
+//   default with --depth D and/or --h H --w W: only that depth / size (of the three).
+//   --precision fp32|bf16|fp16   the GEMM layers' precision (docs/perf.md "bf16"; default fp32)
 //   --exact   disables Winograd.
 //   --profile (one case) also prints, before the JSON line, the per-stage mean ms (stem, layer1-4)
 //   --wino-weights per-call|stored   how Winograd weights are kept (engine/pack_options.h; default per-call)
@@ -96,10 +98,11 @@ struct Runner {
     Ctx ctx;
     // The file is closed after loading (the layers hold packed copies), so its mapping does not
     // count in the peak RSS.
-    Runner(const std::string& path, int depth, bool exact, WinoWeights store) {
+    Runner(const std::string& path, int depth, bool exact, WinoWeights store, Precision prec = Precision::fp32) {
         TensorFile file = TensorFile::open(path);
         WeightStore ws(file);
         ws.wino_weights = exact ? WinoWeights::none : store;
+        ws.precision = prec;
         ResNetConfig cfg;
         cfg.depth = depth;
         net.load(ws, "", cfg);
@@ -127,6 +130,7 @@ int main(int argc, char** argv) {
     int depth = 0, H = 0, W = 0, threads = 0, reps = 0;
     bool exact = false;
     WinoWeights store = WinoWeights::per_call;
+    Precision prec = Precision::fp32;
     bool profile = false;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -146,6 +150,7 @@ int main(int argc, char** argv) {
         else if (a == "--threads") threads = std::atoi(next().c_str());
         else if (a == "--reps") reps = std::atoi(next().c_str());
         else if (a == "--exact") exact = true;
+        else if (a == "--precision") prec = parse_precision_or_exit(next(), "bench_resnet");
         else if (a == "--profile") profile = true;
         else if (a == "--wino-weights") {
             if (!parse_wino_weights(next(), store)) {
@@ -163,7 +168,7 @@ int main(int argc, char** argv) {
             return 2;
         }
         set_num_threads(threads);
-        Runner r(weights, depth, exact, store);
+        Runner r(weights, depth, exact, store, prec);
         Tensor x = r.ctx.arena.alloc({1, 3, H, W});
         if (!input.empty()) {
             auto v = read_f32(input, (size_t)x.numel());
@@ -203,12 +208,14 @@ int main(int argc, char** argv) {
     bool first = true;
     const int sizes[3][2] = {{224, 224}, {432, 768}, {864, 1536}};
     for (int d : {18, 50, 101}) {
+        if (depth > 0 && d != depth) continue;  // --depth D: that depth only
         const std::string path = "/tmp/p3d_bench_resnet" + std::to_string(d) + ".safetensors";
         write_random_resnet(d, path);
-        Runner r(path, d, exact, store);
+        Runner r(path, d, exact, store, prec);
         std::mt19937 rng(7);
         std::uniform_real_distribution<float> ud(-1.f, 1.f);
         for (const auto& sz : sizes) {
+            if (H > 0 && W > 0 && (sz[0] != H || sz[1] != W)) continue;  // --h H --w W: that size only
             Tensor x = r.ctx.arena.alloc({1, 3, sz[0], sz[1]});
             for (int64_t i = 0; i < x.numel(); ++i) x.data()[i] = ud(rng);
             const double gf = model_gflop(d, sz[0], sz[1]), xgf = model_exec_gflop(d, sz[0], sz[1], exact);
