@@ -3,6 +3,7 @@
 // own 2D detector (DINO R50 4-scale at 864x1536) prompting the Pro3D R101 3D branch (864x1536,
 // 256x256 BEV); random weights. The PyTorch reference runs the same frame in the same invocation.
 //   bench_frame [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--no-ref] [--winograd per-call|stored|off]
+//               [--precision fp32|bf16|fp16]   (Options::precision; the reference stays fp32)
 // D (default /tmp/p3d_bench_frame) is filled once by bench/bench_frame_ref.py prepare (both weights
 // files, frame + prior PNG, DAIR calibration, the 2D score cut that keeps 10 prompts, GFLOP).
 // Prints the FMA peak, per stage (Result::timing: preprocess, detect2d, network, decode) the
@@ -17,6 +18,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -49,14 +51,14 @@ pro3d::Image view(const cv::Mat& m) {
 
 int usage(const char* why) {
     std::fprintf(stderr, "bench_frame: %s\nusage: bench_frame [--dir D] [--threads N] [--reps R] [--warmup W] "
-                 "[--no-ref] [--winograd per-call|stored|off]\n", why);
+                 "[--no-ref] [--winograd per-call|stored|off] [--precision fp32|bf16|fp16]\n", why);
     return 2;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-    std::string dir = "/tmp/p3d_bench_frame", wino = "per-call";
+    std::string dir = "/tmp/p3d_bench_frame", wino = "per-call", prec = "fp32";
     int threads = 2, reps = 3, warmup = 1;
     bool ref = true;
     for (int i = 1; i < argc; ++i) {
@@ -64,9 +66,11 @@ int main(int argc, char** argv) {
         auto next = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
         const char* v = nullptr;
         if (a == "--no-ref") ref = false;
-        else if ((a == "--dir" || a == "--threads" || a == "--reps" || a == "--warmup" || a == "--winograd") &&
+        else if ((a == "--dir" || a == "--threads" || a == "--reps" || a == "--warmup" || a == "--winograd" ||
+                  a == "--precision") &&
                  (v = next())) {
             if (a == "--dir") dir = v;
+            else if (a == "--precision") prec = v;
             else if (a == "--winograd") wino = v;
             else (a == "--threads" ? threads : a == "--reps" ? reps : warmup) = std::atoi(v);
         } else return usage(("bad argument " + a).c_str());
@@ -78,9 +82,13 @@ int main(int argc, char** argv) {
     else if (wino == "stored") opt.winograd = pro3d::Winograd::stored;
     else if (wino == "off") opt.winograd = pro3d::Winograd::off;
     else return usage("bad --winograd");
+    if (prec == "fp32") opt.precision = pro3d::Precision::fp32;
+    else if (prec == "bf16") opt.precision = pro3d::Precision::bf16;
+    else if (prec == "fp16") opt.precision = pro3d::Precision::fp16;
+    else return usage("bad --precision (fp32, bf16 or fp16)");
 
-    std::printf("bench_frame: Pro3D frame (DINO R50 + Pro3D R101, 864x1536), %d threads, %d warm-up + %d reps, %s\n",
-                threads, warmup, reps, p3d::bench::machine_line().c_str());
+    std::printf("bench_frame: Pro3D frame (DINO R50 + Pro3D R101, 864x1536), %s, %d threads, %d warm-up + %d reps, %s\n",
+                prec.c_str(), threads, warmup, reps, p3d::bench::machine_line().c_str());
     const double peak = p3d::bench::measure_fma_peak_gflops(threads);
     std::printf("FMA peak (%d threads): %.1f GFLOP/s\n", threads, peak);
     std::printf("GFLOP/s, of peak: the reference's FLOPs (direct convs) / time%s\n",
@@ -114,7 +122,14 @@ int main(int argc, char** argv) {
 
     opt.detector2d = dir + "/dino.safetensors";
     const auto t_open = std::chrono::steady_clock::now();
-    pro3d::Detector det = pro3d::Detector::open(dir + "/pro3d.safetensors", opt);
+    std::optional<pro3d::Detector> det_open;
+    try {
+        det_open.emplace(pro3d::Detector::open(dir + "/pro3d.safetensors", opt));
+    } catch (const pro3d::Error& e) {
+        std::fprintf(stderr, "bench_frame: %s\n", e.what());
+        return e.kind() == pro3d::Error::Kind::unsupported ? 4 : 2;
+    }
+    pro3d::Detector& det = *det_open;
     const double open_ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_open).count();
     det.set_score_threshold_2d(info["score_threshold_2d"].get<float>());
@@ -167,6 +182,7 @@ int main(int argc, char** argv) {
                          {"cpu", p3d::bench::cpu_model()},
                          {"isa", p3d::bench::kernel_isa()},
                          {"threads", threads},
+                         {"precision", prec},
                          {"fma_peak_gflops", peak},
                          {"frame_ms", te},
                          {"torch_frame_ms", tr},

@@ -1,6 +1,6 @@
 #pragma once
 // Load-time choices of how weights are kept: 3x3 convolution weights (docs/perf.md, "Memory")
-// and the arithmetic precision of the GEMM layers (docs/perf.md, "bf16").
+// and the arithmetic precision of the GEMM layers (docs/precision.md).
 namespace p3d {
 
 enum class WinoWeights {

@@ -1,5 +1,5 @@
 #!/bin/bash
-# `pro3d golden --precision bf16|fp16` (docs/perf.md "bf16"): bundled goldens of each area pass
+# `pro3d golden --precision bf16|fp16` (docs/precision.md): bundled goldens of each area pass
 # their reduced-precision NMSE bound; the bf16 outputs are bit-identical for 1, 2 and 3 threads;
 # a bad value exits 2 with one line; bf16 where the kernels cannot run it exits 4 with one line
 # (this build on a CPU without AVX512-BF16, or P3D_ISA=avx2 on a dispatch build).

@@ -1,5 +1,5 @@
 #pragma once
-// bf16 GEMM with fp32 accumulation (opt-in reduced precision, docs/perf.md "bf16"):
+// bf16 GEMM with fp32 accumulation (opt-in reduced precision, docs/precision.md):
 //   C[m,n] = act(bias[n] + sum_k bf16(A[m,k]) bf16(B[k,n]))
 // bf16(x): fp32 rounded to bfloat16 (8-bit significand) as VCVTNE2PS2BF16 does it: round to
 // nearest even; NaN -> quiet NaN (sign and top payload kept); fp32 denormals -> signed zero; a

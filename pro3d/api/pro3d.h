@@ -55,7 +55,7 @@ class Error : public std::runtime_error {
 
 enum class Winograd { per_call, stored, off };  // off = direct summation order ("exact")
 // Arithmetic of the GEMM layers (Linear; convolutions on the direct GEMM path), chosen at
-// Model::load (docs/perf.md "bf16"). fp32: the default and the reference of record. bf16:
+// Model::load (docs/precision.md). fp32: the default and the reference of record. bf16:
 // weights and activations rounded to bfloat16, products summed in fp32 (AVX512-BF16 only:
 // Model::load throws Error::Kind::unsupported elsewhere). fp16: weights stored as fp16 (half the
 // bytes), arithmetic fp32; any CPU. Norms, softmax, sampling and deformable convs stay fp32.

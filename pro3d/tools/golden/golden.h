@@ -72,11 +72,11 @@ struct GoldenOptions {
     // When set: the engine's outputs (those the golden holds) are written to this safetensors
     // file, bit for bit (tests/isa_paths.sh compares kernel paths and builds with it).
     std::string dump;
-    // The GEMM layers' precision (docs/perf.md "bf16"). Not fp32: the outputs are judged by
+    // The GEMM layers' precision (docs/precision.md). Not fp32: the outputs are judged by
     // reduced_precision_nmse_bound instead of the golden's fp32 tolerance.
     Precision precision = Precision::fp32;
 };
-// The NMSE bound a bf16 / fp16 run of a golden must meet on every output (docs/perf.md "bf16").
+// The NMSE bound a bf16 / fp16 run of a golden must meet on every output (docs/precision.md).
 double reduced_precision_nmse_bound(Precision p);
 // Throws InputError for a malformed or unknown file; comparison failures are in the report.
 GoldenReport run_golden(const std::string& path, const GoldenOptions& opt = {});
