@@ -14,6 +14,7 @@ add_library(p3d_fuzz_readers STATIC
   ${CMAKE_SOURCE_DIR}/weights_io/atomic_file.cpp
   ${CMAKE_SOURCE_DIR}/weights_io/weight_store.cpp
   ${CMAKE_SOURCE_DIR}/pro3d/models/data/camera.cpp ${CMAKE_SOURCE_DIR}/pro3d/models/data/mat.cpp
+  ${CMAKE_SOURCE_DIR}/pro3d/models/data/mat_f32.cpp
   ${CMAKE_SOURCE_DIR}/pro3d/models/data/labels.cpp ${CMAKE_SOURCE_DIR}/pro3d/models/data/image_io.cpp
   ${CMAKE_SOURCE_DIR}/pro3d/models/data/pil_resize.cpp
   ${CMAKE_SOURCE_DIR}/pro3d/models/pro3d/prompts.cpp ${CMAKE_SOURCE_DIR}/pro3d/models/pro3d/config.cpp
