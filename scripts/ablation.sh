@@ -7,11 +7,15 @@
 # usage: scripts/ablation.sh PRO3D_BINARY DEMO_DIR      (DEMO_DIR: a finished scripts/demo.sh run:
 #        its frames, priors and Pro3D predictions are reused). Writes DEMO_DIR/ablation/ and
 #        prints one table: rows x (3D and BEV AP R40 moderate, loose set, per class) + night rows.
+# The rows of the models that are not bundled (scripts/train_ablation.sh) are added when their
+# files are in ABLATION_MODELS (default data/ablation_models): bev_tiny_fg, bev_tiny_prior,
+# pro3d_tiny_pp, pro3d_tiny_noprior (.safetensors); their prompts are the DINO-tiny detection files.
 set -euo pipefail
 P=$(realpath "${1:?usage: ablation.sh PRO3D_BINARY DEMO_DIR}")
 DEMO=$(realpath "${2:?usage: ablation.sh PRO3D_BINARY DEMO_DIR}")
 SRC=$(cd "$(dirname "$0")/.." && pwd)
 W=$SRC/pro3d/weights
+M=${ABLATION_MODELS:-$SRC/data/ablation_models}
 A=$DEMO/ablation
 PY=(env PYTHONPATH="$SRC/reference" /usr/bin/python3)
 rm -rf "$A"
@@ -66,6 +70,27 @@ run_rows() {
         "$P" detect --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" --list "$A/lists_gt/$k.txt" --out "$A/e_pro3d_gt" -q >/dev/null
         "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
             --list "$A/lists_gt/$k.txt" --out "$A/r_pro3d_gt"
+        # the rows of scripts/train_ablation.sh's models, when present
+        if [ -f "$M/bev_tiny_fg.safetensors" ]; then
+            "$P" detect --weights "$M/bev_tiny_fg.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev_fg" -q >/dev/null
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/bev_tiny_fg.safetensors" --list <(cut -d' ' -f1,2 "$l") \
+                --out "$A/r_bev_fg"
+        fi
+        if [ -f "$M/bev_tiny_prior.safetensors" ]; then
+            "$P" detect --weights "$M/bev_tiny_prior.safetensors" "${pri[@]}" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev_prior" -q >/dev/null
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/bev_tiny_prior.safetensors" "${pri[@]}" \
+                --list <(cut -d' ' -f1,2 "$l") --out "$A/r_bev_prior"
+        fi
+        if [ -f "$M/pro3d_tiny_pp.safetensors" ]; then
+            "$P" detect --weights "$M/pro3d_tiny_pp.safetensors" "${pri[@]}" --list "$l" --out "$A/e_pro3d_pp" -q >/dev/null
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/pro3d_tiny_pp.safetensors" "${pri[@]}" --list "$l" \
+                --out "$A/r_pro3d_pp"
+        fi
+        if [ -f "$M/pro3d_tiny_noprior.safetensors" ]; then
+            "$P" detect --weights "$M/pro3d_tiny_noprior.safetensors" --list "$l" --out "$A/e_pro3d_noprior" -q >/dev/null
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/pro3d_tiny_noprior.safetensors" --list "$l" \
+                --out "$A/r_pro3d_noprior"
+        fi
     done
     mkdir -p "$A/e_pro3d"
     cp "$DEMO"/pred/*.txt "$A/e_pro3d/"
@@ -90,7 +115,12 @@ def ev(pred, subset=None):
 rows = [("proj. w/ class prior (DINO-tiny prompts)", "e_projprior", None),
         ("BEVHeight-tiny (appearance grouping)", "e_bev", "r_bev"),
         ("Pro3D-tiny + scene prior, DINO-tiny prompts, joint", "e_pro3d", "r_pro3d"),
-        ("Pro3D-tiny + scene prior, ground-truth prompts", "e_pro3d_gt", "r_pro3d_gt")]
+        ("Pro3D-tiny + scene prior, ground-truth prompts", "e_pro3d_gt", "r_pro3d_gt"),
+        ("BEVHeight-tiny (functionality grouping)", "e_bev_fg", "r_bev_fg"),
+        ("BEVHeight-tiny + scene prior", "e_bev_prior", "r_bev_prior"),
+        ("Pro3D-tiny + scene prior, DINO-tiny prompts, per-prompt", "e_pro3d_pp", "r_pro3d_pp"),
+        ("Pro3D-tiny, no prior, DINO-tiny prompts, joint", "e_pro3d_noprior", "r_pro3d_noprior")]
+rows = [r for r in rows if os.path.isdir(os.path.join(A, r[1]))]
 cls = ("Car", "Pedestrian", "Cyclist")
 print("| row | frames | " + " | ".join(f"{c} 3D" for c in cls) + " | " + " | ".join(f"{c} BEV" for c in cls) + " | engine - reference (max; raw / banded) |")
 print("|---|---|" + "---|" * 7)

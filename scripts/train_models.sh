@@ -6,7 +6,8 @@
 #   jittered GT prompts) and BEVHeight-tiny (appearance grouping), 3 epochs each, one CPU thread
 #   each (DINO and the 3D models can run at once: P3D_TRAIN_PARALLEL=1, the default);
 #   export: F16 storage, src_dim 1080x1920 (DAIR-V2X-I frames), label cut 0.3 (the paper's).
-# usage: scripts/train_models.sh [WORK_DIR] [OUT_DIR]   (defaults: data/train_models, pro3d/weights)
+# usage: scripts/train_models.sh [WORK_DIR] [OUT_DIR]   (defaults: data/train_models, pro3d/weights;
+#        P3D_TRAIN_ONLY_DATA=1: render the data and build the priors, train nothing)
 # Needs the pro3d binary in build/ (scripts/build.sh) and Debian's python3-torch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,6 +42,7 @@ PY
         "$P" prior --frames "$d" --boxes "$D/label/camera" --out "$D/prior/$(basename "$d").png" -q
     done
 fi
+[ "${P3D_TRAIN_ONLY_DATA:-0}" = 1 ] && exit 0  # scripts/train_ablation.sh: the data and priors only
 R=$WORK/runs
 dino() {
     "${PY[@]}" reference/train.py --data "$D" --config dino_tiny --out "$R/dino_tiny" \
