@@ -4,6 +4,7 @@ DAIR-V2X-I-layout folder (docs/training.md).
 
   PYTHONPATH=reference /usr/bin/python3 reference/train.py --data DIR --config pro3d_tiny --out RUN
       [--prior 'DIR/background/cam{camera:02d}_{tod}.png'] [--epochs N] [--batch B] [--resume RUN/last.pt]
+      (--config bev_* --prior ...: BEVHeight w/ scene prior, the 6-channel stem of Pro3D)
   torchrun --nproc_per_node 2 reference/train.py ...          data-parallel (gloo on CPU, nccl on GPUs)
 
 Writes RUN/log.jsonl (one line per step, one per epoch with validation AP), RUN/last.pt (resumable),
@@ -26,10 +27,13 @@ def parse(argv):
     ap.add_argument("--data", required=True, help="DAIR-V2X-I-layout folder (pro3d synth --out)")
     ap.add_argument("--config", default="pro3d_tiny", choices=sorted(tm.CONFIGS) + ["dino_tiny"], help="model config")
     ap.add_argument("--set", default="{}", help="JSON of model-config keys merged over --config")
-    ap.add_argument("--grouping", default="function", choices=sorted(tm.GROUPINGS), help="Pro3D head tasks")
+    ap.add_argument("--grouping", choices=sorted(tm.GROUPINGS),
+                    help="head tasks: function (Pro3D's default; bev: vehicles / two-wheelers / pedestrians+cones) "
+                    "or appearance (bev's default: the released 6 tasks)")
     ap.add_argument("--fusion", choices=["joint", "per_prompt"], help="Pro3D fusion mode (default: the config's)")
     ap.add_argument("--no-prior", action="store_true", help="Pro3D without the scene prior (3-channel stem)")
-    ap.add_argument("--prior", help="scene prior PNG path, {camera} = camera id, {tod} = day|night")
+    ap.add_argument("--prior", help="scene prior PNG path, {camera} = camera id, {tod} = day|night; a bev config "
+                    "with it trains BEVHeight w/ scene prior (use_prior)")
     ap.add_argument("--prompts", help="folder of predicted 2D prompts NNNNNN.json (else jittered GT boxes)")
     ap.add_argument("--jitter", type=float, default=0.1, help="GT prompt jitter lambda (0 = exact GT boxes)")
     ap.add_argument("--no-aug", dest="aug", action="store_false", help="no virtual-camera augmentation")
@@ -83,6 +87,11 @@ def parse(argv):
             over.setdefault("fusion_mode", a.fusion)
         if a.no_prior:
             over.setdefault("use_prior", False)
+    else:
+        if a.fusion or a.no_prior:
+            die("train: --fusion and --no-prior are Pro3D options (a bev config has no prior unless --prior)")
+        if a.prior:
+            over.setdefault("use_prior", True)
     try:
         kind, cfg = tm.make_config(a.config, over, a.grouping)
     except ValueError as e:

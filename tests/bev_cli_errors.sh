@@ -68,6 +68,17 @@ head -c $((16 * 1024 * 1024 + 1)) /dev/zero | tr '\0' ' ' >"$T/bigcal.json"
 expect 2 "bigcal.json: file is 16777217 bytes, more than the limit of 16777216 bytes" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/bigcal.json,$T/case/l2c.json" --out "$T/o"
 printf '{"cam_K": [1e600, 0, 1, 0, 1, 1, 0, 0, 1]}' >"$T/k600.json"
 expect 2 "k600.json: invalid JSON" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$T/k600.json,$T/case/l2c.json" --out "$T/o"
+# the scene prior (BEVHeight w/ scene prior, config use_prior): missing for a use_prior model,
+# given to one without, a size other than the frame's, the night prior without the day prior
+WP="$T/case/tiny_prior.safetensors"
+expect 2 "000042.png: this model was trained with a scene prior" -- "$CLI" detect --weights "$WP" --image "$IMG" --calib "$CAL" --out "$T/o"
+expect 2 "000042.png: this model takes no scene prior" -- "$CLI" detect --weights "$W" --image "$IMG" --calib "$CAL" \
+    --prior "$T/case/prior_day.png" --out "$T/o"
+expect 2 "000042.png: this model was trained with a scene prior" -- "$CLI" detect --weights "$WP" --list "$T/case/list.txt" --out "$T/o"
+expect 2 "wrong.png: scene prior is 70x50, the frame (.*000042.png) 160x80" -- "$CLI" detect --weights "$WP" --image "$IMG" \
+    --calib "$CAL" --prior "$T/wrong.png" --out "$T/o"
+expect 2 "prior-night needs --prior" -- "$CLI" detect --weights "$WP" --image "$IMG" --calib "$CAL" \
+    --prior-night "$T/case/prior_night.png" --out "$T/o"
 # draw
 expect 2 "bad.png: cannot decode image" -- "$CLI" draw --image "$T/bad.png" --calib "$DAIR" --labels "$T/badlabel.txt" --out "$T/x.png"
 expect 2 "k3.json" -- "$CLI" draw --image "$IMG" --calib "$T/k3.json,$C/dair_l2c.json" --labels "$T/badlabel.txt" --out "$T/x.png"

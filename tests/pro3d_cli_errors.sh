@@ -87,7 +87,8 @@ expect 2 "night-luma" -- "$CLI" detect "${RUN[@]}" --prior-night "$C/prior.png" 
 expect 2 "needs 2D prompts" -- "$CLI" detect "${RUN[@]}"
 # Pro3D inputs given to a BEVHeight model
 B=(--weights "$T/bev/tiny.safetensors" --image "$T/bev/000042.png" --calib "$T/bev/intr.json,$T/bev/l2c.json" --out "$T/o")
-expect 2 "tiny.safetensors: --prompts, --prior and --detector2d need Pro3D weights" -- "$CLI" detect "${B[@]}" --prompts "$T/ok.json"
-expect 2 "tiny.safetensors: --prompts, --prior and --detector2d need Pro3D weights" -- "$CLI" detect "${B[@]}" --prior "$C/prior.png"
+expect 2 "tiny.safetensors: --prompts and --detector2d need Pro3D weights" -- "$CLI" detect "${B[@]}" --prompts "$T/ok.json"
+# (a prior for a BEVHeight model: it takes one only with use_prior, tests/bev_cli_errors.sh)
+expect 2 "000042.png: this model takes no scene prior" -- "$CLI" detect "${B[@]}" --prior "$T/bev/000042.png"
 [ "$fail" = 0 ] && echo "pro3d_cli_errors: OK"
 exit $fail

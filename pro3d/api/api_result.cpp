@@ -93,10 +93,10 @@ std::string Result::json(const std::vector<std::pair<std::string, std::string>>&
             objs[i]["unsupported"] = b.unsupported;
         }
         j["unlifted"] = unlifted;
-        if (drift_px >= 0)  // +inf (alignment failed) is written as null
-            j["drift"] = {{"score_px", std::isfinite(drift_px) ? nlohmann::json(drift_px) : nlohmann::json()},
-                          {"warning", drift_warning}};
     }
+    if (drift_px >= 0)  // a model with a scene prior; +inf (alignment failed) is written as null
+        j["drift"] = {{"score_px", std::isfinite(drift_px) ? nlohmann::json(drift_px) : nlohmann::json()},
+                      {"warning", drift_warning}};
     for (const auto& [k, v] : extra) j[k] = v;
     j["num_decoded"] = num_decoded;
     if (!detections2d.empty()) {

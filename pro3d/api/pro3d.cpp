@@ -173,9 +173,12 @@ Detector Detector::open(const Model& model, const Options& opt) {
         auto impl = std::make_unique<Impl>();
         impl->kind = w.kind;
         impl->threads = opt.threads;
-        if (w.bev) impl->bev.emplace(w.bev);
         if (opt.drift_interval < 0)
             p3d::throw_input("Options::drift_interval ", opt.drift_interval, ": must be >= 0 (0 = never)");
+        if (w.bev) {
+            impl->bev.emplace(w.bev);
+            impl->bev->drift_interval = opt.drift_interval;
+        }
         if (w.pro3d) {
             impl->pro3d.emplace(w.pro3d);
             impl->pro3d->drift_interval = opt.drift_interval;
@@ -293,17 +296,24 @@ void Detector::run(const Frame& frame, Result& out) {
         if (m.bev) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             if (frame.prompts) p3d::throw_input(frame.name, ": a BEVHeight model takes no prompts");
-            if (frame.prior) p3d::throw_input(frame.name, ": a BEVHeight model takes no scene prior");
             p3d::CameraModel& cam = m.cam;
             cam = frame.calib->impl().cam;
             cam.img_w = m.bev->preprocess_config().src_w;  // 2D boxes are clipped to the source image
             cam.img_h = m.bev->preprocess_config().src_h;
-            m.bev->run(bgr, cam, m.bev_r, frame.name);
+            const cv::Mat* prior = nullptr;
+            cv::Mat prior_view;
+            if (frame.prior) {
+                prior_view = as_bgr(*frame.prior, m.prior_bgr_, frame.prior_name);
+                prior = &prior_view;
+            }
+            m.bev->run(bgr, prior, cam, m.bev_r, frame.name, frame.prior_name);
             out.num_decoded = (int)m.bev_r.boxes.size();
             for (const p3d::ExportedBox& e : m.bev_r.exported) to_api(e, next_box());
             out.timing.preprocess_ms = m.bev_r.ms_preprocess;
             out.timing.network_ms = m.bev_r.ms_network;
             out.timing.decode_ms = m.bev_r.ms_decode + m.bev_r.ms_plan;
+            out.drift_px = m.bev_r.drift.px;
+            out.drift_warning = m.bev_r.drift.warning;
         } else if (m.pro3d || m.proj) {
             if (!frame.calib) p3d::throw_input(frame.name, ": a 3D model needs the camera calibration");
             p3d::CameraModel& cam = m.cam;
@@ -339,8 +349,8 @@ void Detector::run(const Frame& frame, Result& out) {
             }
             for (const p3d::Prompt2D& p : r.prompts) out.detections2d.push_back({p.x0, p.y0, p.x1, p.y1, p.class_id, p.score});
             out.unlifted = r.unlifted;
-            out.drift_px = r.drift_px;
-            out.drift_warning = r.drift_warning;
+            out.drift_px = r.drift.px;
+            out.drift_warning = r.drift.warning;
             out.timing.preprocess_ms = r.ms_preprocess;
             out.timing.detect2d_ms = r.ms_detect2d;
             out.timing.network_ms = r.ms_network;

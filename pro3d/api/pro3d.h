@@ -25,8 +25,9 @@
 // * Results are bit-identical for any thread count and on any thread.
 // Memory: after the first frame of a given size (and prompt count), run() makes no heap
 // allocation when the same Result is passed again (its vectors and strings are reused). One
-// exception: a Pro3D frame with a scene prior that measures the camera drift (every frame by
-// default, Options::drift_interval) does so with OpenCV's phase correlation, which allocates.
+// exception: a frame with a scene prior (Pro3D, BEVHeight with use_prior) that measures the
+// camera drift (every frame by default, Options::drift_interval) does so with OpenCV's phase
+// correlation, which allocates.
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -77,7 +78,8 @@ struct Options {
     // Baselines: a JSON file of the baseline's config keys (proj_prior: "prior" {class: {w, l,
     // h, yaw}}, "yaw_prior", "max_range", "score_threshold"); empty = the defaults.
     std::string baseline_config;
-    // Pro3D with a scene prior: measure the camera drift on every drift_interval-th frame (the
+    // A model with a scene prior (Pro3D, BEVHeight with use_prior): measure the camera drift on
+    // every drift_interval-th frame (the
     // first included; Result::drift_px = -1 on the others); 0 = never. Frames that measure it
     // allocate (OpenCV's phase correlation); the others make no heap allocation.
     int drift_interval = 1;
@@ -122,7 +124,7 @@ struct Box2D {
 struct Frame {
     Image image;
     const Calibration* calib = nullptr;   // required by 3D models
-    const Image* prior = nullptr;         // the camera's scene prior (Pro3D models trained with one)
+    const Image* prior = nullptr;         // the camera's scene prior (Pro3D / BEVHeight models trained with one, use_prior)
     const std::vector<Box2D>* prompts = nullptr;  // Pro3D: external 2D boxes instead of its own detector
     std::string name = "frame";           // names the frame in error messages
     std::string prior_name = "scene prior";  // names the prior in error messages
@@ -155,7 +157,8 @@ struct Result {
     std::vector<int> unlifted;            // Pro3D: prompts that produced no 3D box
     int num_decoded = 0;                  // 3D boxes before the score cut
     bool prompted = false;                // a Pro3D result: boxes carry their prompt link
-    // Pro3D with a prior: camera drift against it in full-resolution pixels (-1: not measured,
+    // A model with a prior (Pro3D, BEVHeight with use_prior): camera drift against it in
+    // full-resolution pixels (-1: not measured,
     // +inf: alignment failed); drift_warning when it exceeds 2 px with a reliable alignment
     // (docs/pro3d.md "Scene prior"): the prior and the calibration may no longer hold.
     double drift_px = -1;

@@ -135,15 +135,17 @@ void add_detect_cmd(CLI::App& app) {
                     "calibration: dair INTR.json[,L2C.json] | kitti CALIB.txt[,DENORM.txt] | rope3d CALIB.txt[,DENORM.txt]");
     sub->add_option("--list", list, "file of 'IMAGE CALIB [PROMPTS]' lines (many frames)");
     sub->add_option("--prompts", prompts, "Pro3D: 2D boxes from any detector (JSON, docs/pro3d.md 'Prompts')");
-    sub->add_option("--prior", prior, "Pro3D: the camera's scene prior image (pro3d prior); with --prior-night, the day prior");
+    sub->add_option("--prior", prior,
+                    "Pro3D / BEVHeight with use_prior: the camera's scene prior image (pro3d prior); with "
+                    "--prior-night, the day prior");
     sub->add_option("--prior-night", prior_night,
-                    "Pro3D: the night prior (pro3d prior --split day-night); a frame whose mean luma is below "
+                    "the night prior (pro3d prior --split day-night); a frame whose mean luma is below "
                     "--night-luma uses it, the others --prior");
     sub->add_option("--night-luma", night_luma, "with --prior-night: night below this mean luma, 0-255 (default 60)")
         ->check(CLI::Range(0.0, 255.0));
     sub->add_option("--detector2d", det2d, "Pro3D: DINO weights that make the prompts when none are given");
     sub->add_option("--drift-every", drift_every,
-                    "Pro3D with --prior: measure the camera drift on every N-th frame (default 1; 0 = never)");
+                    "with --prior: measure the camera drift on every N-th frame (default 1; 0 = never)");
     sub->add_option("--score-thresh-2d", thresh2d, "Pro3D: 2D detections kept as prompts (default 0.3)");
     sub->add_option("--format", format, "calibration format: dair | kitti | rope3d");
     sub->add_option("--out", out, "output folder (--image / --list)");
@@ -237,8 +239,8 @@ void add_detect_cmd(CLI::App& app) {
         if (det.kind() == pro3d::ModelKind::proj_prior && !prior.empty())
             throw_input("pro3d detect: --baseline proj-prior takes no --prior");
         const bool is_pro3d = det.kind() == pro3d::ModelKind::pro3d || det.kind() == pro3d::ModelKind::proj_prior;
-        if (!is_pro3d && (!prompts.empty() || !prior.empty() || !det2d.empty()))
-            throw_input(weights, ": --prompts, --prior and --detector2d need Pro3D weights (graph 'pro3d')");
+        if (!is_pro3d && (!prompts.empty() || !det2d.empty()))
+            throw_input(weights, ": --prompts and --detector2d need Pro3D weights (graph 'pro3d')");
         if (det.kind() == pro3d::ModelKind::pro3d) det.set_score_threshold_2d((float)thresh2d);
         cv::Mat prior_img, night_img;
         pro3d::Image prior_px, night_px;

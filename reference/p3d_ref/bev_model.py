@@ -32,6 +32,9 @@ R101_256 = {
     "pc_range_xy": [0.0, -51.2], "coder_voxel_size": [0.1, 0.1], "out_size_factor": 4,
     "post_center_range": [0.0, -61.2, -10.0, 122.4, 61.2, 10.0], "max_num": 500,
     "score_threshold": 0.1, "min_radius": [4, 12, 10, 1, 0.85, 0.175], "post_max_size": 83,
+    # the paper's "BEVHeight w/ scene prior": a 6-channel stem taking the frame and the camera's
+    # scene prior (Pro3D's input); false for every released checkpoint
+    "use_prior": False,
 }
 R50_128 = dict(copy.deepcopy(R101_256), img_depth=50, x_bound=[0.0, 102.4, 0.8], y_bound=[-51.2, 51.2, 0.8],
                coder_voxel_size=[0.2, 0.2])
@@ -63,6 +66,21 @@ def ResNet(depth, base, in_channels=3, blocks=None, strides=None, with_maxpool=T
     base * 2^s. forward returns every stage output."""
     return resnet.ResNet(depth, base, in_channels, maxpool=with_maxpool, blocks=blocks, strides=strides,
                          torchvision_init=False)
+
+
+def image_input(cfg, img, prior, graph):
+    """The stem's input: img [B, 3, H, W] alone, or with the scene prior [B, 3, H, W] (preprocessed
+    as the frame) concatenated after it when cfg["use_prior"] (a key absent = false). Raises
+    ValueError for a prior given to a model without use_prior or missing for one with it."""
+    if cfg.get("use_prior", False):
+        if prior is None:
+            raise ValueError(f"{graph}: the model uses a scene prior (use_prior) and the frame has none")
+        if prior.shape != img.shape:
+            raise ValueError(f"{graph}: prior {list(prior.shape)} and frame {list(img.shape)} differ in shape")
+        return torch.cat([img, prior], 1)
+    if prior is not None:
+        raise ValueError(f"{graph}: a prior was given to a model without use_prior")
+    return img
 
 
 def img_channels(cfg):
@@ -319,13 +337,17 @@ def decode_cfg(mc):
 class BEVHeight(nn.Module):
     def __init__(self, cfg):
         super().__init__()
+        if not isinstance(cfg.get("use_prior", False), bool):
+            raise ValueError(f"config key 'use_prior': must be true or false, got {cfg['use_prior']!r}")
         self.cfg = cfg
-        self.backbone = LSSFPN(cfg)
+        self.backbone = LSSFPN(cfg, in_channels=6 if cfg.get("use_prior", False) else 3)
         self.head = BEVHeightHead(cfg)
 
-    def forward(self, img, mats, taps=None, geom=None):
-        """img [B, 3, H, W] (S = N = 1 squeezed), mats as in camera_vector -> list per task of dicts."""
-        return self.head(self.backbone(img, mats, taps, geom), taps)
+    def forward(self, img, mats, taps=None, geom=None, prior=None):
+        """img [B, 3, H, W] (S = N = 1 squeezed), mats as in camera_vector, prior [B, 3, H, W] the
+        scene prior (use_prior only, else None) -> list per task of dicts."""
+        x = image_input(self.cfg, img, prior, "BEVHeight")
+        return self.head(self.backbone(x, mats, taps, geom), taps)
 
 
 def randomize_(model, seed, std_scale=1.0, bn_gamma=0.5):

@@ -263,13 +263,7 @@ class Pro3D(nn.Module):
         self.group_label = group_labels(cfg)
 
     def image_input(self, img, prior):
-        if self.cfg["use_prior"]:
-            if prior is None:
-                raise ValueError("Pro3D: the model uses a scene prior (use_prior) and the frame has none")
-            return torch.cat([img, prior], 1)
-        if prior is not None:
-            raise ValueError("Pro3D: a prior was given to a model without use_prior")
-        return img
+        return bm.image_input(self.cfg, img, prior, "Pro3D")
 
     def detect(self, fused, mats, geom=None, taps=None):
         """Fused map [1, d, fH, fW] -> HeightNet, lift + voxel pooling, BEV head, decode.

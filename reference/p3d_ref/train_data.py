@@ -288,7 +288,7 @@ class TrainSet:
                 self.items.append((fi, None))
         if not self.items:
             raise DataError(f"{root}: split '{split}' has no frame with an object inside the BEV grid")
-        if kind == "pro3d" and cfg["use_prior"] and not opts.get("prior"):
+        if cfg.get("use_prior", False) and not opts.get("prior"):
             raise DataError("--prior: the model uses a scene prior (use_prior); give the prior PNG path template")
 
     def __len__(self):
@@ -340,7 +340,7 @@ class TrainSet:
         params = recam_params(rng) if self.opts.get("aug") else None
         warp = None
         prior = None
-        if self.kind == "pro3d" and self.cfg["use_prior"]:
+        if self.cfg.get("use_prior", False):  # BEVHeight w/ scene prior or Pro3D
             prior = self._image(self.prior_path(f), "scene prior")
         if params is not None:
             img, K2, T2, warp = recam(img, K, T, params)

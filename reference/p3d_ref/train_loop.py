@@ -107,7 +107,8 @@ def validate(model, kind, cfg, vset, out_dir, eval_cli, data_root):
             f = vset.frames[s["frame"]]
             b = td.collate([s])
             if kind == "bev":
-                boxes, scores, labels = bev_geom.get_bboxes(model(b["img"], b["mats"]), dcfg)[0]
+                img, prior = tm.split_prior(cfg, b["img"])
+                boxes, scores, labels = bev_geom.get_bboxes(model(img, b["mats"], prior=prior), dcfg)[0]
             else:
                 prior = b["img"][:, 3:] if cfg["use_prior"] else None
                 r = model(b["img"][:, :3], prior, b["mats"], s["prompts"], s["prompt_classes"])

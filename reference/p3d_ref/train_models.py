@@ -33,15 +33,27 @@ CONFIGS = {"bev_full": ("bev", bm.R101_256), "bev_tiny": ("bev", BEV_TINY), "bev
            "pro3d_smoke": ("pro3d", PRO3D_SMOKE)}
 GROUPINGS = {"function": (pm.FUNCTION_TASKS, pm.FUNCTION_GROUPS, [4, 0.85, 0.175]),
              "appearance": (pm.APPEARANCE_TASKS, pm.APPEARANCE_GROUPS, [4, 10, 0.85, 0.175])}
+# BEVHeight's head tasks (no class groups: the head classes are BEVHeight's 10). appearance = the
+# released 6 tasks (the configs' own); function = the same 10 classes in the same flattened
+# order, grouped as Pro3D's vehicle / cyclist / pedestrian tasks, with Pro3D's radii.
+BEV_GROUPINGS = {"function": ([["car", "truck", "construction_vehicle", "bus", "trailer", "barrier"],
+                               ["motorcycle", "bicycle"], ["pedestrian", "traffic_cone"]], [4, 0.85, 0.175]),
+                 "appearance": (bm.R101_256["tasks"], bm.R101_256["min_radius"])}
+DEFAULT_GROUPING = {"pro3d": "function", "bev": "appearance"}
 
 
-def make_config(name, overrides, grouping="function"):
-    """-> (kind, full model config). overrides: JSON keys merged last."""
+def make_config(name, overrides, grouping=None):
+    """-> (kind, full model config). grouping: the head tasks (None: the kind's default,
+    DEFAULT_GROUPING); overrides: JSON keys merged last."""
     kind, base = CONFIGS[name]
     cfg = copy.deepcopy(base)
+    grouping = grouping or DEFAULT_GROUPING[kind]
     if kind == "pro3d":
         tasks, groups, radii = GROUPINGS[grouping]
         cfg.update(tasks=copy.deepcopy(tasks), class_groups=copy.deepcopy(groups), min_radius=list(radii))
+    else:
+        tasks, radii = BEV_GROUPINGS[grouping]
+        cfg.update(tasks=copy.deepcopy(tasks), min_radius=list(radii))
     cfg.update(copy.deepcopy(overrides))
     unknown = set(cfg) - set(base)
     if unknown:
@@ -158,7 +170,8 @@ def train_mode_(model, frozen_stem):
 def forward_train(model, kind, batch):
     """-> list over tasks of prediction dicts (B_eff samples)."""
     if kind == "bev":
-        return model(batch["img"], batch["mats"])
+        img, prior = split_prior(model.cfg, batch["img"])
+        return model(img, batch["mats"], prior=prior)
     bb = model.backbone
     feats = bb.img_backbone(batch["img"])
     neck = bb.img_neck(feats)
@@ -176,6 +189,14 @@ def forward_train(model, kind, batch):
     logits, context = out[:, :bb.D], out[:, bb.D:bb.D + bb.C]
     _, bev = bb.lift_pool(logits, context, batch["mats"])
     return model.head(bev)
+
+
+def split_prior(cfg, img):
+    """A batch's img [B, 3 | 6, H, W] -> (frame, scene prior or None): the data set stacks the
+    prior's channels after the frame's when the model has use_prior."""
+    if cfg.get("use_prior", False):
+        return img[:, :3], img[:, 3:]
+    return img, None
 
 
 def param_count(model):

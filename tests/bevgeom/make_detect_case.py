@@ -70,3 +70,31 @@ lines = bg.kitti_lines(boxes.double().numpy(), scores.numpy(), labels.numpy(), K
                        class_names=names)
 open(f"{out}/expected.txt", "w").write("".join(ln + "\n" for ln in lines))
 print(f"{len(lines)} expected lines, {boxes.shape[0]} decoded boxes")
+
+# BEVHeight w/ scene prior (use_prior, 6-channel stem): tiny_prior.safetensors, a day and a night
+# prior image (prior_day.png, prior_night.png: the frame's structure, shifted and darkened), and
+# the reference lines with each (expected_prior_day.txt, expected_prior_night.txt).
+mcp = dict(mc, use_prior=True)
+mp = bm.randomize_(bm.BEVHeight(mcp), 12).eval()
+day = np.clip(np.roll(img.astype(np.int32), 3, axis=1) * 0.8 + 20, 0, 255).astype(np.uint8)
+night = (day // 4).astype(np.uint8)
+cv2.imwrite(f"{out}/prior_day.png", day)
+cv2.imwrite(f"{out}/prior_night.png", night)
+pday = bg.preprocess_image(cv2.imread(f"{out}/prior_day.png"), src_hw, final_hw).unsqueeze(0)
+pnight = bg.preprocess_image(cv2.imread(f"{out}/prior_night.png"), src_hw, final_hw).unsqueeze(0)
+with torch.no_grad():
+    gbev.calibrate_(mp, mcp, cam_cfg, 1, 12, pday)
+torch.save({"state_dict": {"model." + k: v for k, v in mp.state_dict().items()}}, f"{out}/tiny_prior.ckpt")
+export_bev.export(f"{out}/tiny_prior.ckpt", dict(mcp, preset="r101_256x256"), f"{out}/tiny_prior.safetensors")
+tensors, meta = st.load(f"{out}/tiny_prior.safetensors")
+assert json.loads(meta["config"])["use_prior"] is True
+meta["preprocess"] = json.dumps({"src_dim": list(src_hw)})
+meta["label_export"] = json.dumps({"score_threshold": THR})
+st.save(f"{out}/tiny_prior.safetensors", tensors, meta)
+for name, pr in (("day", pday), ("night", pnight)):
+    with torch.no_grad():
+        boxes, scores, labels = bg.get_bboxes(mp(x, m, prior=pr), gbev.decode_cfg(mcp))[0]
+    lines = bg.kitti_lines(boxes.double().numpy(), scores.numpy(), labels.numpy(), K, l2c, (src_hw[1], src_hw[0]),
+                           THR, class_names=names)
+    open(f"{out}/expected_prior_{name}.txt", "w").write("".join(ln + "\n" for ln in lines))
+    print(f"prior {name}: {len(lines)} expected lines, {boxes.shape[0]} decoded boxes")

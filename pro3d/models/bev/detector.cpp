@@ -51,19 +51,25 @@ BevDetector::BevDetector(std::shared_ptr<const BevWeights> w)
     : w_(std::move(w)), pre_(w_->pre), decoder_(w_->decode) {
     ctx_.exact = w_->exact;
     img_ = Tensor::empty({1, 3, w_->pre.final_h, w_->pre.final_w});
+    if (w_->model.config().use_prior) prior_.init(w_->pre.final_h, w_->pre.final_w);
 }
 
-void BevDetector::run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where) {
+void BevDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraModel& cam, BevFrameResult& out,
+                      const std::string& where, const std::string& prior_name) {
+    const BevHeightConfig& cfg = w_->model.config();
+    ScenePriorInput::check(cfg.use_prior, bgr, prior, where, prior_name);
     auto t0 = std::chrono::steady_clock::now();
-    out.plan_rebuilt = false;
     // A fixed roadside camera: the plan depends only on the calibration (and the fixed ida/bda).
-    out.plan_rebuilt = plan_.update(cam, pre_.aug(), w_->model.config().grid());
+    out.plan_rebuilt = plan_.update(cam, pre_.aug(), cfg.grid());
     out.ms_plan = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
     pre_.run(bgr, img_.data(), where);
+    const Tensor* prior_t = prior_.preprocess(prior, pre_, where);
     out.ms_preprocess = ms_since(t0);
+    prior_.drift(bgr, prior, drift_interval, out.drift);
     t0 = std::chrono::steady_clock::now();
-    w_->model.forward(img_, plan_.cam_vec, plan_.plan, ctx_, heads_);
+    Tensor img = w_->model.image_input(img_, prior_t, ctx_);
+    w_->model.forward(img, plan_.cam_vec, plan_.plan, ctx_, heads_);
     out.ms_network = ms_since(t0);
     t0 = std::chrono::steady_clock::now();
     decoder_.decode(heads_.tasks, 0, out.boxes);

@@ -17,6 +17,7 @@
 #include "pro3d/models/bev/model.h"
 #include "pro3d/models/bev/plan_cache.h"
 #include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/bev/scene_prior.h"
 #include "pro3d/models/bev/voxel_pool.h"
 #include "weights_io/tensor_file.h"
 
@@ -25,6 +26,7 @@ namespace p3d {
 struct BevFrameResult {
     std::vector<Box3D> boxes;          // every decoded box (ego frame, bottom centre)
     std::vector<ExportedBox> exported;  // after the score cut + class map
+    PriorDrift drift;                   // use_prior: camera drift against the prior (scene_prior.h)
     double ms_preprocess = 0, ms_network = 0, ms_decode = 0, ms_plan = 0;
     bool plan_rebuilt = false;
 };
@@ -46,7 +48,9 @@ struct BevWeights {
 };
 
 // One instance: the shared weights plus its own activation pool, plan, preprocessing and decode
-// scratch (one thread at a time).
+// scratch (one thread at a time). A use_prior model takes the camera's scene prior exactly as
+// Pro3DDetector does (the same ScenePriorInput: checks, preprocessing only when the prior's
+// bytes change, drift on every drift_interval-th frame).
 class BevDetector {
   public:
     BevDetector(const std::string& weights_path, CalibFormat fmt, bool exact,
@@ -56,8 +60,16 @@ class BevDetector {
     const BevHeightConfig& model_config() const { return w_->model.config(); }
     Ctx& ctx() { return ctx_; }
     const LabelExportConfig& export_config() const { return w_->label_export; }
-    // bgr: 8-bit image of the configured source size; cam: its calibration.
-    void run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where);
+    // As Pro3DDetector::drift_interval (0: never measure; OpenCV allocates when it measures).
+    int drift_interval = 1;
+    // bgr: 8-bit image of the configured source size; cam: its calibration; prior_bgr: the
+    // camera's scene prior (same size as bgr) for a use_prior model, else null (InputError
+    // naming `where` / `prior_name` on a mismatch).
+    void run(const cv::Mat& bgr, const cv::Mat* prior_bgr, const CameraModel& cam, BevFrameResult& out,
+             const std::string& where, const std::string& prior_name = "scene prior");
+    void run(const cv::Mat& bgr, const CameraModel& cam, BevFrameResult& out, const std::string& where) {
+        run(bgr, nullptr, cam, out, where);
+    }
 
   private:
     std::shared_ptr<const BevWeights> w_;
@@ -65,6 +77,7 @@ class BevDetector {
     BoxDecoder decoder_;
     Ctx ctx_;
     Tensor img_;  // [1, 3, H, W]
+    ScenePriorInput prior_;
     PlanCache plan_;
     BevHeadOutputs heads_;
 };

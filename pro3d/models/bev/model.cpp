@@ -3,6 +3,7 @@
 #include <cstring>
 
 #include "pro3d/models/bev/lss.h"
+#include "pro3d/models/bev/scene_prior.h"
 
 namespace p3d {
 
@@ -24,7 +25,7 @@ const BevHeightConfig& BevHeightModel::config() const { return impl_->cfg; }
 void BevHeightModel::load(WeightStore& ws, const BevHeightConfig& c) {
     BevHeightModelImpl& m = *impl_;
     m.cfg = c;
-    m.img.load(ws, c, 3);
+    m.img.load(ws, c, c.img_in_channels());
     m.lift.load(ws, c);
     m.bev.load(ws, c);
     load_center_head(m.head, ws, c, m.bev.out_channels);
@@ -36,6 +37,11 @@ void BevHeightModel::load(WeightStore& ws) {
         throw_input(ws.file().path(), ": metadata 'graph' is '", graph, "', expected 'bevheight'");
     load(ws, BevHeightConfig::from_json(ws.config(), ws.file().path()));
     ws.check_all_used();
+}
+
+Tensor BevHeightModel::image_input(const Tensor& frame, const Tensor* prior, Ctx& ctx) const {
+    const BevHeightConfig& c = impl_->cfg;
+    return frame_with_prior(frame, prior, c.use_prior, c.final_h, c.final_w, ctx, "BEVHeight");
 }
 
 std::array<Tensor, 4> BevHeightModel::forward_backbone(const Tensor& img, Ctx& ctx) const {

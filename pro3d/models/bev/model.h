@@ -69,6 +69,10 @@ struct BevHeightConfig {
     double score_threshold = 0.1;
     std::vector<double> min_radius = {4, 12, 10, 1, 0.85, 0.175};  // squared m, per task
     int post_max_size = 83;
+    // The paper's "BEVHeight w/ scene prior": the image stem takes the frame and the camera's
+    // scene prior (preprocessed as the frame) concatenated, 6 channels, as Pro3D's. False for
+    // every released checkpoint (and for a file whose config lacks the key).
+    bool use_prior = false;
 
     // The geometry half's views of this config (frustum plan, decoder).
     BevGridConfig grid() const;
@@ -80,6 +84,7 @@ struct BevHeightConfig {
     int num_bins() const { return (int)d_bound[2]; }
     int bev_x() const;  // voxel_num[0] = (x_hi - x_lo) / x_step (as the reference's LongTensor)
     int bev_y() const;
+    int img_in_channels() const { return use_prior ? 6 : 3; }
     int img_channels(int level) const;  // C2..C5 width = base_width * 4 * 2^level (depth >= 50) or base * 2^level
 
     // Named presets: "r101_256x256" (R101, 864x1536, 256x256 BEV, range 102.4 m; the defaults
@@ -129,7 +134,12 @@ class BevHeightModel {
     void load(WeightStore& ws);
     const BevHeightConfig& config() const;
 
-    // img     [B, 3, final_h, final_w] preprocessed (normalised, channel order as trained)
+    // The network input [B, img_in_channels, H, W] from a preprocessed frame [B, 3, H, W] and its
+    // preprocessed scene prior (or null): pro3d/models/bev/scene_prior.h frame_with_prior.
+    Tensor image_input(const Tensor& frame, const Tensor* prior, Ctx& ctx) const;
+
+    // img     [B, img_in_channels, final_h, final_w] preprocessed (normalised, channel order as
+    //         trained; with use_prior the frame's 3 channels then the prior's, image_input)
     // cam_vec [B, 27] the HeightNet camera vector (docs/bevheight-io.md; pro3d/models/bev/geometry.h computes it)
     // plan    the frustum -> voxel table of the camera (shared by the batch)
     // Per-frame path: writes into `out` (its vector is sized once, then reused: no allocation).

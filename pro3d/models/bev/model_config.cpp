@@ -36,6 +36,11 @@ struct Reader {
     void get(const std::string& key, int& out) const {
         if (j.contains(key)) out = integer(j[key], key);
     }
+    void get(const std::string& key, bool& out) const {
+        if (!j.contains(key)) return;
+        if (!j[key].is_boolean()) bad(key, "must be true or false, got " + j[key].dump());
+        out = j[key].get<bool>();
+    }
     void get(const std::string& key, double& out) const {
         if (j.contains(key)) out = num(j[key], key);
     }
@@ -83,7 +88,7 @@ const std::set<std::string>& known_keys() {
         "downsample", "x_bound", "y_bound", "z_bound", "d_bound", "height_mid", "context_channels",
         "dcn_groups", "bev_blocks", "bev_strides", "bev_base", "bev_neck_strides", "bev_neck_out",
         "share_conv", "head_conv", "tasks", "pc_range_xy", "coder_voxel_size", "out_size_factor",
-        "post_center_range", "max_num", "score_threshold", "min_radius", "post_max_size"};
+        "post_center_range", "max_num", "score_threshold", "min_radius", "post_max_size", "use_prior"};
     return k;
 }
 
@@ -162,6 +167,7 @@ BevHeightConfig BevHeightConfig::from_json(const nlohmann::json& j, const std::s
     r.get("score_threshold", c.score_threshold);
     r.get("min_radius", c.min_radius);
     r.get("post_max_size", c.post_max_size);
+    r.get("use_prior", c.use_prior);
 
     // validation
     auto pos = [&](const char* key, int v, int hi = 1 << 20) {
@@ -276,6 +282,7 @@ nlohmann::json BevHeightConfig::to_json() const {
     j["score_threshold"] = score_threshold;
     j["min_radius"] = min_radius;
     j["post_max_size"] = post_max_size;
+    j["use_prior"] = use_prior;
     return j;
 }
 

@@ -104,6 +104,7 @@ std::vector<int> Pro3DConfig::group_labels() const {
 
 Pro3DConfig Pro3DConfig::preset(const std::string& name) {
     Pro3DConfig c;
+    c.bev.use_prior = c.use_prior;
     c.bev.tasks = {{"vehicle"}, {"cyclist"}, {"pedestrian"}};
     c.bev.min_radius = {4, 0.85, 0.175};
     if (name == "pro3d_r101") return c;
@@ -155,6 +156,7 @@ Pro3DConfig Pro3DConfig::from_json(const json& j, const std::string& where) {
 
     Reader r{j, where};
     r.get("use_prior", c.use_prior);
+    c.bev.use_prior = c.use_prior;  // one value: the BEVHeight key of the same name
     if (j.contains("prompt_classes")) c.prompt_classes = r.names(j["prompt_classes"], "prompt_classes");
     r.get("prompt_pe", c.prompt_pe, kPe);
     r.get("prompt_half_pixel", c.prompt_half_pixel);

@@ -20,7 +20,7 @@ enum class BevEncoderKind { single_conv, resnet_fpn };
 
 struct Pro3DConfig {
     BevHeightConfig bev;  // the BEVHeight keys (tasks = the head's tasks)
-    bool use_prior = true;
+    bool use_prior = true;  // from_json / preset keep bev.use_prior equal to it
     std::vector<std::string> prompt_classes = {"car",     "truck",      "van",          "bus",       "pedestrian",
                                                "cyclist", "tricyclist", "motorcyclist", "barrowlist"};
     PromptPe prompt_pe = PromptPe::fourier;

@@ -2,26 +2,12 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstring>
 
 #include "engine/check.h"
 #include "pro3d/models/bev/frame_util.h"
-#include "pro3d/models/data/drift.h"
 #include "weights_io/weight_store.h"
 
 namespace p3d {
-
-namespace {
-
-bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
-    if (a.empty() || a.size() != b.size() || a.type() != b.type()) return false;
-    const size_t row = (size_t)a.cols * a.elemSize();
-    for (int y = 0; y < a.rows; ++y)
-        if (std::memcmp(a.ptr(y), b.ptr(y), row) != 0) return false;
-    return true;
-}
-
-}  // namespace
 
 LabelExportConfig pro3d_label_export(CalibFormat fmt) {
     LabelExportConfig c = fmt == CalibFormat::rope3d ? LabelExportConfig::rope3d() : LabelExportConfig::dair();
@@ -79,7 +65,7 @@ Pro3DDetector::Pro3DDetector(std::shared_ptr<const Pro3DWeights> w)
     : w_(std::move(w)), pre_(w_->pre), decoder_(w_->decode) {
     ctx_.exact = w_->exact;
     img_ = Tensor::empty({1, 3, w_->pre.final_h, w_->pre.final_w});
-    prior_ = Tensor::empty({1, 3, w_->pre.final_h, w_->pre.final_w});
+    prior_.init(w_->pre.final_h, w_->pre.final_w);
     if (w_->dino) dino_.emplace(w_->dino);
 }
 
@@ -90,33 +76,12 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
     const Pro3DModel& model = w_->model;
     const PreprocessConfig& pc = pre_.config();
     auto t0 = std::chrono::steady_clock::now();
-    if (cfg.use_prior && !prior)
-        throw_input(where, ": this model was trained with a scene prior; pass the camera's prior image (--prior)");
-    if (!cfg.use_prior && prior) throw_input(where, ": this model takes no scene prior");
-    if (prior && (prior->cols != bgr.cols || prior->rows != bgr.rows))
-        throw_input(prior_name, ": scene prior is ", prior->cols, "x", prior->rows, ", the frame (", where, ") ", bgr.cols,
-                    "x", bgr.rows);
+    ScenePriorInput::check(cfg.use_prior, bgr, prior, where, prior_name);
     plan_.update(cam, pre_.aug(), cfg.bev.grid());
     pre_.run(bgr, img_.data(), where);
-    // A camera's prior is the same image frame after frame: preprocessed again only when its
-    // pixels differ from the last one's (a byte compare, ~1 % of the resize).
-    if (prior && !same_pixels(*prior, prior_src_)) {
-        pre_.run(*prior, prior_.data(), where_.assign(where).append(" (scene prior)"));
-        prior->copyTo(prior_src_);  // reuses the buffer while the size stays
-    }
+    const Tensor* prior_t = prior_.preprocess(prior, pre_, where);
     out.ms_preprocess = ms_since(t0);
-    // A bumped camera invalidates both the prior and the calibration: score every frame.
-    out.drift_px = -1, out.drift_response = 0, out.drift_warning = false;
-    const bool drift_frame = drift_interval > 0 && prior_frames_ % drift_interval == 0;
-    if (prior) ++prior_frames_;
-    if (prior && drift_frame && bgr.cols >= 64 && bgr.rows >= 32) {
-        t0 = std::chrono::steady_clock::now();
-        DriftEstimate est;
-        out.drift_px = drift_score(bgr, *prior, &est);
-        out.drift_response = est.response;
-        out.drift_warning = est.ok && est.response >= 0.2 && out.drift_px > kDriftWarnPx;
-        out.ms_drift = ms_since(t0);
-    }
+    prior_.drift(bgr, prior, drift_interval, out.drift);
 
     // prompts in original-image pixels
     t0 = std::chrono::steady_clock::now();
@@ -163,7 +128,7 @@ void Pro3DDetector::run(const cv::Mat& bgr, const cv::Mat* prior, const CameraMo
     }
 
     t0 = std::chrono::steady_clock::now();
-    Tensor img = model.image_input(img_, prior ? &prior_ : nullptr, ctx_);
+    Tensor img = model.image_input(img_, prior_t, ctx_);
     out.boxes.clear();
     out.exported.clear();
     out.prompt_of.clear();

@@ -19,6 +19,7 @@
 #include "pro3d/models/bev/export_labels.h"
 #include "pro3d/models/bev/plan_cache.h"
 #include "pro3d/models/bev/preprocess.h"
+#include "pro3d/models/bev/scene_prior.h"
 #include "pro3d/models/bev/voxel_pool.h"
 #include "pro3d/models/dino/detector.h"
 #include "pro3d/models/pro3d/link.h"
@@ -36,11 +37,8 @@ struct Pro3DFrameResult {
     std::vector<double> iou_2d;         // [exported] IoU of its projection with that prompt
     std::vector<uint8_t> unsupported;   // [exported] 1 = its projection matches no prompt
     std::vector<int> unlifted;          // prompts with no exported box
-    // Camera drift against the prior (pro3d/models/data/drift.h), measured when a prior is given:
-    // score in full-resolution pixels (+inf: alignment failed), response 0..1 (low: unreliable).
-    double drift_px = -1, drift_response = 0;
-    bool drift_warning = false;         // score > kDriftWarnPx with a reliable response
-    double ms_preprocess = 0, ms_detect2d = 0, ms_network = 0, ms_decode = 0, ms_drift = 0;
+    PriorDrift drift;                   // camera drift against the prior, measured when one is given
+    double ms_preprocess = 0, ms_detect2d = 0, ms_network = 0, ms_decode = 0;
 };
 
 // The DAIR (or Rope3D) KITTI map plus Pro3D's group and prompt class names (vehicle -> Car;
@@ -95,9 +93,8 @@ class Pro3DDetector {
     BoxDecoder decoder_;
     std::optional<dino::DinoDetector> dino_;
     Ctx ctx_;
-    Tensor img_, prior_;                // preprocessed [1, 3, H, W] each
-    long prior_frames_ = 0;             // frames run with a prior (drift_interval's counter)
-    cv::Mat prior_src_;                 // the prior prior_ was preprocessed from (8-bit, source size)
+    Tensor img_;                        // preprocessed [1, 3, H, W]
+    ScenePriorInput prior_;             // the prior's checks, preprocessing and drift (shared with BEVHeight)
     PlanCache plan_;
     BevHeadOutputs heads_;
     std::vector<dino::Detection2D> dets_;

@@ -4,6 +4,7 @@
 
 #include "layers/two_way.h"
 #include "pro3d/models/bev/lss.h"
+#include "pro3d/models/bev/scene_prior.h"
 #include "pro3d/models/pro3d/bev_encoder.h"
 #include "pro3d/models/pro3d/prompt_encoder.h"
 
@@ -63,17 +64,7 @@ void Pro3DModel::load(WeightStore& ws) {
 
 Tensor Pro3DModel::image_input(const Tensor& frame, const Tensor* prior, Ctx& ctx) const {
     const Pro3DConfig& c = impl_->cfg;
-    if (c.use_prior && !prior) throw_input("Pro3D: the model uses a scene prior (use_prior) and the frame has none");
-    if (!c.use_prior && prior) throw_input("Pro3D: a prior was given to a model without use_prior");
-    const Shape want{1, 3, c.bev.final_h, c.bev.final_w};
-    P3D_CHECK(frame.shape() == want, "Pro3D expects a frame ", want.to_string(), ", got ", frame.shape().to_string());
-    if (!prior) return frame;
-    P3D_CHECK(prior->shape() == want, "Pro3D expects a prior ", want.to_string(), ", got ",
-              prior->shape().to_string());
-    Tensor x = ctx.arena.alloc({1, 6, c.bev.final_h, c.bev.final_w});
-    std::memcpy(x.data(), frame.data(), sizeof(float) * frame.numel());
-    std::memcpy(x.data() + frame.numel(), prior->data(), sizeof(float) * prior->numel());
-    return x;
+    return frame_with_prior(frame, prior, c.use_prior, c.bev.final_h, c.bev.final_w, ctx, "Pro3D");
 }
 
 Tensor Pro3DModel::forward_image(const Tensor& img, Ctx& ctx, Pro3DTaps* taps) const {

@@ -34,8 +34,8 @@ std::map<std::string, Tensor> run_dcn(GoldenCase& c, Ctx& ctx) {
 }
 
 
-// Runs a loaded model on in/img, in/cam_vec and the reference geometry in/geom_xyz; every stage
-// and the decoded boxes per sample as outputs.
+// Runs a loaded model on in/img (with use_prior: and in/prior, through image_input), in/cam_vec
+// and the reference geometry in/geom_xyz; every stage and the decoded boxes per sample as outputs.
 std::map<std::string, Tensor> run_model(const BevHeightModel& model, GoldenCase& c, Ctx& ctx) {
     const BevHeightConfig& cfg = model.config();
     const Tensor& img = c.input("img");
@@ -51,9 +51,15 @@ std::map<std::string, Tensor> run_model(const BevHeightModel& model, GoldenCase&
         throw_input(c.file.path(), ": in/geom_xyz is ", geom.shape().to_string(), ", the config needs [", D, ", ", H,
                     ", ", W, ", 3]");
     const FrustumPlan plan = build_frustum_plan_from_points(geom.data(), D, H, W, cfg.grid());
+    const Tensor* prior = nullptr;
+    if (cfg.use_prior) {
+        prior = &c.input("prior");
+        if (prior->shape() != img.shape())
+            throw_input(c.file.path(), ": in/prior is ", prior->shape().to_string(), ", in/img ", img.shape().to_string());
+    }
     BevHeightTaps taps;
     BevHeadOutputs heads;
-    model.forward(img, cam, plan, ctx, heads, &taps);
+    model.forward(model.image_input(img, prior, ctx), cam, plan, ctx, heads, &taps);
 
     std::map<std::string, Tensor> out;
     for (int l = 0; l < 4; ++l) out[std::string("c").append(std::to_string(l + 2))] = taps.img_feats[l];
@@ -68,7 +74,8 @@ std::map<std::string, Tensor> run_model(const BevHeightModel& model, GoldenCase&
     return out;
 }
 
-// Graph bev_network: model config = golden config minus the camera keys, image size from in/img.
+// Graphs bev_network / bev_network_prior (config use_prior true): model config = golden config
+// minus the camera keys, image size from in/img.
 std::map<std::string, Tensor> run_network(GoldenCase& c, Ctx& ctx) {
     const Tensor& img = c.input("img");
     if (img.ndim() != 4 || img.dim(1) != 3) throw_input(c.file.path(), ": in/img must be [B, 3, H, W]");
@@ -127,7 +134,10 @@ Tensor box_rows(const std::vector<Box3D>& boxes) {
 }
 
 std::vector<GoldenGraph> golden_graphs_bev() {
-    return {{"bev_dcn", run_dcn}, {"bev_network", run_network}, {"bevheight", run_bevheight}};
+    return {{"bev_dcn", run_dcn},
+            {"bev_network", run_network},
+            {"bev_network_prior", run_network},
+            {"bevheight", run_bevheight}};
 }
 
 }  // namespace p3d

@@ -4,6 +4,8 @@
   bev_network  the whole BEVHeight graph at a small config: every stage is an output
                (C2..C5, image neck, height logits + context, height softmax, pooled BEV, trunk
                stages, BEV neck, shared conv, every task branch, decoded boxes per sample as sets)
+  bev_network_prior  the same with use_prior: a 6-channel stem over the frame (in/img) and its
+               scene prior (in/prior, [B, 3, H, W] each)
 
 The network's config keys are BevHeightConfig's (pro3d/models/bev/model.h) plus camera keys; the image
 size comes from the input shape (B,3,H,W). The lifting uses the reference geometry, fed to the
@@ -57,7 +59,8 @@ SMALL = {
 }
 CAMERA_KEYS = ("cam_height", "cam_pitch_deg", "cam_yaw_deg", "focal", "orig_scale")
 # every model key is a graph key (the image size comes from the input shape)
-SMALL = dict({k: v for k, v in bm.R101_256.items() if k not in ("final_h", "final_w")}, **SMALL)
+# (use_prior: bev_network_prior's key; bev_network's goldens predate it)
+SMALL = dict({k: v for k, v in bm.R101_256.items() if k not in ("final_h", "final_w", "use_prior")}, **SMALL)
 
 
 def model_config(cfg, shape):
@@ -111,18 +114,19 @@ def box_rows(boxes, scores, labels):
     return torch.cat([boxes, scores.view(-1, 1), labels.float().view(-1, 1)], 1)
 
 
-def calibrate_(model, mc, cam_cfg, batch, seed):
+def calibrate_(model, mc, cam_cfg, batch, seed, prior=None):
     """Makes a randomised model look trained for the synthetic camera: BatchNorm1d(27) stats near
     the camera vector (O(1) MLP inputs), and the head's output convs rescaled on a random image
-    so that regressions are O(1) and heatmap logits spread around -1 (a few dozen candidates over
-    the 0.1 score threshold). Returns (img, mats, cam_vec, geom) of that input."""
+    (and the given scene prior) so that regressions are O(1) and heatmap logits spread around -1
+    (a few dozen candidates over the 0.1 score threshold). Returns (img, mats, cam_vec, geom) of
+    that input."""
     mats = synthetic_camera(cam_cfg, (mc["final_h"], mc["final_w"]), batch)
     cam = bm.camera_vector(mats)
     g = _seeded(seed + 1)
     calibrate_camera_bn_(model.backbone.height_net.bn, cam, g)
     img = torch.randn(batch, 3, mc["final_h"], mc["final_w"], generator=g)
     geom = bm.geometry(model.backbone.frustum, mats)  # [B, 1, D, fH, fW, 3]
-    preds = model(img, mats, None, geom)
+    preds = model(img, mats, None, geom, prior)
     rescale_heads_(model.head.task_heads, preds)
     return img, mats, cam, geom
 
@@ -145,10 +149,10 @@ def rescale_heads_(task_heads, preds):
             conv.bias.data.copy_((conv.bias.data - mean) * want_std / std + want_mean)
 
 
-def reference_outputs(model, mc, img, mats, geom):
+def reference_outputs(model, mc, img, mats, geom, prior=None):
     """Every stage tap, every task branch and the decoded boxes per sample."""
     taps = {}
-    preds = model(img, mats, taps, geom)
+    preds = model(img, mats, taps, geom, prior)
     outs = dict(taps)
     for t, p in enumerate(preds):
         for k, v in p.items():
@@ -167,6 +171,19 @@ def run_network(cfg, shape, seed):
     return dict(model.state_dict()), inputs, outs
 
 
+def run_network_prior(cfg, shape, seed):
+    """bev_network with use_prior: the prior is a random image of its own (seed + 2), so an
+    engine that drops or zeroes it misses every stage from C2 on."""
+    mc = model_config(cfg, shape)
+    assert mc["use_prior"], "bev_network_prior needs use_prior"
+    model = bm.randomize_(bm.BEVHeight(mc), seed).eval()
+    prior = torch.randn(int(shape[0]), 3, mc["final_h"], mc["final_w"], generator=_seeded(seed + 2))
+    img, mats, cam, geom = calibrate_(model, mc, cfg, int(shape[0]), seed, prior)
+    outs = reference_outputs(model, mc, img, mats, geom, prior)
+    inputs = {"img": img, "prior": prior, "cam_vec": cam, "geom_xyz": geom[0, 0].contiguous()}
+    return dict(model.state_dict()), inputs, outs
+
+
 # Stage tolerances: float32 with different summation orders (and Winograd in the engine's
 # default mode, see docs/perf.md) through up to ~60 conv layers of random weights. Boxes: centre
 # 1e-3 m, size / yaw / score 1e-4 (as the issue asks), label exact.
@@ -180,4 +197,7 @@ GRAPHS = {
                      doc="mmcv DCNv1 (DeformConv2dPack) via torchvision.ops.deform_conv2d"),
     "bev_network": Graph(defaults=SMALL, run=run_network, input_shape="2,3,64,128", tolerance=NET_TOL,
                          doc="whole BEVHeight graph, every stage + decoded boxes; image size from the input shape"),
+    "bev_network_prior": Graph(defaults=dict(SMALL, use_prior=True), run=run_network_prior, input_shape="1,3,64,128",
+                               tolerance=NET_TOL,
+                               doc="bev_network with use_prior (6-channel stem: in/img + in/prior); input shape of the frame"),
 }
