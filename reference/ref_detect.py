@@ -8,7 +8,8 @@ the engine's AP with the reference's on the same frames (docs/models.md):
       [--night-luma 60] [--score-thresh-2d 0.3]
 
 Writes DIR/<stem>.txt, KITTI lines as the engine's label export (docs/pro3d.md "The frame
-pipeline"; BEVHeight weights: docs/bevheight-io.md): BEVHeight preprocessing of frame and prior,
+pipeline"; BEVHeight weights: docs/bevheight-io.md; a use_prior model, Pro3D or BEVHeight w/
+scene prior, takes --prior): BEVHeight preprocessing of frame and prior,
 DINO detections (score >= cut, classes mapped to the prompt classes by name, boxes with no area
 in the image dropped) or the prompt file, clipped; Pro3D / BEVHeight forward, decode, the export
 cut and class map of the weights' label_export metadata, the 2D <-> 3D link (a linked box takes
@@ -181,15 +182,19 @@ def main():
         K, T = calib(fr[1])
         mats, ida = mats_of(K, T, src_hw, final_hw)
         x = bg.preprocess_image(img, src_hw, final_hw).unsqueeze(0)
+        prior = None
+        if cfg.get("use_prior", False):  # Pro3D, BEVHeight w/ scene prior: the day / night prior by luma
+            if "day" not in priors:
+                die(f"{a.weights}: the model uses a scene prior (use_prior); give --prior")
+            night = "night" in priors and cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).mean() < a.night_luma
+            prior = bg.preprocess_image(priors["night" if night else "day"], src_hw, final_hw).unsqueeze(0)
+        elif priors:
+            die(f"{a.weights}: the model takes no scene prior (no use_prior)")
         with torch.no_grad():
             if graph == "bevheight":
-                boxes, scores, labels = bg.get_bboxes(model(x, mats), bm.decode_cfg(cfg))[0]
+                boxes, scores, labels = bg.get_bboxes(model(x, mats, prior=prior), bm.decode_cfg(cfg))[0]
                 pb = None
             else:
-                prior = None
-                if cfg["use_prior"]:
-                    night = "night" in priors and cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).mean() < a.night_luma
-                    prior = bg.preprocess_image(priors["night" if night else "day"], src_hw, final_hw).unsqueeze(0)
                 pcs = cfg["prompt_classes"]
                 pb, pc = (prompt_file(fr[2], pcs, W, H) if len(fr) == 3 else detections(*dino, img, a.score_thresh_2d, pcs))
                 r = model(x, prior, mats, pm.prompts_to_network(pb, ida), pc)

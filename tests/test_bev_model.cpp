@@ -5,6 +5,7 @@
 #include <catch.hpp>
 
 #include <cmath>
+#include <cstring>
 #include <cstdlib>
 #include <string>
 
@@ -222,4 +223,45 @@ TEST_CASE("bev helpers: channel softmax and SE gate vs naive", "[bev][kernel]") 
     for (int64_t j = 0; j < n * c; ++j)
         for (int64_t p = 0; p < hw; p += 13)
             REQUIRE(z[j * hw + p] == Approx(x[j * hw + p] / (1.0 + std::exp(-g[j]))).epsilon(1e-6));
+}
+
+TEST_CASE("bev config + model: use_prior (BEVHeight w/ scene prior)", "[bev][io]") {
+    // default false: a config without the key (every released / bundled file) is the 3-channel graph
+    CHECK(!BevHeightConfig::preset("r101_256x256").use_prior);
+    CHECK(BevHeightConfig::preset("r101_256x256").img_in_channels() == 3);
+    BevHeightConfig p = BevHeightConfig::from_json(json{{"use_prior", true}}, "x");
+    CHECK(p.use_prior);
+    CHECK(p.img_in_channels() == 6);
+    CHECK(BevHeightConfig::from_json(p.to_json(), "rt").use_prior);
+    CHECK(p.to_json()["use_prior"] == true);
+    CHECK(input_error(json{{"use_prior", 1}}).find("config key 'use_prior': must be true or false") != std::string::npos);
+    CHECK(input_error(json{{"use_prior", "yes"}}).find("config key 'use_prior'") != std::string::npos);
+
+    // the bundled prior golden: 6-channel stem; the same file as a 3-channel config is a shape error
+    TensorFile f = TensorFile::open(golden_path("bev_network_prior_r18.safetensors"));
+    json ok = golden_model_config(f);
+    REQUIRE(ok["use_prior"] == true);
+    CHECK(load_error(f, ok).empty());
+    json j = ok;
+    j["use_prior"] = false;
+    CHECK(load_error(f, j).find("backbone.img_backbone.conv1.weight") != std::string::npos);
+    WeightStore ws(f);
+    BevHeightModel model;
+    model.load(ws, BevHeightConfig::from_json(ok, f.path()));
+    Tensor img = f.read_f32(*f.find("in/img"));
+    Tensor prior = f.read_f32(*f.find("in/prior"));
+    Ctx ctx;
+    CHECK_THROWS_AS(model.image_input(img, nullptr, ctx), InputError);
+    Tensor x = model.image_input(img, &prior, ctx);
+    REQUIRE(x.shape() == Shape{1, 6, img.dim(2), img.dim(3)});
+    CHECK(std::memcmp(x.data(), img.data(), sizeof(float) * img.numel()) == 0);
+    CHECK(std::memcmp(x.data() + img.numel(), prior.data(), sizeof(float) * prior.numel()) == 0);
+    // a 3-channel model refuses a prior
+    TensorFile g = TensorFile::open(golden_path("bev_network_r50_b2.safetensors"));
+    WeightStore gs(g);
+    BevHeightModel plain;
+    plain.load(gs, BevHeightConfig::from_json(golden_model_config(g), g.path()));
+    Tensor gi = g.read_f32(*g.find("in/img"));
+    CHECK_THROWS_AS(plain.image_input(gi, &gi, ctx), InputError);
+    CHECK(plain.image_input(gi, nullptr, ctx).data() == gi.data());  // no copy without a prior
 }

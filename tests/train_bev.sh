@@ -2,7 +2,9 @@
 # reference/train.py on a tiny SynRoad set (BEVHeight smoke config): losses finite and falling on an
 # overfit of 2 frames; two runs with the same seed give identical losses; 2 steps + resume 2 steps ==
 # 4 steps; the validation AP is logged; the checkpoint exports and `pro3d detect` reproduces the
-# reference's validation KITTI lines; bad inputs stop with one line and exit 2.
+# reference's validation KITTI lines; BEVHeight w/ scene prior (--prior) trains, exports and runs in
+# the engine with its prior (== the reference's validation lines); --grouping function == --set of
+# its tasks and radii, and runs in the engine; bad inputs stop with one line and exit 2.
 set -u
 CLI=${P3D_CLI:?P3D_CLI not set}
 SRC=${P3D_SOURCE_DIR:-.}
@@ -51,13 +53,9 @@ steps "$T/e/log.jsonl" > "$T/e.txt"
 grep -q '"val_ap": [0-9]' "$T/a/log.jsonl" || fail "no validation AP in the log"
 [ -f "$T/a/best.pt" ] || fail "no best.pt"
 
-# 4. export + engine on the validation frame: the KITTI lines of the reference validation pass
-$PY "$SRC/reference/export.py" --ckpt "$T/a/last.pt" --config "$(cat "$T/a/model_config.json")" \
-    --preprocess "$(cat "$T/a/preprocess.json")" --out "$T/a/w.safetensors" >/dev/null || fail "export"
-"$CLI" detect --weights "$T/a/w.safetensors" --image "$T/d/image/000002.jpg" \
-    --calib "$T/d/calib/camera_intrinsic/000002.json,$T/d/calib/virtuallidar_to_camera/000002.json" \
-    --out "$T/det" --threads 2 -q >/dev/null 2>&1 || fail "pro3d detect"
-$PY - "$T/a/val_004/000002.txt" "$T/det/000002.txt" <<'PY' || fail "engine vs reference lines"
+# match_lines REF ENGINE: the engine's KITTI lines reproduce the reference's
+match_lines() {
+    $PY - "$1" "$2" <<'PY'
 import sys
 exp = [l.split() for l in open(sys.argv[1]) if l.strip()]
 got = [l.split() for l in open(sys.argv[2]) if l.strip()]
@@ -87,8 +85,53 @@ for e in uniq:
     assert j is not None, f"reference line has no engine twin: {' '.join(e)}"
     free.remove(j)
 PY
+}
 
-# 5. bad inputs: one line, exit 2
+# 4. export + engine on the validation frame: the KITTI lines of the reference validation pass
+$PY "$SRC/reference/export.py" --ckpt "$T/a/last.pt" --config "$(cat "$T/a/model_config.json")" \
+    --preprocess "$(cat "$T/a/preprocess.json")" --out "$T/a/w.safetensors" >/dev/null || fail "export"
+"$CLI" detect --weights "$T/a/w.safetensors" --image "$T/d/image/000002.jpg" \
+    --calib "$T/d/calib/camera_intrinsic/000002.json,$T/d/calib/virtuallidar_to_camera/000002.json" \
+    --out "$T/det" --threads 2 -q >/dev/null 2>&1 || fail "pro3d detect"
+match_lines "$T/a/val_004/000002.txt" "$T/det/000002.txt" || fail "engine vs reference lines"
+
+# 5. BEVHeight w/ scene prior: --prior sets use_prior (6-channel stem); 5 steps train, the run
+# exports, and `pro3d detect --prior` (the val frame's camera and time of day) reproduces its
+# validation lines
+PRIOR="$T/d/background/cam{camera:02d}_{tod}.png"
+train --data "$T/d" --out "$T/pr" --epochs 5 --max-steps 5 --prior "$PRIOR" --val-split val --val-every 5 \
+    || fail "prior run"
+$PY -c 'import json,sys; c=json.load(open(sys.argv[1])); assert c["use_prior"] is True, c' "$T/pr/model_config.json" \
+    || fail "--prior did not set use_prior"
+$PY - "$T/pr/log.jsonl" <<'PY' || fail "prior run losses"
+import json, math, sys
+rows = [json.loads(l) for l in open(sys.argv[1])]
+steps = [r for r in rows if "step" in r]
+assert len(steps) == 5 and all(math.isfinite(r["loss"]) for r in steps), steps
+PY
+$PY "$SRC/reference/export.py" --ckpt "$T/pr/last.pt" --config "$(cat "$T/pr/model_config.json")" \
+    --preprocess "$(cat "$T/pr/preprocess.json")" --out "$T/pr/w.safetensors" >/dev/null || fail "prior export"
+night=$($PY -c 'import json,sys; print("night" if [f for f in json.load(open(sys.argv[1])) if "000002" in f["image_path"]][0]["night"] else "day")' "$T/d/data_info.json")
+VCAL="$T/d/calib/camera_intrinsic/000002.json,$T/d/calib/virtuallidar_to_camera/000002.json"
+"$CLI" detect --weights "$T/pr/w.safetensors" --image "$T/d/image/000002.jpg" --calib "$VCAL" \
+    --prior "$T/d/background/cam00_$night.png" --out "$T/prdet" --threads 2 -q >/dev/null 2>&1 || fail "pro3d detect --prior"
+match_lines "$T/pr/val_005/000002.txt" "$T/prdet/000002.txt" || fail "engine vs reference lines (scene prior)"
+
+# 6. --grouping function: exactly the config the same tasks and radii through --set give; the
+# engine runs it
+FT='{"tasks": [["car", "truck", "construction_vehicle", "bus", "trailer", "barrier"], ["motorcycle", "bicycle"], ["pedestrian", "traffic_cone"]], "min_radius": [4, 0.85, 0.175]}'
+train --data "$T/d" --out "$T/gf" --epochs 1 --max-steps 1 --grouping function || fail "grouping function run"
+train --data "$T/d" --out "$T/gs" --epochs 1 --max-steps 1 --set "$FT" || fail "grouping --set run"
+cmp -s "$T/gf/model_config.json" "$T/gs/model_config.json" || fail "--grouping function != --set: $(cat "$T/gf/model_config.json")"
+$PY -c 'import json,sys; c=json.load(open(sys.argv[1])); assert len(c["tasks"]) == 3 and c["min_radius"] == [4, 0.85, 0.175], c' \
+    "$T/gf/model_config.json" || fail "--grouping function tasks"
+$PY "$SRC/reference/export.py" --ckpt "$T/gf/last.pt" --config "$(cat "$T/gf/model_config.json")" \
+    --preprocess "$(cat "$T/gf/preprocess.json")" --out "$T/gf/w.safetensors" >/dev/null || fail "grouping export"
+"$CLI" detect --weights "$T/gf/w.safetensors" --image "$T/d/image/000002.jpg" --calib "$VCAL" --out "$T/gfdet" -q \
+    >/dev/null 2>&1 || fail "pro3d detect (grouping function)"
+[ -f "$T/gfdet/000002.json" ] || fail "grouping function: no detect output"
+
+# 7. bad inputs: one line, exit 2
 bad() {  # bad NAME PATTERN ARGS...
   local name=$1 pat=$2; shift 2
   local o rc
@@ -109,6 +152,8 @@ bad "batch 1" "--batch must be >= 2" --data "$T/d" --out "$T/x" --batch 1
 bad "bad --set" "--set" --data "$T/d" --out "$T/x" --set '{"final_h": '
 bad "unknown key" "unknown config key" --data "$T/d" --out "$T/x" --set '{"nope": 1}'
 bad "missing resume" "checkpoint not found" --data "$T/d" --out "$T/x" --resume "$T/none.pt"
+bad "bev --no-prior" "--fusion and --no-prior are Pro3D options" --data "$T/d" --out "$T/x" --no-prior
+bad "bev prior missing" "scene prior not found" --data "$T/d" --out "$T/x" --prior "$T/nowhere/cam{camera}.png"
 
 if [ $fails -eq 0 ]; then echo "train_bev: all checks passed"; exit 0; fi
 echo "train_bev: $fails checks failed"; exit 1
