@@ -3,7 +3,7 @@
 // own 2D detector (DINO R50 4-scale at 864x1536) prompting the Pro3D R101 3D branch (864x1536,
 // 256x256 BEV); random weights. The PyTorch reference runs the same frame in the same invocation.
 //   bench_frame [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--no-ref] [--winograd per-call|stored|off]
-//               [--precision fp32|bf16|fp16]   (Options::precision; the reference stays fp32)
+//               [--precision fp32|bf16|fp16|fp16fma]   (Options::precision; the reference stays fp32)
 // D (default /tmp/p3d_bench_frame) is filled once by bench/bench_frame_ref.py prepare (both weights
 // files, frame + prior PNG, DAIR calibration, the 2D score cut that keeps 10 prompts, GFLOP).
 // Prints the FMA peak, per stage (Result::timing: preprocess, detect2d, network, decode) the
@@ -51,7 +51,7 @@ pro3d::Image view(const cv::Mat& m) {
 
 int usage(const char* why) {
     std::fprintf(stderr, "bench_frame: %s\nusage: bench_frame [--dir D] [--threads N] [--reps R] [--warmup W] "
-                 "[--no-ref] [--winograd per-call|stored|off] [--precision fp32|bf16|fp16]\n", why);
+                 "[--no-ref] [--winograd per-call|stored|off] [--precision fp32|bf16|fp16|fp16fma]\n", why);
     return 2;
 }
 
@@ -85,7 +85,8 @@ int main(int argc, char** argv) {
     if (prec == "fp32") opt.precision = pro3d::Precision::fp32;
     else if (prec == "bf16") opt.precision = pro3d::Precision::bf16;
     else if (prec == "fp16") opt.precision = pro3d::Precision::fp16;
-    else return usage("bad --precision (fp32, bf16 or fp16)");
+    else if (prec == "fp16fma") opt.precision = pro3d::Precision::fp16fma;
+    else return usage("bad --precision (fp32, bf16, fp16 or fp16fma)");
 
     std::printf("bench_frame: Pro3D frame (DINO R50 + Pro3D R101, 864x1536), %s, %d threads, %d warm-up + %d reps, %s\n",
                 prec.c_str(), threads, warmup, reps, p3d::bench::machine_line().c_str());

@@ -414,8 +414,9 @@ Precision parse_precision_or_exit(const std::string& v, const char* bench) {
     if (v == "fp32") p = Precision::fp32;
     else if (v == "bf16") p = Precision::bf16;
     else if (v == "fp16") p = Precision::fp16;
+    else if (v == "fp16fma") p = Precision::fp16fma;
     else {
-        std::fprintf(stderr, "%s: --precision '%s': expected fp32, bf16 or fp16\n", bench, v.c_str());
+        std::fprintf(stderr, "%s: --precision '%s': expected fp32, bf16, fp16 or fp16fma\n", bench, v.c_str());
         std::exit(2);
     }
     try {

@@ -59,7 +59,7 @@ bool parse_wino_weights(const std::string& v, WinoWeights& out);
 // Writes t's values (contiguous, row-major) as raw float32 to path (bench/compare's tensor files);
 // exits with status 1 naming the path if it cannot be written.
 void write_f32(const std::string& path, const Tensor& t);
-// The value of --precision ("fp32", "bf16", "fp16"): exits 2 on anything else, and 4 (one line)
+// The value of --precision ("fp32", "bf16", "fp16", "fp16fma"): exits 2 on anything else, and 4 (one line)
 // when this build / CPU cannot run it (layers/precision.h check_precision).
 Precision parse_precision_or_exit(const std::string& v, const char* bench);
 

@@ -13,7 +13,18 @@ void Linear::load_raw(const float* wt, const float* b, int64_t in_, int64_t out_
     out = out_;
     act = a;
     // nn.Linear computes x W^T, W [out, in]: B = W^T is W read transposed (ldb = in).
-    w = pack_gemm_weights(prec, in, out, wt, in, /*trans_b=*/true);
+    if (prec == Precision::fp16fma) {
+        check_precision(prec);  // throws unless P3D_HAVE_GEMM_F16
+#ifdef P3D_HAVE_GEMM_F16
+        w = PackedB{};
+        wh = gemm_pack_b_h(in, out, wt, in, /*trans_b=*/true);
+#endif
+    } else {
+        w = pack_gemm_weights(prec, in, out, wt, in, /*trans_b=*/true);
+#ifdef P3D_HAVE_GEMM_F16
+        wh = PackedBH{};
+#endif
+    }
     bias = Tensor::zeros({out});
     if (b) bias.copy_from(Tensor::view(b, {out}));
 }
@@ -27,7 +38,14 @@ void Linear::load(WeightStore& ws, const std::string& prefix, int64_t in_, int64
 }
 
 void Linear::forward_rows(int64_t m, const float* x, int64_t lda, float* y, int64_t ldy) const {
-    if (m > 0) gemm_f32_packed(m, x, lda, w, bias.data(), act, y, ldy);
+    if (m <= 0) return;
+#ifdef P3D_HAVE_GEMM_F16
+    if (wh.N > 0) {  // fp16fma
+        gemm_f16_packed(m, x, lda, wh, bias.data(), act, y, ldy);
+        return;
+    }
+#endif
+    gemm_f32_packed(m, x, lda, w, bias.data(), act, y, ldy);
 }
 
 Tensor Linear::forward(const Tensor& x, Ctx& ctx) const {

@@ -5,6 +5,7 @@
 
 #include "engine/ctx.h"
 #include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_f16_neon.h"
 #include "engine/pack_options.h"
 #include "weights_io/weight_store.h"
 
@@ -14,10 +15,13 @@ struct Linear {
     int64_t in = 0, out = 0;
     Act act = Act::none;
     PackedB w;    // nn.Linear weight [out, in], packed as B = W^T [in, out] (fp32, fp16 or bf16)
+#ifdef P3D_HAVE_GEMM_F16
+    PackedBH wh;  // Precision::fp16fma: W^T as gemm_pack_b_h's fp16 panels (then `w` is empty)
+#endif
     Tensor bias;  // [out] (zeros without bias)
 
     // Reads `prefix.weight` [out, in] (and `prefix.bias` [out] if has_bias); packs the weight in
-    // ws.precision (layers/precision.h).
+    // ws.precision (layers/precision.h; fp16fma: gemm_pack_b_h, run by gemm_f16_packed).
     void load(WeightStore& ws, const std::string& prefix, int64_t in, int64_t out, bool has_bias,
               Act act = Act::none);
     // Same, from weights already in memory (e.g. a BN1d folded in by the caller): w [out, in], b [out] or null.

@@ -9,15 +9,17 @@
 namespace p3d {
 
 // Throws UnsupportedError (one line: the precision, what is missing, what runs here) when `p`
-// cannot run: bf16 needs the AVX-512 kernels and AVX512-BF16. fp32 and fp16 run everywhere.
+// cannot run: bf16 needs the AVX-512 kernels and AVX512-BF16; fp16fma needs an armv8.2 build
+// (P3D_HAVE_GEMM_F16, engine/kernels/gemm_f16_neon.h). fp32 and fp16 run everywhere.
 void check_precision(Precision p);
 
 // B [K, N] (trans_b: given as [N, K]) packed for gemm_f32_packed in precision `p`: fp32 panels,
 // fp16 panels (gemm_pack_b_f16) or bf16 pairs (gemm_pack_b_bf16; checks check_precision).
+// fp16fma is not a gemm_f32_packed flavour (Linear packs gemm_pack_b_h itself): throws.
 PackedB pack_gemm_weights(Precision p, int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b);
 
 // The precision conv2d_pack gets for a Conv2d in precision `p`: bf16 stays bf16 (the direct GEMM
-// convs; Winograd convs keep fp32, conv2d.h); fp16 weight storage is Linear-only, so fp32.
+// convs; Winograd convs keep fp32, conv2d.h); fp16 weight storage and fp16fma are Linear-only, so fp32.
 inline Precision conv_precision(Precision p) { return p == Precision::bf16 ? Precision::bf16 : Precision::fp32; }
 
 }  // namespace p3d

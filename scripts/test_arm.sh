@@ -7,7 +7,7 @@
 #   2. runs the tests with ctest under `qemu-aarch64 -cpu cortex-a76` on the reduced shape set
 #      (P3D_TEST_SHAPES=reduced);
 #   3. runs the pro3d CLI under qemu -cpu cortex-a76: `pro3d golden` on bundled goldens (each must
-#      PASS) and `pro3d detect` of the bundled Pro3D-tiny + DINO-tiny on tests/arm/frame, whose
+#      PASS; again with --precision fp16fma, each output within its NMSE bound) and `pro3d detect` of the bundled Pro3D-tiny + DINO-tiny on tests/arm/frame, whose
 #      boxes must equal the x86-64 generic build's (tests/arm/expected) within the golden tolerance;
 #   4. runs test_engine_core of the armv8.2 build under `-cpu cortex-a53` (no fp16 / dotprod) and
 #      checks that the library refuses to start: the one-line message of engine/cpu_features.cpp, exit 4;
@@ -45,9 +45,12 @@ echo "[arm] tests under qemu-aarch64 -cpu cortex-a76: $((t2 - t1)) s"
 
 # 3. The pro3d CLI on the emulated Cortex-A76, its libraries (OpenCV and what it needs) from the sysroot.
 a76() { qemu-aarch64 -L "$SYSROOT" -cpu cortex-a76 "$dir/pro3d" "$@"; }
-a76 golden tests/golden/pro3d_joint.safetensors tests/golden/dino_small.safetensors \
-    tests/golden/bev_network_r18_1task.safetensors tests/golden/attention_msda_dino_heads.safetensors \
-    tests/golden/layers_resnet101_w4.safetensors | sed 's/^/   /'
+GOLDENS=(tests/golden/pro3d_joint.safetensors tests/golden/dino_small.safetensors
+    tests/golden/bev_network_r18_1task.safetensors tests/golden/attention_msda_dino_heads.safetensors
+    tests/golden/layers_resnet101_w4.safetensors)
+a76 golden "${GOLDENS[@]}" | sed 's/^/   /'
+# fp16 arithmetic in every Linear (docs/precision.md "fp16fma"): each output within the fp16fma bound
+a76 golden "${GOLDENS[@]}" --precision fp16fma | sed 's/^/   /'
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 W=pro3d/weights F=tests/arm/frame
@@ -71,8 +74,11 @@ fi
 echo "[arm] cortex-a53 refusal: ok"
 
 # 5. P3D_ARCH=armv8 (plain NEON: FCVTL but no fp16 arithmetic) on the emulated Cortex-A53: the
-# kernels' ISA-equality tests (GEMM, conv, exp, softmax), the core and the gemm_f16 absence check.
-ARMV8_TESTS=(test_engine_core test_kernels_arm test_kernels_gemm test_gemm_f16_arm test_attention_kernels)
+# kernels' ISA-equality tests (GEMM, conv, exp, softmax), the core, the gemm_f16 absence check and
+# the Linear layer (its fp16fma refusal).
+# test_layers_linear: Linear refuses Precision::fp16fma there (UnsupportedError, one line).
+ARMV8_TESTS=(test_engine_core test_kernels_arm test_kernels_gemm test_gemm_f16_arm test_attention_kernels
+  test_layers_linear)
 cmake -S . -B "$dir8" -DCMAKE_TOOLCHAIN_FILE=cmake/toolchain-aarch64.cmake -DP3D_ARCH=armv8 \
       -DCMAKE_BUILD_TYPE=Release -DP3D_QEMU_CPU=cortex-a53 >/dev/null
 cmake --build "$dir8" -j"$jobs" --target "${ARMV8_TESTS[@]}"

@@ -2,7 +2,8 @@
 # `pro3d golden --precision bf16|fp16` (docs/precision.md): bundled goldens of each area pass
 # their reduced-precision NMSE bound; the bf16 outputs are bit-identical for 1, 2 and 3 threads;
 # a bad value exits 2 with one line; bf16 where the kernels cannot run it exits 4 with one line
-# (this build on a CPU without AVX512-BF16, or P3D_ISA=avx2 on a dispatch build).
+# (this build on a CPU without AVX512-BF16, or P3D_ISA=avx2 on a dispatch build), and so does
+# fp16fma on any build but P3D_ARCH=armv8.2.
 # Env: P3D_CLI (ctest sets it), run from the repo root.
 set -u
 SRC=${P3D_SOURCE_DIR:-$(pwd)}
@@ -30,8 +31,8 @@ one_line() {  # one_line RC PATTERN ARGS...: exit RC, exactly one stderr line ma
     grep -q -- "$pat" "$TMP/err" || fail "$*: stderr '$(cat "$TMP/err")' lacks '$pat'"
 }
 
-one_line 2 "expected fp32, bf16 or fp16" "$CLI" golden "${files[0]}" --precision fp8
-one_line 2 "expected fp32, bf16 or fp16" "$CLI" detect2d --weights "$SRC/pro3d/weights/dino_tiny.safetensors" \
+one_line 2 "expected fp32, bf16, fp16 or fp16fma" "$CLI" golden "${files[0]}" --precision fp8
+one_line 2 "expected fp32, bf16, fp16 or fp16fma" "$CLI" detect2d --weights "$SRC/pro3d/weights/dino_tiny.safetensors" \
     --image x.png --out "$TMP/o.json" --precision half
 
 # fp16 runs on every build
@@ -65,6 +66,15 @@ else
     [ $rc -eq 4 ] || fail "bf16 probe exited $rc, expected 0 or 4 ($(cat "$TMP/probe.err"))"
     [ "$(wc -l < "$TMP/probe.err")" -eq 1 ] || fail "bf16 refusal: expected one line, got: $(cat "$TMP/probe.err")"
     echo "note: bf16 not available here: $(cat "$TMP/probe.err")"
+fi
+
+# fp16fma (fp16 arithmetic, gemm_f16_packed) exists in P3D_ARCH=armv8.2 builds only (scripts/test_arm.sh
+# runs it there): elsewhere golden (check_precision) and detect2d (the API's Error::Kind::unsupported)
+# refuse it with one line, exit 4
+if ! "$CLI" --version | grep -q "P3D_ARCH=armv8.2"; then
+    one_line 4 "precision fp16fma needs fp16 vector arithmetic" "$CLI" golden "${files[0]}" --precision fp16fma
+    one_line 4 "precision fp16fma needs fp16 vector arithmetic" "$CLI" detect2d \
+        --weights "$SRC/pro3d/weights/dino_tiny.safetensors" --image x.png --out "$TMP/o.json" --precision fp16fma
 fi
 
 [ $fails -eq 0 ] && echo "golden_precision: all checks passed"

@@ -1,11 +1,15 @@
 // Linear: loads nn.Linear names/shapes from a weights file and matches a naive double-precision
-// x W^T + b over awkward sizes, leading dims, with/without bias and with ReLU.
+// x W^T + b over awkward sizes, leading dims, with/without bias and with ReLU; fp16fma (armv8.2)
+// equals the scalar fp16 twin, and is refused on other builds.
 #include <cstring>
 #include <vector>
 
 #include "alloc_counter.h"
+#include "engine/check.h"
+#include "engine/kernels/gemm_f16_neon.h"
 #include "engine/parallel.h"
 #include "layers/linear.h"
+#include "layers/precision.h"
 #include "test_layers_util.h"
 #include "test_shapes.h"
 
@@ -103,4 +107,64 @@ TEST_CASE("feed_forward equals down(up(x)) bit for bit, any thread count, no per
         }
     }
     set_num_threads(2);
+}
+
+// Precision::fp16fma (armv8.2 builds): every Linear runs gemm_f16_packed on gemm_pack_b_h panels,
+// so it equals the scalar fp16 twin bit for bit, and the fused FFN equals its two-GEMM form for
+// any thread count, without per-call heap. Elsewhere load refuses it with UnsupportedError.
+TEST_CASE("Linear in fp16fma: the fp16 FMA GEMM where built, refused elsewhere", "[layer][f16]") {
+    const int64_t M = 37, in = 75, out = 51;
+    Tensor x = test::rand_tensor({M, in}, 41), w = test::rand_tensor({out, in}, 42), b = test::rand_tensor({out}, 43);
+#ifdef P3D_HAVE_GEMM_F16
+    CHECK_NOTHROW(check_precision(Precision::fp16fma));
+    Linear l;
+    l.load_raw(w.data(), b.data(), in, out, Act::relu, Precision::fp16fma);
+    CHECK(l.wh.N == out);
+    PackedBH wh = gemm_pack_b_h(in, out, w.data(), in, /*trans_b=*/true);
+    std::vector<float> ref((size_t)(M * out));
+    gemm_f16_packed_plain(M, x.data(), in, wh, b.data(), Act::relu, ref.data(), out);
+    Ctx ctx;
+    Tensor y = l.forward(x, ctx);
+    CHECK(std::memcmp(y.data(), ref.data(), ref.size() * 4) == 0);
+    // and it is not the fp32 result (the option takes effect)
+    Linear f;
+    f.load_raw(w.data(), b.data(), in, out, Act::relu, Precision::fp32);
+    Tensor yf = f.forward(x, ctx);
+    CHECK(std::memcmp(y.data(), yf.data(), ref.size() * 4) != 0);
+
+    const int64_t rows = testutil::reduced_shapes() ? 8 * 112 * 3 + 13 : 8 * 112 * 6 + 13, d = 40, hid = 300;
+    Tensor xs = test::rand_tensor({rows, d}, 44), w1 = test::rand_tensor({hid, d}, 45), b1 = test::rand_tensor({hid}, 46);
+    Tensor w2 = test::rand_tensor({d, hid}, 47), b2 = test::rand_tensor({d}, 48);
+    Linear up, down;
+    up.load_raw(w1.data(), b1.data(), d, hid, Act::relu, Precision::fp16fma);
+    down.load_raw(w2.data(), b2.data(), hid, d, Act::none, Precision::fp16fma);
+    std::vector<float> first, hbuf((size_t)(rows * hid));
+    for (int t : {1, 2, 3}) {
+        set_num_threads(t);
+        Ctx c2;
+        Tensor plain = down.forward(up.forward(xs, c2), c2);
+        Tensor fused = feed_forward(up, down, xs, c2);
+        INFO("threads " << t);
+        CHECK(std::memcmp(fused.data(), plain.data(), (size_t)fused.numel() * 4) == 0);
+        if (t == 1) first.assign(fused.data(), fused.data() + fused.numel());
+        else CHECK(std::memcmp(fused.data(), first.data(), first.size() * 4) == 0);
+        feed_forward(up, down, xs, c2);  // as above: the arena's bookkeeping has grown by now
+        long n = count_allocations([&] { feed_forward(up, down, xs, c2); });
+        CHECK(n == 0);
+        n = count_allocations([&] { up.forward_rows(rows, xs.data(), d, hbuf.data(), hid); });  // no arena
+        CHECK(n == 0);
+    }
+    set_num_threads(2);
+#else
+    CHECK_THROWS_AS(check_precision(Precision::fp16fma), UnsupportedError);
+    Linear l;
+    try {
+        l.load_raw(w.data(), b.data(), in, out, Act::none, Precision::fp16fma);
+        FAIL("fp16fma loaded on a build without P3D_HAVE_GEMM_F16");
+    } catch (const UnsupportedError& e) {
+        const std::string m = e.what();
+        CHECK(m.find("precision fp16fma needs fp16 vector arithmetic") != std::string::npos);
+        CHECK(m.find('\n') == std::string::npos);
+    }
+#endif
 }

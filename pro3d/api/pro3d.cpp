@@ -137,6 +137,7 @@ Model Model::load(const std::string& path, const Options& opt) {
         const bool exact = opt.winograd == Winograd::off;
         const p3d::Precision prec = opt.precision == Precision::bf16   ? p3d::Precision::bf16
                                     : opt.precision == Precision::fp16 ? p3d::Precision::fp16
+                                    : opt.precision == Precision::fp16fma ? p3d::Precision::fp16fma
                                                                        : p3d::Precision::fp32;
         p3d::check_precision(prec);  // before reading the weights: one line, Kind::unsupported
         if (!opt.detector2d.empty() && graph != "pro3d")

@@ -42,7 +42,7 @@ namespace pro3d {
 // Every failure the API reports. bad_input: a file, value or frame the caller handed in is
 // wrong (the message names it); busy: concurrent run() on one instance; unsupported: this CPU or
 // build lacks an instruction-set feature a requested option needs (Precision::bf16 without
-// AVX512-BF16; the CLI exits 4); internal: a broken engine invariant (a bug: please report it).
+// AVX512-BF16, Precision::fp16fma outside armv8.2 builds; the CLI exits 4); internal: a broken engine invariant (a bug: please report it).
 class Error : public std::runtime_error {
   public:
     enum class Kind { bad_input, busy, internal, unsupported };
@@ -58,8 +58,10 @@ enum class Winograd { per_call, stored, off };  // off = direct summation order 
 // Model::load (docs/precision.md). fp32: the default and the reference of record. bf16:
 // weights and activations rounded to bfloat16, products summed in fp32 (AVX512-BF16 only:
 // Model::load throws Error::Kind::unsupported elsewhere). fp16: weights stored as fp16 (half the
-// bytes), arithmetic fp32; any CPU. Norms, softmax, sampling and deformable convs stay fp32.
-enum class Precision { fp32, bf16, fp16 };
+// bytes), arithmetic fp32; any CPU. fp16fma: Linear layers in fp16 arithmetic (fp16 operands,
+// fp16 chunk sums of 16 products added in fp32; convs fp32), P3D_ARCH=armv8.2 builds only
+// (Error::Kind::unsupported elsewhere). Norms, softmax, sampling and deformable convs stay fp32.
+enum class Precision { fp32, bf16, fp16, fp16fma };
 enum class CalibFormat { dair, kitti, rope3d };
 enum class PixelFormat { bgr, rgb };            // 8-bit, 3 interleaved channels
 enum class ModelKind { bevheight, dino, pro3d, proj_prior };

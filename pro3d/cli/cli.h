@@ -12,7 +12,7 @@ extern int exit_code;
 // Adds --threads N to a subcommand; the value is applied before the command runs.
 void add_threads_option(CLI::App* sub, int& threads);
 void apply_threads(int threads);
-// Adds --precision fp32|bf16|fp16 (default fp32); parse_precision checks the value (InputError,
+// Adds --precision fp32|bf16|fp16|fp16fma (default fp32); parse_precision checks the value (InputError,
 // exit 2, on anything else).
 void add_precision_option(CLI::App* sub, std::string& precision);
 Precision parse_precision(const std::string& precision);

@@ -228,7 +228,9 @@ void add_detect_cmd(CLI::App& app) {
         opt.baseline_config = baseline_cfg;
         opt.drift_interval = drift_every;
         opt.precision = prec == Precision::bf16 ? pro3d::Precision::bf16
-                        : prec == Precision::fp16 ? pro3d::Precision::fp16 : pro3d::Precision::fp32;
+                        : prec == Precision::fp16    ? pro3d::Precision::fp16
+                        : prec == Precision::fp16fma ? pro3d::Precision::fp16fma
+                                                     : pro3d::Precision::fp32;
         pro3d::Detector det = baseline.empty() ? pro3d::Detector::open(weights, opt)
                                                : pro3d::Detector::open_baseline(pro3d::Baseline::proj_prior, opt);
         if (det.kind() == pro3d::ModelKind::dino)

@@ -46,7 +46,9 @@ void add_detect2d_cmd(CLI::App& app) {
         pro3d::Options opt;
         const Precision prec = parse_precision(precision);
         opt.precision = prec == Precision::bf16 ? pro3d::Precision::bf16
-                        : prec == Precision::fp16 ? pro3d::Precision::fp16 : pro3d::Precision::fp32;
+                        : prec == Precision::fp16    ? pro3d::Precision::fp16
+                        : prec == Precision::fp16fma ? pro3d::Precision::fp16fma
+                                                     : pro3d::Precision::fp32;
         pro3d::Detector det = pro3d::Detector::open(weights, opt);
         if (det.kind() != pro3d::ModelKind::dino)
             throw_input(weights, ": not a 2D detector (metadata graph must be 'dino', from export.py --dino)");

@@ -28,13 +28,14 @@ void apply_threads(int threads) {
 void add_precision_option(CLI::App* sub, std::string& precision) {
     sub->add_option("--precision", precision,
                     "GEMM layers' arithmetic: fp32 (default, the reference), bf16 (AVX512-BF16 CPUs), fp16 "
-                    "(fp16 weights)");
+                    "(fp16 weights), fp16fma (Linear in fp16 arithmetic, armv8.2 builds)");
 }
 Precision parse_precision(const std::string& p) {
     if (p.empty() || p == "fp32") return Precision::fp32;
     if (p == "bf16") return Precision::bf16;
     if (p == "fp16") return Precision::fp16;
-    throw_input("--precision '", p, "': expected fp32, bf16 or fp16");
+    if (p == "fp16fma") return Precision::fp16fma;
+    throw_input("--precision '", p, "': expected fp32, bf16, fp16 or fp16fma");
 }
 
 }  // namespace p3d::cli

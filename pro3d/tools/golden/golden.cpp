@@ -131,8 +131,13 @@ double reduced_precision_nmse_bound(Precision p) {
     // of variance ~u^2/3 (uniform in +-u). A bf16 product rounds both operands: NMSE ~2u^2/3 per
     // GEMM layer (fp16 rounds the weights only: u^2/3). Over a chain of up to 100 GEMM layers whose
     // errors add in NMSE: bf16 100 * 2 * 2^-16 / 3 = 1.0e-3, fp16 100 * 2^-22 / 3 = 7.9e-6.
+    // fp16fma (gemm_f16_packed) rounds both operands (2 u^2/3) and each of a chunk's 16 fp16
+    // partial sums: the j-th (j = 1..16) of a sum of random-sign products of variance s^2 has
+    // variance j s^2, its rounding error (u^2/3) j s^2; summed over j, 136 s^2 u^2/3 against the
+    // chunk's 16 s^2: 8.5 u^2/3. Per layer 10.5 u^2/3; 100 layers: 100 * 10.5 * 2^-22 / 3 = 8.3e-5.
     const double u = p == Precision::bf16 ? std::ldexp(1.0, -8) : std::ldexp(1.0, -11);
-    return p == Precision::fp32 ? 0.0 : 100.0 * (p == Precision::bf16 ? 2.0 : 1.0) * u * u / 3.0;
+    const double per_layer = p == Precision::bf16 ? 2.0 : p == Precision::fp16fma ? 10.5 : 1.0;
+    return p == Precision::fp32 ? 0.0 : 100.0 * per_layer * u * u / 3.0;
 }
 
 }  // namespace p3d
