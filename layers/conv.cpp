@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "engine/kernels/conv2d_small.h"
 #include "layers/precision.h"
 
 namespace p3d {
@@ -71,6 +72,13 @@ void Conv2d::load_stacked(WeightStore& ws, const std::vector<std::string>& prefi
                     bias.data() + (int64_t)i * geom.cout);
     check_precision(ws.precision);
     w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights, 0, conv_precision(ws.precision));
+#ifdef P3D_HAVE_GEMM_F16
+    wh = PackedConvH{};
+    if (ws.precision == Precision::fp16fma && !w.wino_ok && !conv2d_small_cout_applies(g)) {
+        wh = conv2d_pack_h(g, wt.data());
+        w.packed = Tensor();  // never read: every call takes the fp16 path
+    }
+#endif
 }
 
 Conv2dShape Conv2d::call_shape(const Tensor& x) const {
@@ -81,7 +89,8 @@ Conv2dShape Conv2d::call_shape(const Tensor& x) const {
 }
 
 // Profiler stage of one call, by the path the kernel takes (names are literals).
-static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, bool exact) {
+static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, bool exact, bool f16) {
+    if (f16) return s.g.kh == 1 && s.g.kw == 1 ? "conv.f16.1x1" : "conv.f16.kxk";
     if (conv2d_uses_winograd(s, w, exact)) return "conv.winograd";
     if (w.bf16) return s.g.kh == 1 && s.g.kw == 1 ? "conv.bf16.1x1" : "conv.bf16.kxk";
     if (s.g.kh == 1 && s.g.kw == 1) return s.g.sh == 1 && s.g.sw == 1 ? "conv.1x1" : "conv.1x1.strided";
@@ -92,7 +101,13 @@ Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const 
     const Conv2dShape s = call_shape(x);
     Tensor y = ctx.arena.alloc({x.dim(0), g.cout, s.oh(), s.ow()});
     if (residual) P3D_CHECK(residual->shape() == y.shape(), "residual ", residual->shape().to_string(), " vs output ", y.shape().to_string());
-    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact) : "");
+    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact, fp16_fma()) : "");
+#ifdef P3D_HAVE_GEMM_F16
+    if (wh.defined()) {
+        conv2d_nchw_f16(s, x.data(), wh, bias.data(), residual ? residual->data() : nullptr, act, y.data(), ctx.arena);
+        return y;
+    }
+#endif
     conv2d_nchw_f32(s, x.data(), w, bias.data(), residual ? residual->data() : nullptr, act, y.data(), ctx.arena,
                     ctx.exact);
     return y;
@@ -102,10 +117,12 @@ Tensor Conv2d::forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const 
     const Conv2dShape s = call_shape(x);
     const Shape ys{x.dim(0), g.cout, s.oh(), s.ow()};
     P3D_CHECK(residual.shape() == ys, "residual ", residual.shape().to_string(), " vs output ", ys.to_string());
-    if (residual.use_count() != 1 || residual.data() == x.data() || !conv2d_residual_in_place_ok(s, w, ctx.exact))
+    // fp16fma: the k-blocks' partial sums go through y, so never over the residual
+    if (fp16_fma() || residual.use_count() != 1 || residual.data() == x.data() ||
+        !conv2d_residual_in_place_ok(s, w, ctx.exact))
         return forward(x, ctx, &residual);
     Tensor y = std::move(residual);
-    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact) : "");
+    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact, false) : "");
     conv2d_nchw_f32(s, x.data(), w, bias.data(), y.data(), act, y.data(), ctx.arena, ctx.exact);
     return y;
 }

@@ -5,6 +5,7 @@
 
 #include "engine/ctx.h"
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/conv2d_f16_neon.h"
 #include "weights_io/weight_store.h"
 
 namespace p3d {
@@ -20,6 +21,11 @@ struct Conv2d {
     Conv2dGeom g;
     Act act = Act::none;
     PackedConv w;  // [cout, cin/groups, kh, kw], BN folded
+#ifdef P3D_HAVE_GEMM_F16
+    // Precision::fp16fma on a conv that never takes Winograd or the small-cout path: fp16 panels,
+    // and every call runs conv2d_nchw_f16 (then `w` holds no direct panels).
+    PackedConvH wh;
+#endif
     Tensor bias;   // [cout] (zeros if the conv has no bias and no BN)
 
     // Reads `prefix.weight` (and `prefix.bias` if has_bias), folds `bn` if given.
@@ -35,6 +41,15 @@ struct Conv2d {
     Tensor forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const;
     // x [N, cin, H, W] -> [N, cout, OH, OW]; residual (same shape as the output) is added before act.
     Tensor forward(const Tensor& x, Ctx& ctx, const Tensor* residual = nullptr) const;
+
+    // Whether calls run the fp16 FMA conv (Precision::fp16fma, armv8.2 builds; above).
+    bool fp16_fma() const {
+#ifdef P3D_HAVE_GEMM_F16
+        return wh.defined();
+#else
+        return false;
+#endif
+    }
 
   private:
     Conv2dShape call_shape(const Tensor& x) const;  // checks x against g

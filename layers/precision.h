@@ -19,7 +19,9 @@ void check_precision(Precision p);
 PackedB pack_gemm_weights(Precision p, int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b);
 
 // The precision conv2d_pack gets for a Conv2d in precision `p`: bf16 stays bf16 (the direct GEMM
-// convs; Winograd convs keep fp32, conv2d.h); fp16 weight storage and fp16fma are Linear-only, so fp32.
+// convs; Winograd convs keep fp32, conv2d.h); fp16 weight storage is Linear-only, so fp32; fp16fma
+// packs fp32 panels too (Winograd and small-cout convs), and Conv2d adds fp16 panels for the
+// others (layers/conv.h).
 inline Precision conv_precision(Precision p) { return p == Precision::bf16 ? Precision::bf16 : Precision::fp32; }
 
 }  // namespace p3d

@@ -4,6 +4,10 @@
 //  - its error against the fp32 GEMM, per chunk length, for two inputs (printed: docs/arm.md's
 //    table), bounded for the default chunk;
 //  - the edges: K = 0 gives act(bias), an activation beyond the fp16 range gives inf;
+//  - the conv variant (conv2d_f16_neon.h: weights on the left, im2col panels rounded to fp16)
+//    equals its scalar twin bit for bit over 1x1 / strided / padded / dilated / grouped / stem-like
+//    geometries, K across k-blocks, batch, bias / residual / ReLU, and 1, 2, 3 threads; its error
+//    against the fp32 conv is bounded;
 //  - a build without FP16 vector arithmetic (armv8, x86-64) has no such function.
 #include <catch.hpp>
 
@@ -12,6 +16,8 @@
 #include <cstring>
 #include <vector>
 
+#include "engine/arena.h"
+#include "engine/kernels/conv2d_f16_neon.h"
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/gemm_f16_neon.h"
 #include "engine/parallel.h"
@@ -149,5 +155,78 @@ TEST_CASE("fp16 FMA GEMM: K = 0 gives act(bias); an activation beyond fp16 gives
     gemm_f16_packed(1, A, 2, p, nullptr, Act::none, &out, 1);
     CHECK(std::isinf(out));
     CHECK_THROWS(gemm_f16_packed_chunk(1, A, 2, p, nullptr, Act::none, &out, 1, 0));
+}
+namespace {
+struct CG {
+    Conv2dGeom g;
+    int n, h, w;
+};
+// 1x1 plain, 1x1 stride 2, 3x3/2 pad 1, stem-like 7x7/2 (cin 3), dilated, grouped, K = 600 and
+// 630 across the 512-deep k-block, a wide map (several column blocks).
+const CG kConvs[] = {
+    {{16, 24, 1, 1, 1, 1, 0, 0, 1, 1, 1}, 2, 9, 13},   {{12, 20, 1, 1, 2, 2, 0, 0, 1, 1, 1}, 1, 11, 10},
+    {{32, 17, 3, 3, 2, 2, 1, 1, 1, 1, 1}, 1, 15, 14},  {{3, 20, 7, 7, 2, 2, 3, 3, 1, 1, 1}, 1, 23, 31},
+    {{8, 16, 3, 3, 1, 1, 2, 2, 2, 2, 1}, 1, 11, 12},   {{16, 16, 3, 3, 1, 1, 1, 1, 1, 1, 4}, 2, 10, 10},
+    {{600, 12, 1, 1, 1, 1, 0, 0, 1, 1, 1}, 1, 5, 7},   {{70, 9, 3, 3, 1, 1, 1, 1, 1, 1, 1}, 1, 6, 6},
+    {{24, 40, 1, 1, 1, 1, 0, 0, 1, 1, 1}, 1, 30, 41},
+};
+// Naive conv in double on the unrounded operands (+ bias, no act).
+std::vector<float> conv_ref(const Conv2dShape& s, const std::vector<float>& x, const std::vector<float>& w,
+                            const float* bias) {
+    const Conv2dGeom& g = s.g;
+    const int opg = g.cout / g.groups, cpg = g.cin / g.groups, OH = s.oh(), OW = s.ow();
+    std::vector<float> y((size_t)s.n * g.cout * OH * OW);
+    for (int n = 0; n < s.n; ++n)
+        for (int co = 0; co < g.cout; ++co)
+            for (int oh = 0; oh < OH; ++oh)
+                for (int ow = 0; ow < OW; ++ow) {
+                    double acc = bias ? bias[co] : 0.0;
+                    for (int ci = 0; ci < cpg; ++ci)
+                        for (int i = 0; i < g.kh; ++i)
+                            for (int j = 0; j < g.kw; ++j) {
+                                const int ih = oh * g.sh - g.ph + i * g.dh, iw = ow * g.sw - g.pw + j * g.dw;
+                                if (ih < 0 || ih >= s.h || iw < 0 || iw >= s.w) continue;
+                                acc += (double)x[(((size_t)n * g.cin + (co / opg) * cpg + ci) * s.h + ih) * s.w + iw] *
+                                       w[(((size_t)co * cpg + ci) * g.kh + i) * g.kw + j];
+                            }
+                    y[(((size_t)n * g.cout + co) * OH + oh) * OW + ow] = (float)acc;
+                }
+    return y;
+}
+}  // namespace
+
+TEST_CASE("fp16 FMA conv equals its scalar fp16 twin bit for bit; threads agree; error bounded", "[kernel][f16][conv]") {
+    Arena arena;
+    double worst = 0;
+    uint32_t seed = 60;
+    for (const CG& c : kConvs) {
+        const Conv2dShape s{c.g, c.n, c.h, c.w};
+        const size_t xs = (size_t)c.n * c.g.cin * c.h * c.w, ys = (size_t)c.n * c.g.cout * s.oh() * s.ow();
+        auto x = testutil::rnd(xs, seed++), w = testutil::rnd((size_t)c.g.cout * (c.g.cin / c.g.groups) * c.g.kh * c.g.kw, seed++);
+        auto bias = testutil::rnd((size_t)c.g.cout, seed++), res = testutil::rnd(ys, seed++);
+        const PackedConvH p = conv2d_pack_h(c.g, w.data());
+        for (int epi = 0; epi < 3; ++epi) {
+            const float* bp = epi == 0 ? nullptr : bias.data();
+            const float* rp = epi == 2 ? res.data() : nullptr;
+            const Act act = epi == 2 ? Act::relu : Act::none;
+            INFO("cin " << c.g.cin << " cout " << c.g.cout << " k " << c.g.kh << " s " << c.g.sh << " d " << c.g.dh
+                        << " groups " << c.g.groups << " epi " << epi);
+            std::vector<float> r(ys, 7.f);
+            conv2d_nchw_f16_plain(s, x.data(), w.data(), bp, rp, act, r.data());
+            for (int t : {1, 2, 3}) {
+                set_num_threads(t);
+                std::vector<float> y(ys, 7.f);
+                conv2d_nchw_f16(s, x.data(), p, bp, rp, act, y.data(), arena);
+                REQUIRE(std::memcmp(y.data(), r.data(), ys * 4) == 0);
+            }
+        }
+        std::vector<float> yb(ys);
+        conv2d_nchw_f16(s, x.data(), p, bias.data(), nullptr, Act::none, yb.data(), arena);
+        worst = std::max(worst, rel_to_max(yb, conv_ref(s, x, w, bias.data())));
+    }
+    set_num_threads(2);
+    std::printf("fp16 FMA conv: worst max|y - y32| / max|y32| %.3g\n", worst);
+    CHECK(worst < 2e-3);
+    CHECK(worst > 1e-5);  // fp16 rounding must show
 }
 #endif

@@ -16,19 +16,17 @@
 
 #include "engine/check.h"
 #include "engine/parallel.h"
+#include "engine/kernels/gemm_f16_tile.h"
 #include "engine/simd.h"
 
 namespace p3d {
 namespace {
 
-constexpr int MR = 8, NR = 8;
+using gkh::MR;
+using gkh::NR;
 constexpr int KB = 512;  // k-block: the A panel of one block is 8 KB of fp16 (thread-local)
 
-// gemm_pack_b_f16's stored value: nearest even, fp16 subnormals as (signed) zero.
-uint16_t weight_bits(float b) {
-    const uint16_t h = simd::float_to_half(b);
-    return (h & 0x7c00u) == 0 ? (uint16_t)(h & 0x8000u) : h;
-}
+using gkh::weight_bits;
 
 // Rows [m, m+mr) x k [k0, k0+kc) of A as an fp16 [kc][MR] panel (FCVT, nearest even; rows past mr 0).
 void pack_a(const float* A, int64_t lda, int64_t m, int mr, int64_t k0, int kc, float16_t* dst) {
@@ -36,24 +34,6 @@ void pack_a(const float* A, int64_t lda, int64_t m, int mr, int64_t k0, int kc, 
         float16_t* d = dst + k * MR;
         for (int i = 0; i < mr; ++i) d[i] = (float16_t)A[(m + i) * lda + k0 + k];
         for (int i = mr; i < MR; ++i) d[i] = (float16_t)0.f;
-    }
-}
-
-// lo/hi[i] (row i's 8 totals) += the chunk sums over k in [0, kc), chunks starting at multiples of
-// `chunk` (the caller's k-blocks start at multiples of it too).
-template <int... I>
-inline void tile(int kc, int chunk, const float16_t* __restrict a, const float16_t* __restrict b, float32x4_t* lo,
-                 float32x4_t* hi, std::integer_sequence<int, I...>) {
-    for (int k0 = 0; k0 < kc; k0 += chunk) {
-        const int k1 = std::min(kc, k0 + chunk);
-        float16x8_t h[MR];
-        ((h[I] = vdupq_n_f16((float16_t)0.f)), ...);
-        for (int k = k0; k < k1; ++k) {
-            const float16x8_t bv = vld1q_f16(b + k * NR), av = vld1q_f16(a + k * MR);
-            ((h[I] = vfmaq_laneq_f16(h[I], bv, av, I)), ...);
-        }
-        ((lo[I] = vaddq_f32(lo[I], vcvt_f32_f16(vget_low_f16(h[I])))), ...);
-        ((hi[I] = vaddq_f32(hi[I], vcvt_high_f32_f16(h[I]))), ...);
     }
 }
 
@@ -91,7 +71,7 @@ void job(int64_t m0, int64_t m1, int64_t n0, int64_t n1, const float* A, int64_t
                     for (int i = 0; i < mr; ++i) std::memcpy(tmp[i], c + i * ldc, sizeof(float) * nv);
                     for (int i = 0; i < MR; ++i) lo[i] = vld1q_f32(tmp[i]), hi[i] = vld1q_f32(tmp[i] + 4);
                 }
-                tile(kc, chunk, apanel, bits + (n / NR) * K * NR + k0 * NR, lo, hi, std::make_integer_sequence<int, MR>{});
+                gkh::tile(kc, chunk, apanel, bits + (n / NR) * K * NR + k0 * NR, lo, hi);
                 if (last) {
                     float bb[NR] = {};
                     if (bias) std::memcpy(bb, bias + n, sizeof(float) * nv);
