@@ -20,8 +20,8 @@ enum class Precision {
     bf16,  // weights rounded to bf16 once at load, activations rounded when read by the kernel:
            // AVX512-BF16 (vdpbf16ps) only (gemm_bf16_available)
     fp16,  // weights stored as fp16 (half the bytes), widened to fp32 on load: every ISA
-    fp16fma,  // Linear in fp16 arithmetic (gemm_f16_packed: fp16 operands, fp16 chunk sums of 16
-              // k-steps widened into fp32): aarch64 with FEAT_FP16 (P3D_ARCH=armv8.2) only
+    fp16fma,  // Linear + GEMM convs in fp16 arithmetic (fp16 operands, fp16 chunk sums of 16 k
+              // widened into fp32: gemm_f16_packed, conv2d_nchw_f16): P3D_ARCH=armv8.2 only
 };
 inline const char* precision_name(Precision p) {
     return p == Precision::bf16 ? "bf16" : p == Precision::fp16 ? "fp16" : p == Precision::fp16fma ? "fp16fma" : "fp32";

@@ -58,8 +58,8 @@ enum class Winograd { per_call, stored, off };  // off = direct summation order 
 // Model::load (docs/precision.md). fp32: the default and the reference of record. bf16:
 // weights and activations rounded to bfloat16, products summed in fp32 (AVX512-BF16 only:
 // Model::load throws Error::Kind::unsupported elsewhere). fp16: weights stored as fp16 (half the
-// bytes), arithmetic fp32; any CPU. fp16fma: Linear layers in fp16 arithmetic (fp16 operands,
-// fp16 chunk sums of 16 products added in fp32; convs fp32), P3D_ARCH=armv8.2 builds only
+// bytes), arithmetic fp32; any CPU. fp16fma: Linear + GEMM convs in fp16 arithmetic (fp16
+// operands, fp16 chunk sums of 16 products added in fp32; Winograd fp32), armv8.2 builds only
 // (Error::Kind::unsupported elsewhere). Norms, softmax, sampling and deformable convs stay fp32.
 enum class Precision { fp32, bf16, fp16, fp16fma };
 enum class CalibFormat { dair, kitti, rope3d };

@@ -28,7 +28,7 @@ void apply_threads(int threads) {
 void add_precision_option(CLI::App* sub, std::string& precision) {
     sub->add_option("--precision", precision,
                     "GEMM layers' arithmetic: fp32 (default, the reference), bf16 (AVX512-BF16 CPUs), fp16 "
-                    "(fp16 weights), fp16fma (Linear in fp16 arithmetic, armv8.2 builds)");
+                    "(fp16 weights), fp16fma (Linear + GEMM convs in fp16 arithmetic, armv8.2 builds)");
 }
 Precision parse_precision(const std::string& p) {
     if (p.empty() || p == "fp32") return Precision::fp32;
