@@ -23,6 +23,7 @@
 #include "engine/kernels/gemm.h"
 #include "engine/kernels/softmax.h"
 #include "engine/kernels/voxel_pool.h"
+#include "engine/kernels/winograd_simd.h"
 #include "engine/parallel.h"
 #include "engine/simd.h"
 #include "kernel_test_util.h"
@@ -159,6 +160,54 @@ TEST_CASE("GEMM and direct conv: every ISA gives the scalar kernels' bits", "[ke
             CHECK(std::memcmp(y.data(), ref.data(), y.size() * 4) == 0);
         }
     }
+}
+
+// Winograd's vector moves (engine/kernels/winograd_simd.h: NEON LD4 / UZP / ZIP, AVX shuffles) move
+// data only, so each must give exactly the lane layout it documents, for every clipped range.
+template <int TM>
+static void check_wino_moves() {
+    using V = simd::Vec;
+    constexpr int W = V::W, N = TM + 2, L = TM * W + 2;
+    std::mt19937 rng(7 + TM);
+    std::uniform_real_distribution<float> u(-1.f, 1.f);
+    std::vector<float> p(L + 8);
+    for (auto& x : p) x = u(rng);
+    int cases = 0;
+    for (int lo = 0; lo <= L; ++lo)
+        for (int hi = lo; hi <= L; ++hi) {
+            V d[N];
+            wino_load_row<TM, V>(p.data(), lo, hi, d);
+            for (int j = 0; j < N; ++j) {
+                alignas(64) float got[W];
+                d[j].store(got);
+                for (int l = 0; l < W; ++l) {
+                    const int e = TM * l + j;
+                    const float want = (e >= lo && e < hi) ? p[e] : 0.f;
+                    if (std::memcmp(&got[l], &want, sizeof(float)) != 0)
+                        FAIL("wino_load_row<" << TM << "> lo " << lo << " hi " << hi << " d[" << j << "][" << l << "]");
+                }
+            }
+            ++cases;
+        }
+    V o[TM];
+    for (int j = 0; j < TM; ++j) o[j] = V::load(p.data() + j);
+    std::vector<float> out(TM * W, -7.f);
+    wino_rows_to_pixels<TM, V>(o, out.data());
+    for (int l = 0; l < W; ++l)
+        for (int j = 0; j < TM; ++j) REQUIRE(std::memcmp(&out[TM * l + j], &p[j + l], sizeof(float)) == 0);
+    for (uint32_t m = 0; m < (1u << W) && m < 4096u; m = m * 3 + 1) {
+        const V a = V::load(p.data()), b = V::load(p.data() + W);
+        alignas(64) float got[W];
+        wino_blend<V>(m, a, b).store(got);
+        for (int l = 0; l < W; ++l) REQUIRE(got[l] == ((m >> l & 1u) ? p[W + l] : p[l]));
+    }
+    INFO("W " << W << " TM " << TM << " " << cases << " ranges");
+    REQUIRE(cases > 0);
+}
+
+TEST_CASE("Winograd row loads, lane blend and pixel stores give the documented lanes (simd::Vec)", "[kernel][winograd]") {
+    check_wino_moves<4>();
+    check_wino_moves<6>();
 }
 
 TEST_CASE("voxel_pool_csr_f32 (simd::Vec) matches its naive twin", "[kernel][voxel]") {

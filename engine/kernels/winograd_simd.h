@@ -6,8 +6,8 @@
 //   wino_blend:           lane select
 //   wino_rows_to_pixels:  out[TM*l + j] = o[j][l] (one output row of W tiles in pixel order)
 //   wino_store_run:       y = act(v + bias + res) over a run of <= 16 output pixels
-// Each has a plain generic version (the one VecNeon uses); AVX2 / AVX-512 specialisations are
-// shuffles of the same data.
+// Each has a plain generic version (the twin); AVX2 / AVX-512 / NEON specialisations are
+// shuffles of the same data (bit-identical: no arithmetic).
 #include <algorithm>
 #include <cstdint>
 #include <type_traits>
@@ -276,6 +276,85 @@ static inline void wino_load_row6_512(const float* p, int lo, int hi, simd::Vec5
 }
 #endif
 
+// Plain row load, the twin of every specialisation: d[j][l] = p[TM*l + j] (j < TM + 2), zero outside [lo, hi).
+template <int TM, class V>
+static inline void wino_load_row_plain(const float* p, int lo, int hi, V* d) {
+    for (int j = 0; j < TM + 2; ++j) {
+        alignas(64) float b[V::W];
+        for (int l = 0; l < V::W; ++l) b[l] = (TM * l + j >= lo && TM * l + j < hi) ? p[TM * l + j] : 0.f;
+        d[j] = V::load(b);
+    }
+}
+
+#ifdef P3D_HAVE_VECNEON
+// NEON, 4 side-by-side tiles: the same data moved by de-interleaving loads (LD4), EXT, UZP and
+// ZIP instead of lane loops. A row clipped by the padding (lo > 0 or hi short of the last
+// element) takes the plain load; nothing outside [lo, hi) is read.
+// F(4x4): d[j][l] = p[4l + j]: LD4 of p[0:16] gives j = 0..3; j = 4, 5 are j = 0, 1 one tile on, + p[16], p[17].
+template <>
+inline void wino_load_row4<simd::VecNeon>(const float* p, int lo, int hi, simd::VecNeon* d) {
+    if (lo > 0 || hi < 18) {
+        wino_load_row_plain<4>(p, lo, hi, d);
+        return;
+    }
+    const float32x4x4_t q = vld4q_f32(p);
+    for (int j = 0; j < 4; ++j) d[j].v = q.val[j];
+    d[4].v = vextq_f32(q.val[0], vdupq_n_f32(p[16]), 1);
+    d[5].v = vextq_f32(q.val[1], vdupq_n_f32(p[17]), 1);
+}
+// F(6x6): d[j][l] = p[6l + j], j < 8. As float pairs P[k] = (p[2k], p[2k+1]), tile l's pair m is
+// P[3l + m]: six loads of p[0:24] regrouped into (P[m], P[3+m]) | (P[6+m], P[9+m]), UZP1 / UZP2 split
+// the pair halves (j = 2m, 2m+1); j = 6, 7 are j = 0, 1 one tile on, + p[24], p[25].
+static inline void wino_load_row6_neon(const float* p, int lo, int hi, simd::VecNeon* d) {
+    if (lo > 0 || hi < 26) {
+        wino_load_row_plain<6>(p, lo, hi, d);
+        return;
+    }
+    float64x2_t r[6];
+    for (int k = 0; k < 6; ++k) r[k] = vreinterpretq_f64_f32(vld1q_f32(p + 4 * k));
+    for (int h = 0; h < 2; ++h) {  // tiles 2h, 2h+1 from r[3h .. 3h+2] = P[6h .. 6h+5]
+        const float64x2_t* x = r + 3 * h;
+        const float64x2_t g0 = vcopyq_laneq_f64(x[0], 1, x[1], 1);  // (P[6h], P[6h+3])
+        const float64x2_t g1 = vextq_f64(x[0], x[2], 1);           // (P[6h+1], P[6h+4])
+        const float64x2_t g2 = vcopyq_laneq_f64(x[1], 1, x[2], 1);  // (P[6h+2], P[6h+5])
+        r[3 * h] = g0, r[3 * h + 1] = g1, r[3 * h + 2] = g2;
+    }
+    for (int m = 0; m < 3; ++m) {
+        const float32x4_t a = vreinterpretq_f32_f64(r[m]), b = vreinterpretq_f32_f64(r[3 + m]);
+        d[2 * m].v = vuzp1q_f32(a, b);
+        d[2 * m + 1].v = vuzp2q_f32(a, b);
+    }
+    d[6].v = vextq_f32(d[0].v, vdupq_n_f32(p[24]), 1);
+    d[7].v = vextq_f32(d[1].v, vdupq_n_f32(p[25]), 1);
+}
+template <>
+inline simd::VecNeon wino_blend<simd::VecNeon>(uint32_t m, simd::VecNeon a, simd::VecNeon b) {
+    const uint32x4_t bits = {1u, 2u, 4u, 8u};
+    return {vbslq_f32(vtstq_u32(vdupq_n_u32(m), bits), b.v, a.v)};
+}
+// out[4l + j] = o[j][l]: one ST4.
+template <>
+inline void wino_rows_to_pixels4<simd::VecNeon>(const simd::VecNeon* o, float* out) {
+    const float32x4x4_t t = {{o[0].v, o[1].v, o[2].v, o[3].v}};
+    vst4q_f32(out, t);
+}
+// out[6l + j] = o[j][l], j < 6: ZIP the column pairs (o[2m], o[2m+1]) into float pairs per tile,
+// then regroup the pairs into pixel order (3 pairs per tile).
+template <>
+inline void wino_rows_to_pixels6<simd::VecNeon>(const simd::VecNeon* o, float* out) {
+    for (int h = 0; h < 2; ++h) {  // tiles 2h, 2h+1
+        float64x2_t z[3];
+        for (int m = 0; m < 3; ++m)
+            z[m] = vreinterpretq_f64_f32(h == 0 ? vzip1q_f32(o[2 * m].v, o[2 * m + 1].v)
+                                                : vzip2q_f32(o[2 * m].v, o[2 * m + 1].v));
+        float* q = out + 12 * h;
+        vst1q_f32(q, vreinterpretq_f32_f64(vzip1q_f64(z[0], z[1])));
+        vst1q_f32(q + 4, vreinterpretq_f32_f64(vcopyq_laneq_f64(z[2], 1, z[0], 1)));
+        vst1q_f32(q + 8, vreinterpretq_f32_f64(vzip2q_f64(z[1], z[2])));
+    }
+}
+#endif
+
 // The tile-size dispatch used by winograd.cpp.
 template <int TM, class V>
 static inline void wino_rows_to_pixels(const V* o, float* out) {
@@ -287,6 +366,9 @@ static inline void wino_rows_to_pixels(const V* o, float* out) {
 // Whether side-by-side tiles load their rows with wino_load_row (else gathers).
 template <int TM, class V>
 constexpr bool wino_row_loads() {
+#ifdef P3D_HAVE_VECNEON
+    if constexpr (std::is_same_v<V, simd::VecNeon>) return true;
+#endif
     return TM == 4 ? V::W >= 8 : V::W == 16;
 }
 template <int TM, class V>
@@ -297,12 +379,12 @@ static inline void wino_load_row(const float* p, int lo, int hi, V* d) {
     } else if constexpr (std::is_same_v<V, simd::Vec512>) {
         wino_load_row6_512(p, lo, hi, d);
 #endif
-    } else {  // plain: d[j][l] = p[TM*l + j], j < TM + 2
-        for (int j = 0; j < TM + 2; ++j) {
-            alignas(64) float b[V::W];
-            for (int l = 0; l < V::W; ++l) b[l] = (TM * l + j >= lo && TM * l + j < hi) ? p[TM * l + j] : 0.f;
-            d[j] = V::load(b);
-        }
+#ifdef P3D_HAVE_VECNEON
+    } else if constexpr (std::is_same_v<V, simd::VecNeon>) {
+        wino_load_row6_neon(p, lo, hi, d);
+#endif
+    } else {
+        wino_load_row_plain<TM, V>(p, lo, hi, d);
     }
 }
 
