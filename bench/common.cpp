@@ -294,26 +294,10 @@ static std::string size_str(long long b) {
 }
 
 std::string machine_desc() {
-    // Caches of cpu0 (per instance: L1d/L2 per core, L3 per CCX or socket).
-    long long l1d = 0, l2 = 0, l3 = 0;
-    for (int i = 0; i < 16; ++i) {
-        const std::string d = "/sys/devices/system/cpu/cpu0/cache/index" + std::to_string(i) + "/";
-        const std::string level = read_line(d + "level"), type = read_line(d + "type"), size = read_line(d + "size");
-        if (level.empty() || size.empty() || type == "Instruction") continue;
-        long long b = std::atoll(size.c_str());
-        const char u = size.back();
-        b *= u == 'K' ? 1024LL : u == 'M' ? 1LL << 20 : u == 'G' ? 1LL << 30 : 1;
-        if (level == "1") l1d = b;
-        else if (level == "2") l2 = b;
-        else if (level == "3") l3 = b;
-    }
-    std::string src;
-    if (l1d == 0 && l2 == 0 && l3 == 0) {
-#if defined(_SC_LEVEL1_DCACHE_SIZE)
-        l1d = sysconf(_SC_LEVEL1_DCACHE_SIZE), l2 = sysconf(_SC_LEVEL2_CACHE_SIZE), l3 = sysconf(_SC_LEVEL3_CACHE_SIZE);
-#endif
-        src = " (sysconf)";
-    }
+    // Caches of cpu0 (per instance: L1d/L2 per core, L3 per CCX or socket), as the engine reads them.
+    const CacheInfo& ci = cache_info();
+    const long long l1d = ci.l1d, l2 = ci.l2, l3 = ci.l3;
+    const std::string src = std::string(" (") + ci.source + ")";
     // SMT: cpus sharing cpu0's core.
     const std::string sib = read_line("/sys/devices/system/cpu/cpu0/topology/thread_siblings_list");
     const int per_core = threads_per_core();

@@ -3,9 +3,11 @@
 
 #include <cmath>
 #include <cstring>
+#include <string>
 #include <vector>
 
 #include "engine/arena.h"
+#include "engine/cache_info.h"
 #include "engine/parallel.h"
 #include "engine/simd.h"
 #include "engine/tensor.h"
@@ -174,4 +176,22 @@ TEST_CASE("set_num_threads makes every worker flush denormals to zero", "[engine
         CHECK(d * 1e30f == 0.f);
     }
     set_num_threads(2);
+}
+
+TEST_CASE("cache sizes: sysfs strings parse; the engine reads an L2 at run time", "[engine][cache]") {
+    using p3d::parse_cache_size;
+    REQUIRE(parse_cache_size("48K") == 48 * 1024);
+    REQUIRE(parse_cache_size("1024K\n") == 1 << 20);
+    REQUIRE(parse_cache_size("32M") == 32 << 20);
+    REQUIRE(parse_cache_size("512") == 512);
+    REQUIRE(parse_cache_size("") == 0);
+    REQUIRE(parse_cache_size("K") == 0);
+    REQUIRE(parse_cache_size("12Q") == 0);
+    REQUIRE(parse_cache_size("99999999999999999K") == 0);
+    REQUIRE(parse_cache_size(nullptr) == 0);
+    const p3d::CacheInfo& c = p3d::cache_info();
+    INFO("source " << c.source << " L1d " << c.l1d << " L2 " << c.l2 << " L3 " << c.l3);
+    REQUIRE(c.l2 > 0);
+    REQUIRE(std::string(c.source).size() > 0);
+    REQUIRE(&c == &p3d::cache_info());
 }

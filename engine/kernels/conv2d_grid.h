@@ -8,6 +8,8 @@
 #include <algorithm>
 #include <cstdint>
 
+#include "engine/cache_info.h"
+
 namespace p3d::gk {
 
 struct ConvGrid {
@@ -30,8 +32,9 @@ struct ConvGrid {
 };
 
 // Whether a job's prefetch stream also covers the weights of its next K-block: when the job's
-// weight block (rows x K) is >= 2 MB, twice the L2, it is streamed from memory every block
-// (measured: layer4 1-3.5 % faster, layer3 neutral, smaller ones slower from the extra misses).
-inline bool conv_prefetch_weights(int64_t rows, int64_t K) { return rows * K * 4 >= (2 << 20); }
+// weight block (rows x K) is >= twice this CPU's L2, it is streamed from memory every block
+// (measured with a 1 MB L2: layer4 1-3.5 % faster, layer3 neutral, smaller ones slower from the
+// extra misses). Prefetch only: the sums are the same.
+inline bool conv_prefetch_weights(int64_t rows, int64_t K) { return rows * K * 4 >= 2 * cache_info().l2; }
 
 }  // namespace p3d::gk

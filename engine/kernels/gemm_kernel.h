@@ -18,6 +18,7 @@
 
 #include "engine/check.h"
 #include "engine/kernels/act.h"
+#include "engine/cache_info.h"
 #include "engine/simd.h"
 
 namespace p3d {
@@ -323,9 +324,10 @@ inline int kblock(int64_t K, int64_t one = 384, int64_t blk = 256) {
 inline int kblock_in_place(int64_t K) { return kblock(K, 640, 512); }
 
 // macro_tile's B-outer order pays for long K-blocks (the kernel, not C traffic, dominates) whose
-// weight block for the job's rows stays in L2 (measured on ResNet-101's convs: 3-6 % on the
-// layer1-3 reduce 1x1s and phased 3x3s; worse for short K-blocks and 1 MB weight blocks).
-inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc * 4 <= (768 << 10); }
+// weight block for the job's rows stays in L2: at most 3/4 of this CPU's L2 (measured on
+// ResNet-101's convs with a 1 MB L2: 3-6 % on the layer1-3 reduce 1x1s and phased 3x3s; worse
+// for short K-blocks and L2-sized weight blocks). Tile order only: the sums are the same.
+inline bool b_outer_pays(int kc, int64_t rows) { return kc >= 256 && rows * kc * 4 <= cache_info().l2 / 4 * 3; }
 
 // One job's macro tile: C[m0:m1, n0:n1] over all K, in K-blocks of kcb (the last may be short).
 //   get_a(m0, mr, k0, kc, scratch) -> [kc][MR] panel, or an AView of A in place;  get_b(n0, nb, k0, kc, scratch) -> packed
