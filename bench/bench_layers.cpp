@@ -15,6 +15,8 @@
 // high %peak; these are the 64- and 128-channel convs on the large maps.
 // Usage: bench_layers --peak-only | [--depth 101] [--h 864] [--w 1536] [--reps 5] [--threads 1,2]
 //                     [--only SUBSTR] (run only the cases whose name contains SUBSTR)
+//                     [--precision bf16] (also a `bf16` row for every conv --precision bf16 packs as bf16:
+//                     %peak of twice the FMA peak, err vs the direct fp32 output)
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -26,6 +28,7 @@
 #include "bench/common.h"
 #include "engine/arena.h"
 #include "engine/kernels/conv2d.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/parallel.h"
 
 using namespace p3d;
@@ -35,6 +38,7 @@ int main(int argc, char** argv) {
     int depth = 101, H = 864, W = 1536, reps = 5;
     std::vector<int> threads = {1, 2};
     std::string only;
+    bool with_bf16 = false;  // --precision bf16: also each bf16-packed conv as --precision bf16 runs it
     if (argc == 2 && std::string(argv[1]) == "--peak-only") {  // bench/compare's peak line
         const double p1 = measure_fma_peak_gflops(1), p2 = measure_fma_peak_gflops(2);
         std::printf("{%s,\"peak_gflops\":{\"1\":%.1f,\"2\":%.1f}}\n", machine_json_fields().c_str(), p1, p2);
@@ -47,6 +51,14 @@ int main(int argc, char** argv) {
         else if (a == "--w") W = std::atoi(argv[i + 1]);
         else if (a == "--reps") reps = std::atoi(argv[i + 1]);
         else if (a == "--only") only = argv[i + 1];
+        else if (a == "--precision") {
+            const std::string v = argv[i + 1];
+            if (v != "fp32" && v != "bf16") {
+                std::fprintf(stderr, "bench_layers: --precision must be fp32 or bf16\n");
+                return 2;
+            }
+            with_bf16 = v == "bf16";
+        }
         else if (a == "--threads") {
             threads.clear();
             for (char* t = std::strtok(argv[i + 1], ","); t; t = std::strtok(nullptr, ",")) threads.push_back(std::atoi(t));
@@ -54,6 +66,10 @@ int main(int argc, char** argv) {
             std::fprintf(stderr, "unknown option %s\n", argv[i]);
             return 2;
         }
+    }
+    if (with_bf16 && !gemm_bf16_available()) {
+        std::fprintf(stderr, "bench_layers: --precision bf16 needs AVX512-BF16 and the AVX-512 kernels\n");
+        return 4;
     }
     std::printf("%s\n", machine_line().c_str());
     double peak[8] = {0};
@@ -74,7 +90,8 @@ int main(int argc, char** argv) {
                 "roof%", "serial%");
     std::string json = "{\"bench\":\"bench_layers\"," + machine_json_fields() + ",\"depth\":" + std::to_string(depth) +
                        ",\"h\":" + std::to_string(H) + ",\"w\":" + std::to_string(W) + ",\"cases\":[";
-    double net_ms[8][3] = {{0}};  // [threads][0 direct only, 1 auto choice (U stored), 2 auto (U per call)]
+    double net_ms[8][3] = {{0}};
+    double net_bf16[8] = {0};  // --bf16: the network's convs as --precision bf16 runs them  // [threads][0 direct only, 1 auto choice (U stored), 2 auto (U per call)]
     bool first_json = true;
     Arena arena;
     std::mt19937 rng(1);
@@ -94,6 +111,8 @@ int main(int argc, char** argv) {
         for (auto& v : b) v = ud(rng) * 0.1f;
         PackedConv pc = conv2d_pack(c.g, wt.data(), KernelIsa::best, WinoMode::auto_);
         PackedConv pcc = conv2d_pack(c.g, wt.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::per_call);
+        PackedConv pb;  // --bf16: as --precision bf16 packs it (pb.bf16 false: it stays fp32)
+        if (with_bf16) pb = conv2d_pack(c.g, wt.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::per_call, 0, Precision::bf16);
         const size_t ny = (size_t)c.g.cout * s.oh() * s.ow();
         Tensor yd = arena.alloc({(int64_t)ny}), yw = arena.alloc({(int64_t)ny});
         const bool can_wino = pc.wino.defined();
@@ -103,6 +122,7 @@ int main(int argc, char** argv) {
         std::snprintf(shape, sizeof shape, "%d>%d,k%d,s%d,%dx%d", c.g.cin, c.g.cout, c.g.kh, c.g.sh, c.h, c.w);
         for (int t : threads) {
             set_num_threads(t);
+            double pick_ms = 0;  // the default's choice (auto, U per call): what bf16 runs for the others
             for (int algo = 0; algo < (can_wino ? 3 : 1); ++algo) {  // direct, U stored, U per call
                 float* y = algo ? yw.data() : yd.data();
                 PackedConv& p = algo == 2 ? pcc : pc;
@@ -124,7 +144,7 @@ int main(int argc, char** argv) {
                 const double xgf = xgflop / (ms / 1e3);
                 net_ms[t][0] += algo == 0 ? ms * c.count : 0;
                 if (algo != 2 && (algo == 1) == auto_wino) net_ms[t][1] += ms * c.count;
-                if (algo != 1 && (algo == 2) == auto_wino) net_ms[t][2] += ms * c.count;
+                if (algo != 1 && (algo == 2) == auto_wino) net_ms[t][2] += ms * c.count, pick_ms = ms;
                 char err[32] = "-";
                 if (algo) std::snprintf(err, sizeof err, "%.2e", werr);
                 const std::string aname = algo == 0 ? "direct" : std::string(p.wino_tile == 6 ? "wino63" : "wino43") + (algo == 2 ? "+pc" : "");
@@ -150,6 +170,31 @@ int main(int argc, char** argv) {
                 json += js;
                 first_json = false;
             }
+            // --precision bf16's kernel for the convs it packs as bf16 (neither Winograd nor
+            // small-cout): %peak against twice the fp32 FMA peak (VDPBF16PS: 2 multiply-adds per
+            // fp32 lane); err: max |bf16 - direct fp32| / max |direct|.
+            if (pb.bf16) {
+                double ms = median_ms([&] { conv2d_nchw_f32(s, x.data(), pb, b.data(), nullptr, Act::relu, yw.data(), arena, true); },
+                                      1, reps);
+                double e = 0, m = 1e-30;
+                for (size_t i = 0; i < ny; ++i) {
+                    e = std::max(e, (double)std::fabs(yw.data()[i] - yd.data()[i]));
+                    m = std::max(m, (double)std::fabs(yd.data()[i]));
+                }
+                const double gf = c.gflop() / (ms / 1e3);
+                std::printf("%-22s %-26s %4d %7.3f %3d %-9s %9.3f %8.1f  %8.1f %5.1f%% %9.2e\n", c.name.c_str(), shape, c.count,
+                            c.gflop(), t, "bf16", ms, gf, gf, 100 * gf / (2 * peak[t]), e / m);
+                std::fflush(stdout);
+                net_bf16[t] += ms * c.count;
+                char js[320];
+                std::snprintf(js, sizeof js,
+                              ",{\"name\":\"%s\",\"shape\":\"%s\",\"count\":%d,\"gflop\":%.4f,\"threads\":%d,"
+                              "\"algo\":\"bf16\",\"ms\":%.4f,\"gflops\":%.2f,\"frac_bf16_peak\":%.4f,\"rel_err\":%.3e}",
+                              c.name.c_str(), shape, c.count, c.gflop(), t, ms, gf, gf / (2 * peak[t]), e / m);
+                json += js;
+            } else {
+                net_bf16[t] += pick_ms * c.count;
+            }
         }
     }
     double total_gflop = 0;
@@ -161,6 +206,7 @@ int main(int argc, char** argv) {
         std::printf("sum of conv medians x count, %d thread(s): direct only %.1f ms, auto (winograd where chosen) "
                     "%.1f ms with U stored, %.1f ms with U per call (the default)\n",
                     t, net_ms[t][0], net_ms[t][1], net_ms[t][2]);
+        if (with_bf16) std::printf("  with --precision bf16 (bf16 where packed so, the default elsewhere): %.1f ms\n", net_bf16[t]);
         json += (i ? ",\"" : "\"") + std::to_string(t) + "\":" + std::to_string(peak[t]);
     }
     json += "},\"mem_bw_gbs\":{";

@@ -1,7 +1,7 @@
 // bench_pro3d: the Pro3D 3D branch (docs/pro3d.md) at full size (pro3d_r101: R101, 864x1536,
 // 6-channel stem, d = 512, 256x256 BEV, single-conv BEV encoder, 3 tasks; random weights).
 //   bench_pro3d [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--ks 1,10,50,100] [--sample 10] [--no-ref]
-//               [--frame-only] [--dump PREFIX]
+//               [--frame-only] [--dump PREFIX] [--precision fp32|bf16|fp16|fp16fma]  (the reference stays fp32)
 // D (default /tmp/p3d_bench_pro3d) is filled once by bench/bench_pro3d_ref.py prepare (weights in
 // the export format, one frame + prior + 100 prompts, per-stage GFLOP from torch's counter).
 // Prints the FMA peak, then
@@ -74,6 +74,7 @@ int main(int argc, char** argv) {
     std::string dir = "/tmp/p3d_bench_pro3d", ks_arg = "1,10,50,100", dump;
     int threads = 2, reps = 3, warmup = 1, sample = 10;
     bool ref = true, frame_only = false;
+    Precision precision = Precision::fp32;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
         auto next = [&]() -> std::string {
@@ -92,6 +93,7 @@ int main(int argc, char** argv) {
         else if (a == "--no-ref") ref = false;
         else if (a == "--frame-only") frame_only = true;
         else if (a == "--dump") dump = next();
+        else if (a == "--precision") precision = bench::parse_precision_or_exit(next(), "bench_pro3d");
         else {
             std::fprintf(stderr, "bench_pro3d: unknown option %s\n", a.c_str());
             return 2;
@@ -147,6 +149,7 @@ int main(int argc, char** argv) {
     {
         TensorFile f = TensorFile::open(dir + "/weights.safetensors");
         WeightStore ws(f);
+        ws.precision = precision;
         model.load(ws);
     }
     const Pro3DConfig& cfg = model.config();
@@ -227,6 +230,9 @@ int main(int argc, char** argv) {
     }
     std::printf("%-20s %10.1f %10.2f %10.1f %7.1f%%\n", "total", frame_ms, tot_gf, tot_gf / (frame_ms / 1e3),
                 100 * tot_gf / (frame_ms / 1e3) / peak);
+    for (const auto& [n, ms] : sm)  // the profiler's finer scopes (conv paths, ResNet stages), nested in the above
+        if (std::find_if(std::begin(kStages), std::end(kStages), [&](const char* k) { return n == k; }) == std::end(kStages))
+            std::printf("  %-28s %8.1f ms\n", n.c_str(), ms);
     std::fflush(stdout);
 
     const double eng_rss = bench::peak_rss_mb();

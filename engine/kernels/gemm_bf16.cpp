@@ -111,7 +111,7 @@ P3D_BF16_TARGET void pack_b_pairs(const float* X, int64_t ldx, int64_t n0, int n
 template <int MRT, int NV>
 P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda, const uint32_t* __restrict b,
                                float* __restrict c, int64_t ldc, int nvalid, bool first, bool last, const gk::Epi& e,
-                               int64_t m0, int64_t n0) {
+                               int64_t m0, int64_t n0, gk::PfWalk* __restrict pw) {
     __m512 acc[MRT][NV];
     auto mask = [&](int v) {
         const int l = std::clamp(nvalid - v * 16, 0, 16);
@@ -122,7 +122,22 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
 #pragma GCC unroll 2
         for (int v = 0; v < NV; ++v)
             acc[i][v] = first ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(mask(v), c + i * ldc + v * 16);
+    // the prefetch stream (as the fp32 kernel's): one line per k pair after the delay
+    const float* pbase = pw ? pw->base : nullptr;
+    const int64_t* poff = pw ? pw->off : nullptr;
+    const int64_t pld = pw ? pw->ld : 0, pld2 = pw ? pw->ld2 : 0;
+    int prow = pw ? pw->r : 0, psub = pw ? pw->j : 0, pcol = pw ? pw->c : 0;
+    const int prows = pw ? pw->rows : 0, pnsub = pw ? pw->nsub : 1, pcols = pw ? pw->cols : 0;
+    const int kskip = pw ? (int)std::min<int64_t>(kp, pw->delay) : 0;
+    if (pw) pw->delay -= kskip;
     for (int k = 0; k < kp; ++k) {
+        if (k >= kskip && prow < prows) {
+            __builtin_prefetch(pbase + (poff ? poff[prow] : prow * pld) + psub * pld2 + pcol, 0, 2);
+            if ((pcol += 16) >= pcols) {
+                pcol = 0;
+                if (++psub == pnsub) psub = 0, ++prow;
+            }
+        }
         __m512bh bv[NV];
 #pragma GCC unroll 2
         for (int v = 0; v < NV; ++v) bv[v] = (__m512bh)_mm512_loadu_si512(b + k * NR + v * 16);
@@ -132,6 +147,10 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
 #pragma GCC unroll 2
             for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_dpbf16_ps(acc[i][v], ai, bv[v]);
         }
+    }
+    if (pw) {
+        pw->r = prow, pw->j = psub, pw->c = pcol;
+        if (prow >= prows && pw->trows > 0) pw->advance();
     }
 #pragma GCC unroll 16
     for (int i = 0; i < MRT; ++i)
@@ -151,17 +170,17 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
 }
 
 using UkFn = void (*)(int, const uint32_t*, int64_t, const uint32_t*, float*, int64_t, int, bool, bool, const gk::Epi&,
-                      int64_t, int64_t);
+                      int64_t, int64_t, gk::PfWalk*);
 template <int NV, int... I>
 static constexpr std::array<UkFn, sizeof...(I)> table(std::integer_sequence<int, I...>) {
     return {&uk<I + 1, NV>...};
 }
 
 void ukernel(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, float* c, int64_t ldc, int nvalid,
-             bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0) {
+             bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0, gk::PfWalk* pw) {
     static constexpr auto t1 = table<1>(std::make_integer_sequence<int, MR>{});
     static constexpr auto t2 = table<2>(std::make_integer_sequence<int, MR>{});
-    (nvalid <= 16 ? t1 : t2)[mr - 1](kp, a, lda, b, c, ldc, nvalid, first, last, e, m0, n0);
+    (nvalid <= 16 ? t1 : t2)[mr - 1](kp, a, lda, b, c, ldc, nvalid, first, last, e, m0, n0, pw);
 }
 
 #else  // plain emulation: the same layout and values, one lane at a time
@@ -186,7 +205,7 @@ void pack_b_pairs(const float* X, int64_t ldx, int64_t n0, int nb, int kc, uint3
 }
 
 void ukernel(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, float* c, int64_t ldc, int nvalid,
-             bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0) {
+             bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0, gk::PfWalk*) {
     for (int i = 0; i < mr; ++i)
         for (int j = 0; j < std::min(nvalid, NR); ++j) {
             float acc = first ? 0.f : c[i * ldc + j];

@@ -63,8 +63,9 @@ constexpr int MR = 14, NR = 32;
 // acc[mr x NR] (+)= A pairs x B pairs over kp pairs: A row i's pair p at a[i*lda + p] (32-bit
 // bf16 pairs), B's pair p at b + p*NR (a packed [kp][NR] panel); C rows ldc apart; nvalid columns
 // exist. first: start from 0 (else from C); last: apply e (bias_m, bias_n, res, act; no beta).
+// pw: a prefetch stream advanced one line per k pair (after its delay), as the fp32 kernel's; or null.
 void ukernel(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, float* c, int64_t ldc, int nvalid,
-             bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0);
+             bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0, gk::PfWalk* pw = nullptr);
 // Converts rows [0, rows) x cols [0, kc) of a row-major fp32 A (row stride lda) into bf16 pairs,
 // row i at dst + i*ldd, ceil(kc/2) pairs (an odd kc pads with +0).
 void convert_rows(const float* A, int64_t lda, int rows, int kc, uint32_t* dst, int64_t ldd);
