@@ -10,6 +10,8 @@
 # The rows of the models that are not bundled (scripts/train_ablation.sh) are added when their
 # files are in ABLATION_MODELS (default data/ablation_models): bev_tiny_fg, bev_tiny_prior,
 # pro3d_tiny_pp, pro3d_tiny_noprior (.safetensors); their prompts are the DINO-tiny detection files.
+# ABLATION_KEEP=1: keep DEMO_DIR/ablation from an earlier run and run only the rows it does not
+# hold yet (a row is done when its marker done_<row> exists), e.g. after training another model.
 set -euo pipefail
 P=$(realpath "${1:?usage: ablation.sh PRO3D_BINARY DEMO_DIR}")
 DEMO=$(realpath "${2:?usage: ablation.sh PRO3D_BINARY DEMO_DIR}")
@@ -18,9 +20,13 @@ W=$SRC/pro3d/weights
 M=${ABLATION_MODELS:-$SRC/data/ablation_models}
 A=$DEMO/ablation
 PY=(env PYTHONPATH="$SRC/reference" /usr/bin/python3)
-rm -rf "$A"
+[ "${ABLATION_KEEP:-0}" = 1 ] || rm -rf "$A"
 mkdir -p "$A"/{dets,gtp,lists_det,lists_gt}
 CAMS=10
+# row NAME [MODEL]: whether row NAME still has to run (and its model file, if named, exists)
+row() { [ ! -f "$A/done_$1" ] && { [ $# -lt 2 ] || [ -f "$2" ]; }; }
+if [ ! -f "$A/done_inputs" ]; then
+rm -f "$A"/lists_det/* "$A"/lists_gt/*
 
 # 2D detections (the Pro3D run's prompts, as files) and GT prompts per frame
 for f in "$DEMO"/data/image/*.jpg; do
@@ -54,6 +60,8 @@ mkdir -p "$A/lists_eng"
 for l in "$A"/lists_det/cam*.txt; do
     while read -r img cal _; do echo "$img $cal $DEMO/pred/$(basename "$img" .jpg).json"; done <"$l" >"$A/lists_eng/$(basename "$l")"
 done
+touch "$A/done_inputs"
+fi
 
 # row name -> engine prediction folder and reference prediction folder
 run_rows() {
@@ -61,32 +69,40 @@ run_rows() {
     for l in "$A"/lists_det/cam*.txt; do
         k=$(basename "$l" .txt)
         pri=(--prior "$DEMO/prior/${k}_day.png" --prior-night "$DEMO/prior/${k}_night.png")
-        "$P" detect --baseline proj-prior --list "$l" --out "$A/e_projprior" -q >/dev/null
-        "$P" detect --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev" -q >/dev/null
-        "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") \
-            --out "$A/r_bev"
-        "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
-            --list "$A/lists_eng/$k.txt" --out "$A/r_pro3d"
-        "$P" detect --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" --list "$A/lists_gt/$k.txt" --out "$A/e_pro3d_gt" -q >/dev/null
-        "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
-            --list "$A/lists_gt/$k.txt" --out "$A/r_pro3d_gt"
+        if row projprior; then
+            "$P" detect --baseline proj-prior --list "$l" --out "$A/e_projprior" -q >/dev/null
+        fi
+        if row bev; then
+            "$P" detect --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev" -q >/dev/null
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/bev_tiny.safetensors" --list <(cut -d' ' -f1,2 "$l") \
+                --out "$A/r_bev"
+        fi
+        if row pro3d; then
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
+                --list "$A/lists_eng/$k.txt" --out "$A/r_pro3d"
+        fi
+        if row pro3d_gt; then
+            "$P" detect --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" --list "$A/lists_gt/$k.txt" --out "$A/e_pro3d_gt" -q >/dev/null
+            "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$W/pro3d_tiny.safetensors" "${pri[@]}" \
+                --list "$A/lists_gt/$k.txt" --out "$A/r_pro3d_gt"
+        fi
         # the rows of scripts/train_ablation.sh's models, when present
-        if [ -f "$M/bev_tiny_fg.safetensors" ]; then
+        if row bev_fg "$M/bev_tiny_fg.safetensors"; then
             "$P" detect --weights "$M/bev_tiny_fg.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev_fg" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/bev_tiny_fg.safetensors" --list <(cut -d' ' -f1,2 "$l") \
                 --out "$A/r_bev_fg"
         fi
-        if [ -f "$M/bev_tiny_prior.safetensors" ]; then
+        if row bev_prior "$M/bev_tiny_prior.safetensors"; then
             "$P" detect --weights "$M/bev_tiny_prior.safetensors" "${pri[@]}" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev_prior" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/bev_tiny_prior.safetensors" "${pri[@]}" \
                 --list <(cut -d' ' -f1,2 "$l") --out "$A/r_bev_prior"
         fi
-        if [ -f "$M/pro3d_tiny_pp.safetensors" ]; then
+        if row pro3d_pp "$M/pro3d_tiny_pp.safetensors"; then
             "$P" detect --weights "$M/pro3d_tiny_pp.safetensors" "${pri[@]}" --list "$l" --out "$A/e_pro3d_pp" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/pro3d_tiny_pp.safetensors" "${pri[@]}" --list "$l" \
                 --out "$A/r_pro3d_pp"
         fi
-        if [ -f "$M/pro3d_tiny_noprior.safetensors" ]; then
+        if row pro3d_noprior "$M/pro3d_tiny_noprior.safetensors"; then
             "$P" detect --weights "$M/pro3d_tiny_noprior.safetensors" --list "$l" --out "$A/e_pro3d_noprior" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/pro3d_tiny_noprior.safetensors" --list "$l" \
                 --out "$A/r_pro3d_noprior"
@@ -94,6 +110,12 @@ run_rows() {
     done
     mkdir -p "$A/e_pro3d"
     cp "$DEMO"/pred/*.txt "$A/e_pro3d/"
+    # the rows that ran are done (an interrupted run leaves no marker: its rows run again)
+    local r
+    for r in projprior bev pro3d pro3d_gt; do touch "$A/done_$r"; done
+    for r in bev_fg bev_prior pro3d_pp pro3d_noprior; do
+        if [ -f "$M/${r/#bev/bev_tiny}.safetensors" ] || [ -f "$M/${r/#pro3d/pro3d_tiny}.safetensors" ]; then touch "$A/done_$r"; fi
+    done
 }
 run_rows
 "${PY[@]}" - "$P" "$DEMO" "$A" "$SRC" <<'PY'
