@@ -59,6 +59,8 @@ def parse(argv):
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     ap.add_argument("--save-every", type=int, default=0, help="also checkpoint every N steps")
     ap.add_argument("--resume", help="checkpoint to resume from (RUN/last.pt)")
+    ap.add_argument("--cache-mb", type=int, default=2048,
+                    help="decoded frames kept in memory per split, MB (0 = none; never changes the results)")
     ap.add_argument("-q", "--quiet", action="store_true")
     a = ap.parse_args(argv)
     dino = a.config == "dino_tiny"
@@ -74,6 +76,8 @@ def parse(argv):
         die(f"train: --set / --milestones: {e}")
     if a.batch < 2:
         die("train: --batch must be >= 2 (HeightNet's BatchNorm1d, training.md §4)")
+    if a.cache_mb < 0:
+        die("train: --cache-mb must be >= 0")
     if a.accum < 1 or a.epochs < 1:
         die("train: --accum and --epochs must be >= 1")
     if dino:
@@ -101,6 +105,11 @@ def parse(argv):
 
 def main(argv=None):
     a, kind, cfg = parse(sys.argv[1:] if argv is None else argv)
+    try:  # large buffers (frames, augmented copies) mmapped and returned on free: no heap growth
+        import ctypes
+        ctypes.CDLL("libc.so.6").mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD = 1 MiB (fixed)
+    except (OSError, AttributeError):
+        pass
     from p3d_ref import train_data as td
     from p3d_ref import train_loop
     try:

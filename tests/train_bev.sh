@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # reference/train.py on a tiny SynRoad set (BEVHeight smoke config): losses finite and falling on an
-# overfit of 2 frames; two runs with the same seed give identical losses; 2 steps + resume 2 steps ==
+# overfit of 2 frames; two runs with the same seed (one with
+# no frame cache, --cache-mb 0) give identical losses; 2 steps + resume 2 steps ==
 # 4 steps; the validation AP is logged; the checkpoint exports and `pro3d detect` reproduces the
 # reference's validation KITTI lines; BEVHeight w/ scene prior (--prior) trains, exports and runs in
 # the engine with its prior (== the reference's validation lines); --grouping function == --set of
@@ -40,12 +41,12 @@ PY
 
 # 2. determinism (with augmentation on) and 3. resume
 train --data "$T/d" --out "$T/a" --epochs 4 --val-split val --val-every 4 --eval-cli "$CLI" || fail "run a"
-train --data "$T/d" --out "$T/b" --epochs 4 || fail "run b"
+train --data "$T/d" --out "$T/b" --epochs 4 --cache-mb 0 || fail "run b"  # no frame cache: the same run
 train --data "$T/d" --out "$T/c" --epochs 4 --max-steps 2 || fail "run c (first half)"
 train --data "$T/d" --out "$T/c" --epochs 4 --resume "$T/c/last.pt" || fail "run c (resumed)"
 steps "$T/a/log.jsonl" > "$T/a.txt"; steps "$T/b/log.jsonl" > "$T/b.txt"; steps "$T/c/log.jsonl" > "$T/c.txt"
 [ "$(wc -l < "$T/a.txt")" -eq 4 ] || fail "run a logged $(wc -l < "$T/a.txt") steps, expected 4"
-cmp -s "$T/a.txt" "$T/b.txt" || fail "same seed, different losses: $(paste -d'|' "$T/a.txt" "$T/b.txt" | head -2)"
+cmp -s "$T/a.txt" "$T/b.txt" || fail "same seed (one without the frame cache), different losses: $(paste -d'|' "$T/a.txt" "$T/b.txt" | head -2)"
 cmp -s "$T/a.txt" "$T/c.txt" || fail "resume differs: $(paste -d'|' "$T/a.txt" "$T/c.txt" | tail -2)"
 train --data "$T/d" --out "$T/e" --epochs 2 --seed 1 || fail "run e"
 steps "$T/e/log.jsonl" > "$T/e.txt"
@@ -149,6 +150,7 @@ bad "unknown class" "class 'spaceship' is not in the class map" --data "$T/cls" 
 bad "empty split" "split 'train' is empty" --data "$T/empty" --out "$T/x"
 bad "bad label json" "000001.json: label file is not valid JSON" --data "$T/badjs" --out "$T/x"
 bad "batch 1" "--batch must be >= 2" --data "$T/d" --out "$T/x" --batch 1
+bad "negative cache" "--cache-mb must be >= 0" --data "$T/d" --out "$T/x" --cache-mb -1
 bad "bad --set" "--set" --data "$T/d" --out "$T/x" --set '{"final_h": '
 bad "unknown key" "unknown config key" --data "$T/d" --out "$T/x" --set '{"nope": 1}'
 bad "missing resume" "checkpoint not found" --data "$T/d" --out "$T/x" --resume "$T/none.pt"

@@ -31,6 +31,43 @@ class DataError(Exception):
     """Bad training input: str(e) is the one line to print."""
 
 
+DEFAULT_CACHE_MB = 2048
+
+
+class FrameCache:
+    """Decoded frames (and preprocessed inputs) kept in memory up to a byte budget; once it is
+    full, new entries are not kept and are decoded again when next read. Decoding and
+    preprocessing are deterministic, so a sample is the same bit for bit whether it came from the
+    cache or from the file: the budget changes speed and memory, never the training run. A full
+    DAIR-V2X-I split decoded (7058 frames of 1920x1080) would take ~44 GB."""
+
+    def __init__(self, max_mb=DEFAULT_CACHE_MB):
+        self.max_bytes, self.used, self.d = int(max_mb) << 20, 0, {}
+
+    @staticmethod
+    def _nbytes(v):
+        if isinstance(v, (tuple, list)):
+            return sum(FrameCache._nbytes(x) for x in v)
+        if isinstance(v, torch.Tensor):
+            return v.element_size() * v.nelement()
+        return getattr(v, "nbytes", 0)
+
+    def get(self, key):
+        return self.d.get(key)
+
+    def __contains__(self, key):
+        return key in self.d
+
+    def __getitem__(self, key):
+        return self.d[key]
+
+    def __setitem__(self, key, v):
+        n = self._nbytes(v)
+        if key not in self.d and self.used + n <= self.max_bytes:
+            self.d[key] = v
+            self.used += n
+
+
 def _read_json(path, what):
     try:
         with open(path) as f:
@@ -271,7 +308,7 @@ class TrainSet:
         self.frames = read_dataset(root, split)
         class_index(self.frames, class_map, head_names, root)
         self.final_hw = (cfg["final_h"], cfg["final_w"])
-        self.cache = {}
+        self.cache = FrameCache(opts.get("cache_mb", DEFAULT_CACHE_MB))
         self.src_hw = None
         for f in self.frames:
             hw = read_image(f["image"]).shape[:2] if self.src_hw is None else self.src_hw

@@ -71,7 +71,7 @@ class DinoSet:
     [0, 1]); horizontal flip p = 0.5 with aug (the rest of §5.1's multi-scale crop is [D] off for
     the fixed-size tiny input)."""
 
-    def __init__(self, root, split, cfg, aug, seed):
+    def __init__(self, root, split, cfg, aug, seed, cache_mb=td.DEFAULT_CACHE_MB):
         self.frames = td.read_dataset(root, split)
         names = list(cfg["class_names"])
         self.class_of = dict(SUPER_OF) if names == SUPERCLASSES else {c: i for i, c in enumerate(names)}
@@ -80,7 +80,7 @@ class DinoSet:
                 if o["type"] not in self.class_of:
                     raise td.DataError(f"{root}/label/camera/{f['id']}.json: class '{o['type']}' is not in the "
                                        f"class map {sorted(self.class_of)}")
-        self.cfg, self.aug, self.seed, self.cache = cfg, aug, seed, {}
+        self.cfg, self.aug, self.seed, self.cache = cfg, aug, seed, td.FrameCache(cache_mb)
 
     def __len__(self):
         return len(self.frames)
@@ -99,8 +99,11 @@ class DinoSet:
                 if x1 > x0 and y1 > y0:
                     lab.append(self.class_of[o["type"]])
                     box.append([(x0 + x1) / 2 / W, (y0 + y1) / 2 / H, (x1 - x0) / W, (y1 - y0) / H])
-            self.cache[i] = (x, torch.tensor(lab, dtype=torch.long), torch.tensor(box, dtype=torch.float32).reshape(-1, 4))
-        x, lab, box = self.cache[i]
+            item = (x, torch.tensor(lab, dtype=torch.long), torch.tensor(box, dtype=torch.float32).reshape(-1, 4))
+            self.cache[i] = item  # kept while the cache budget lasts
+        else:
+            item = self.cache[i]
+        x, lab, box = item
         if self.aug and np.random.default_rng([self.seed, epoch, i]).random() < 0.5:
             x = x.flip(-1)
             box = box.clone()

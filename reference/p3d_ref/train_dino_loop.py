@@ -90,7 +90,7 @@ def run(a, cfg):
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(a.threads)
     tl.check_eval_cli(a.eval_cli)
-    tset = tdn.DinoSet(a.data, a.train_split, cfg, a.aug, a.seed)
+    tset = tdn.DinoSet(a.data, a.train_split, cfg, a.aug, a.seed, getattr(a, "cache_mb", td.DEFAULT_CACHE_MB))
     G = a.batch * D.world * a.accum
     spe = len(tset) // G
     if spe == 0:

@@ -141,7 +141,8 @@ def run(a, kind, cfg):
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(a.threads)
     check_eval_cli(a.eval_cli)
-    opts = dict(aug=a.aug, jitter=a.jitter, prior=a.prior, prompts_dir=a.prompts, seed=a.seed, score_thr=0.3)
+    opts = dict(aug=a.aug, jitter=a.jitter, prior=a.prior, prompts_dir=a.prompts, seed=a.seed, score_thr=0.3,
+                cache_mb=getattr(a, "cache_mb", td.DEFAULT_CACHE_MB))
     names, cmap = tm.head_names(kind, cfg), tm.class_map(kind, cfg)
     tset = td.TrainSet(a.data, a.train_split, cfg, kind, cmap, names, opts)
     G = a.batch * D.world * a.accum
