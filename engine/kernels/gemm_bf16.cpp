@@ -123,21 +123,9 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
         for (int v = 0; v < NV; ++v)
             acc[i][v] = first ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(mask(v), c + i * ldc + v * 16);
     // the prefetch stream (as the fp32 kernel's): one line per k pair after the delay
-    const float* pbase = pw ? pw->base : nullptr;
-    const int64_t* poff = pw ? pw->off : nullptr;
-    const int64_t pld = pw ? pw->ld : 0, pld2 = pw ? pw->ld2 : 0;
-    int prow = pw ? pw->r : 0, psub = pw ? pw->j : 0, pcol = pw ? pw->c : 0;
-    const int prows = pw ? pw->rows : 0, pnsub = pw ? pw->nsub : 1, pcols = pw ? pw->cols : 0;
-    const int kskip = pw ? (int)std::min<int64_t>(kp, pw->delay) : 0;
-    if (pw) pw->delay -= kskip;
+    gk::PfCursor pf(pw, kp);
     for (int k = 0; k < kp; ++k) {
-        if (k >= kskip && prow < prows) {
-            __builtin_prefetch(pbase + (poff ? poff[prow] : prow * pld) + psub * pld2 + pcol, 0, 2);
-            if ((pcol += 16) >= pcols) {
-                pcol = 0;
-                if (++psub == pnsub) psub = 0, ++prow;
-            }
-        }
+        pf.step(k);
         __m512bh bv[NV];
 #pragma GCC unroll 2
         for (int v = 0; v < NV; ++v) bv[v] = (__m512bh)_mm512_loadu_si512(b + k * NR + v * 16);
@@ -148,10 +136,7 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
             for (int v = 0; v < NV; ++v) acc[i][v] = _mm512_dpbf16_ps(acc[i][v], ai, bv[v]);
         }
     }
-    if (pw) {
-        pw->r = prow, pw->j = psub, pw->c = pcol;
-        if (prow >= prows && pw->trows > 0) pw->advance();
-    }
+    pf.done();
 #pragma GCC unroll 16
     for (int i = 0; i < MRT; ++i)
 #pragma GCC unroll 2

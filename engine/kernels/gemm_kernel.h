@@ -100,6 +100,36 @@ struct PfWalk {
     }
 };
 
+// One kernel call's view of a PfWalk (or of none), its position in locals: step(k) prefetches the
+// next line (to L2) once k is past the walk's remaining delay, done() stores the position back.
+struct PfCursor {
+    PfWalk* pw;
+    const float* base;
+    const int64_t* off;
+    int64_t ld, ld2;
+    int r, j, c, rows, nsub, cols, kskip;
+    PfCursor(PfWalk* p, int ksteps)
+        : pw(p), base(p ? p->base : nullptr), off(p ? p->off : nullptr), ld(p ? p->ld : 0), ld2(p ? p->ld2 : 0),
+          r(p ? p->r : 0), j(p ? p->j : 0), c(p ? p->c : 0), rows(p ? p->rows : 0), nsub(p ? p->nsub : 1),
+          cols(p ? p->cols : 0), kskip(p ? (int)std::min<int64_t>(ksteps, p->delay) : 0) {
+        if (p) p->delay -= kskip;
+    }
+    void step(int k) {
+        if (k >= kskip && r < rows) {
+            __builtin_prefetch(base + (off ? off[r] : r * ld) + j * ld2 + c, 0, 2);
+            if ((c += 16) >= cols) {
+                c = 0;
+                if (++j == nsub) j = 0, ++r;
+            }
+        }
+    }
+    void done() {
+        if (!pw) return;
+        pw->r = r, pw->j = j, pw->c = c;
+        if (r >= rows && pw->trows > 0) pw->advance();
+    }
+};
+
 // Whether the kernel reads a packed A panel as vectors and multiplies by lane (V::fma_lane, 4 lanes,
 // MR a multiple of 4: VecNeon) instead of broadcasting each element.
 template <class V, bool AStrided>
@@ -142,21 +172,9 @@ void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __rest
                 acc[i][v] = first ? x * bt : x;
             }
     }
-    const float* pbase = pw ? pw->base : nullptr;
-    const int64_t* poff = pw ? pw->off : nullptr;
-    const int64_t pld = pw ? pw->ld : 0, pld2 = pw ? pw->ld2 : 0;
-    int prow = pw ? pw->r : 0, psub = pw ? pw->j : 0, pcol = pw ? pw->c : 0;
-    const int prows = pw ? pw->rows : 0, pnsub = pw ? pw->nsub : 1, pcols = pw ? pw->cols : 0;
-    const int kskip = pw ? (int)std::min<int64_t>(kc, pw->delay) : 0;
-    if (pw) pw->delay -= kskip;
+    PfCursor pf(pw, kc);
     for (int k = 0; k < kc; ++k) {
-        if (k >= kskip && prow < prows) {
-            __builtin_prefetch(pbase + (poff ? poff[prow] : prow * pld) + psub * pld2 + pcol, 0, 2);
-            if ((pcol += 16) >= pcols) {
-                pcol = 0;
-                if (++psub == pnsub) psub = 0, ++prow;
-            }
-        }
+        pf.step(k);
         V bv[NV];
         if constexpr (HalfB) {
             const uint16_t* bk = reinterpret_cast<const uint16_t*>(b) + k * NR;
@@ -191,10 +209,7 @@ void ukernel(int kc, const float* __restrict a, int64_t lda, const float* __rest
             }
         }
     }
-    if (pw) {
-        pw->r = prow, pw->j = psub, pw->c = pcol;
-        if (prow >= prows && pw->trows > 0) pw->advance();
-    }
+    pf.done();
     if (last) {
 #pragma GCC unroll 16
         for (int i = 0; i < MRT; ++i) {
