@@ -105,11 +105,6 @@ def parse(argv):
 
 def main(argv=None):
     a, kind, cfg = parse(sys.argv[1:] if argv is None else argv)
-    try:  # large buffers (frames, augmented copies) mmapped and returned on free: no heap growth
-        import ctypes
-        ctypes.CDLL("libc.so.6").mallopt(-3, 1 << 20)  # M_MMAP_THRESHOLD = 1 MiB (fixed)
-    except (OSError, AttributeError):
-        pass
     from p3d_ref import train_data as td
     from p3d_ref import train_loop
     try:
