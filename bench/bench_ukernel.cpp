@@ -6,7 +6,9 @@
 // beyond it (~4 MB); each thread has its own buffers. Per case: median ms of a pass of ~2 GFLOP
 // per thread, GFLOP/s, fraction of the FMA peak measured with that ISA's vectors. Last line: JSON
 // summary.
-// Usage: bench_ukernel [--reps 7] [--threads 1,2] [--isa avx512|avx2|scalar]
+// Usage: bench_ukernel [--reps 7] [--threads 1,2] [--isa avx512|avx2|scalar] [--precision bf16]
+// (--precision bf16: also the bf16 kernel, gemm_bf16.h, on the same grid; %peak of twice the
+// AVX-512 FMA peak)
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -17,6 +19,7 @@
 #include "bench/common.h"
 #include "engine/arena.h"
 #include "engine/kernels/gemm.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/gemm_kernel.h"
 #include "engine/parallel.h"
 
@@ -75,12 +78,52 @@ Result run_case(const Case& c, int threads, int reps, Arena& arena) {
     return res;
 }
 
+// The bf16 kernel (gemm_bf16.h gkb::ukernel, 14 x 32, A and B as bf16 pairs) over the same grid:
+// A panels row-major pairs (lda = kc/2), B panels [kc/2][32] pairs.
+Result run_case_bf16(const Case& c, int threads, int reps, Arena& arena) {
+    constexpr int MR = gkb::MR, NR = gkb::NR;
+    const int kp = c.kc / 2;
+    const int64_t afl = (int64_t)c.mpan * MR * kp, bfl = (int64_t)c.npan * kp * NR;
+    const int64_t ldc = (int64_t)c.npan * NR, cfl = (int64_t)c.mpan * MR * ldc;
+    const double flop_pass = 2.0 * MR * NR * c.kc * c.mpan * c.npan;
+    const int passes = std::max(1, (int)(2e9 / flop_pass));
+    Tensor buf = arena.alloc({threads * (afl + bfl + cfl + (int64_t)MR)});  // 32-bit words
+    uint32_t* words = reinterpret_cast<uint32_t*>(buf.data());
+    for (int64_t i = 0; i < buf.numel(); ++i) {
+        const float lo = (float)((i * 7919) % 1000) * 1e-3f - 0.5f, hi = (float)((i * 104729) % 1000) * 1e-3f - 0.5f;
+        words[i] = (uint32_t)bf16_bits(lo) | ((uint32_t)bf16_bits(hi) << 16);
+    }
+    float* bias = buf.data() + threads * (afl + bfl + cfl);
+    for (int i = 0; i < MR; ++i) bias[i] = 0.01f * (float)i;
+    set_num_threads(threads);
+    auto pass = [&] {
+        parallel_for(threads, [&](int64_t t) {
+            uint32_t* const mine = words + t * (afl + bfl + cfl);
+            const uint32_t *a = mine, *b = mine + afl;
+            float* cb = reinterpret_cast<float*>(mine + afl + bfl);
+            gk::Epi e;
+            e.bias_m = bias;
+            e.act = Act::relu;
+            for (int r = 0; r < passes; ++r)
+                for (int m = 0; m < c.mpan; ++m)
+                    for (int p = 0; p < c.npan; ++p)
+                        gkb::ukernel(MR, kp, a + (int64_t)m * MR * kp, kp, b + (int64_t)p * kp * NR,
+                                     cb + (int64_t)m * MR * ldc + (int64_t)p * NR, ldc, NR, true, true, e, 0, 0);
+        });
+    };
+    Result res;
+    res.ms = median_ms(pass, 1, reps);
+    res.gflops = flop_pass * passes * threads / (res.ms * 1e6);
+    return res;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
     int reps = 7;
     std::vector<int> threads = {1, 2};
     std::vector<KernelIsa> isas;
+    bool bf16 = false;  // --precision bf16: the bf16 kernel's cases too (needs AVX512-BF16)
     for (int i = 1; i < argc; i += 2) {
         const std::string a = argv[i];
         if (i + 1 >= argc) {
@@ -103,6 +146,17 @@ int main(int argc, char** argv) {
             if (threads.empty()) {
                 std::fprintf(stderr, "--threads: empty list\n");
                 return 2;
+            }
+        } else if (a == "--precision") {
+            const std::string v = argv[i + 1];
+            if (v != "fp32" && v != "bf16") {
+                std::fprintf(stderr, "--precision: fp32 or bf16\n");
+                return 2;
+            }
+            bf16 = v == "bf16";
+            if (bf16 && !gemm_bf16_available()) {
+                std::fprintf(stderr, "--precision bf16: needs AVX512-BF16 and the AVX-512 kernels\n");
+                return 4;
             }
         } else if (a == "--isa") {
             const std::string v = argv[i + 1];
@@ -164,6 +218,32 @@ int main(int argc, char** argv) {
                     first = false;
                 }
         });
+    }
+    if (bf16) {  // %peak against twice the AVX-512 FMA peak (VDPBF16PS: 2 multiply-adds per fp32 lane)
+        std::vector<double> bpk(65, 0.0);
+        for (int t : threads) bpk[t] = 2 * measure_fma_peak_gflops(t, KernelIsa::avx512);
+        for (int kc : {64, 256, 512}) {
+            const int64_t panel = (int64_t)kc / 2 * gkb::NR * 4;
+            const Case cases[3] = {{"L1", kc, 1, 1},
+                                   {"L2", kc, 4, (int)std::max<int64_t>(1, (512 << 10) / panel)},
+                                   {"L3+", kc, 4, (int)std::max<int64_t>(1, (4 << 20) / panel)}};
+            for (const Case& c : cases)
+                for (int t : threads) {
+                    const double pk = bpk[t];
+                    const Result r = run_case_bf16(c, t, reps, arena);
+                    const double bkb = (double)c.npan * panel / 1024;
+                    std::printf("%-7s %-6s %4d %-5s %8.0f %5d %3d %9.3f %8.1f %5.1f%%\n", "bf16", "14x32", c.kc, c.where, bkb,
+                                c.mpan, t, r.ms, r.gflops, 100 * r.gflops / pk);
+                    std::fflush(stdout);
+                    char js[320];
+                    std::snprintf(js, sizeof js,
+                                  "%s{\"isa\":\"bf16\",\"tile\":\"14x32\",\"kc\":%d,\"b_in\":\"%s\",\"b_kb\":%.0f,\"threads\":%d,"
+                                  "\"ms\":%.4f,\"gflops\":%.2f,\"frac_bf16_peak\":%.4f}",
+                                  first ? "" : ",", c.kc, c.where, bkb, t, r.ms, r.gflops, r.gflops / pk);
+                    json += js;
+                    first = false;
+                }
+        }
     }
     json += "],\"peak_gflops\":{";
     for (size_t ii = 0; ii < isas.size(); ++ii) {
