@@ -54,7 +54,11 @@ float bf16_dot2(float acc, uint16_t a0, uint16_t a1, uint16_t b0, uint16_t b1) {
 }
 
 int gemm_bf16_kblock(int64_t K) {
-    const int kc = gk::kblock(K);
+    // twice the fp32 block (gk::kblock's defaults): a bf16 pair panel of 2k rows is the bytes of an
+    // fp32 panel of k, and the kernel's C reload is amortised over twice the pairs (bench_ukernel:
+    // 86-89 % of the bf16 peak at kc 256, 89-93 % at 512). Blocks never change the sums: the fp32
+    // accumulator goes to C and back exactly.
+    const int kc = gk::kblock(K, 768, 512);
     return K <= kc ? kc : (kc + 1) / 2 * 2;
 }
 
