@@ -65,7 +65,12 @@ fi
 
 # row name -> engine prediction folder and reference prediction folder
 run_rows() {
-    local l k
+    local l k r todo=()
+    # the optional rows to run, fixed now (a model file that appears later waits for the next run)
+    for r in bev_fg:bev_tiny_fg bev_prior:bev_tiny_prior pro3d_pp:pro3d_tiny_pp pro3d_noprior:pro3d_tiny_noprior; do
+        if row "${r%%:*}" "$M/${r##*:}.safetensors"; then todo+=("${r%%:*}"); fi
+    done
+    want() { [[ " ${todo[*]} " == *" $1 "* ]]; }
     for l in "$A"/lists_det/cam*.txt; do
         k=$(basename "$l" .txt)
         pri=(--prior "$DEMO/prior/${k}_day.png" --prior-night "$DEMO/prior/${k}_night.png")
@@ -87,22 +92,22 @@ run_rows() {
                 --list "$A/lists_gt/$k.txt" --out "$A/r_pro3d_gt"
         fi
         # the rows of scripts/train_ablation.sh's models, when present
-        if row bev_fg "$M/bev_tiny_fg.safetensors"; then
+        if want bev_fg; then
             "$P" detect --weights "$M/bev_tiny_fg.safetensors" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev_fg" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/bev_tiny_fg.safetensors" --list <(cut -d' ' -f1,2 "$l") \
                 --out "$A/r_bev_fg"
         fi
-        if row bev_prior "$M/bev_tiny_prior.safetensors"; then
+        if want bev_prior; then
             "$P" detect --weights "$M/bev_tiny_prior.safetensors" "${pri[@]}" --list <(cut -d' ' -f1,2 "$l") --out "$A/e_bev_prior" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/bev_tiny_prior.safetensors" "${pri[@]}" \
                 --list <(cut -d' ' -f1,2 "$l") --out "$A/r_bev_prior"
         fi
-        if row pro3d_pp "$M/pro3d_tiny_pp.safetensors"; then
+        if want pro3d_pp; then
             "$P" detect --weights "$M/pro3d_tiny_pp.safetensors" "${pri[@]}" --list "$l" --out "$A/e_pro3d_pp" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/pro3d_tiny_pp.safetensors" "${pri[@]}" --list "$l" \
                 --out "$A/r_pro3d_pp"
         fi
-        if row pro3d_noprior "$M/pro3d_tiny_noprior.safetensors"; then
+        if want pro3d_noprior; then
             "$P" detect --weights "$M/pro3d_tiny_noprior.safetensors" --list "$l" --out "$A/e_pro3d_noprior" -q >/dev/null
             "${PY[@]}" "$SRC/reference/ref_detect.py" --weights "$M/pro3d_tiny_noprior.safetensors" --list "$l" \
                 --out "$A/r_pro3d_noprior"
@@ -111,11 +116,7 @@ run_rows() {
     mkdir -p "$A/e_pro3d"
     cp "$DEMO"/pred/*.txt "$A/e_pro3d/"
     # the rows that ran are done (an interrupted run leaves no marker: its rows run again)
-    local r
-    for r in projprior bev pro3d pro3d_gt; do touch "$A/done_$r"; done
-    for r in bev_fg bev_prior pro3d_pp pro3d_noprior; do
-        if [ -f "$M/${r/#bev/bev_tiny}.safetensors" ] || [ -f "$M/${r/#pro3d/pro3d_tiny}.safetensors" ]; then touch "$A/done_$r"; fi
-    done
+    for r in projprior bev pro3d pro3d_gt "${todo[@]}"; do touch "$A/done_$r"; done
 }
 run_rows
 "${PY[@]}" - "$P" "$DEMO" "$A" "$SRC" <<'PY'
