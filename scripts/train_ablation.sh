@@ -4,7 +4,9 @@
 # exports them next to each other:
 #   bev_tiny_fg        BEVHeight-tiny, functionality grouping (vehicle / cyclist / pedestrian heads)
 #   bev_tiny_prior     BEVHeight-tiny + scene prior (appearance grouping, 6-channel input)
-#   pro3d_tiny_pp      Pro3D-tiny, per-prompt fusion (scene prior, functionality grouping)
+#   pro3d_tiny_pp      Pro3D-tiny, per-prompt fusion (scene prior, functionality grouping); one
+#                      sample per prompt makes an epoch 13054 steps, so this row stops at the
+#                      joint rows' 3216 optimiser steps (batch 2; the lr stays 4e-4: no epoch ends)
 #   pro3d_tiny_noprior Pro3D-tiny, joint fusion, no scene prior
 # usage: scripts/train_ablation.sh [WORK_DIR] [OUT_DIR] [ROW...]
 #   WORK_DIR (data/train_models): the data of scripts/train_models.sh (rendered here if missing);
@@ -35,7 +37,7 @@ train_row() {
     case $r in
         bev_tiny_fg) args=(--config bev_tiny --set "$FG") ;;
         bev_tiny_prior) args=(--config bev_tiny "${PRI[@]}") ;;
-        pro3d_tiny_pp) args=(--config pro3d_tiny --fusion per_prompt "${PRI[@]}") ;;
+        pro3d_tiny_pp) args=(--config pro3d_tiny --fusion per_prompt "${PRI[@]}" --max-steps 3216) ;;
         pro3d_tiny_noprior) args=(--config pro3d_tiny --no-prior) ;;
         *) echo "train_ablation: unknown row '$r' (bev_tiny_fg bev_tiny_prior pro3d_tiny_pp pro3d_tiny_noprior)" >&2; return 2 ;;
     esac
@@ -45,9 +47,10 @@ train_row() {
         "${PY[@]}" reference/train.py --data "$D" --out "$R/$r" "${args[@]}" "${COMMON[@]}" "${resume[@]}"
         touch "$R/$r/done"
     fi
-    local flag=--pro3d
+    local flag=--pro3d ck=$R/$r/best.pt
     [[ $r == bev_* ]] && flag=--ckpt
-    "${PY[@]}" reference/export.py $flag "$R/$r/best.pt" --config "$(cat "$R/$r/model_config.json")" \
+    [ -f "$ck" ] || ck=$R/$r/last.pt  # a run stopped by --max-steps before an epoch's validation
+    "${PY[@]}" reference/export.py $flag "$ck" --config "$(cat "$R/$r/model_config.json")" \
         --preprocess '{"src_dim": [1080, 1920]}' --label-export '{"score_threshold": 0.3}' --dtype F16 \
         --out "$OUT/$r.safetensors"
 }
