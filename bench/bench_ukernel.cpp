@@ -43,6 +43,27 @@ struct Result {
     double ms = 0, gflops = 0;
 };
 
+// Times `passes` sweeps of every (A panel m, B panel p) tile on each thread: tile(t, m, p, e) runs
+// one kernel call on thread t's buffers with the epilogue e (bias per row + ReLU).
+template <class Tile>
+Result time_grid(const Case& c, int threads, int reps, int passes, double flop_pass, const float* bias, Tile&& tile) {
+    set_num_threads(threads);
+    auto pass = [&] {
+        parallel_for(threads, [&](int64_t t) {
+            gk::Epi e;
+            e.bias_m = bias;
+            e.act = Act::relu;
+            for (int r = 0; r < passes; ++r)
+                for (int m = 0; m < c.mpan; ++m)
+                    for (int p = 0; p < c.npan; ++p) tile(t, m, p, e);
+        });
+    };
+    Result res;
+    res.ms = median_ms(pass, 1, reps);
+    res.gflops = flop_pass * passes * threads / (res.ms * 1e6);
+    return res;
+}
+
 // One pass: every (A panel, B panel) tile of every thread's buffers, `passes` times.
 template <class V>
 Result run_case(const Case& c, int threads, int reps, Arena& arena) {
@@ -56,26 +77,11 @@ Result run_case(const Case& c, int threads, int reps, Arena& arena) {
     for (int64_t i = 0; i < buf.numel(); ++i) base[i] = (float)((i * 7919) % 1000) * 1e-3f - 0.5f;
     float* bias = base + threads * (afl + bfl + cfl);
     const auto fn = gk::ukernels<V>()[MR - 1];
-    set_num_threads(threads);
-    auto pass = [&] {
-        parallel_for(threads, [&](int64_t t) {
-            float* const mine = base + t * (afl + bfl + cfl);  // this thread's A, B and C
-            const float *a = mine, *b = mine + afl;
-            float* cb = mine + afl + bfl;
-            gk::Epi e;
-            e.bias_m = bias;
-            e.act = Act::relu;
-            for (int r = 0; r < passes; ++r)
-                for (int m = 0; m < c.mpan; ++m)
-                    for (int p = 0; p < c.npan; ++p)
-                        fn(c.kc, a + (int64_t)m * c.kc * MR, 0, b + (int64_t)p * c.kc * NR, NR, nullptr,
-                           cb + (int64_t)m * MR * ldc + (int64_t)p * NR, ldc, NR, true, true, e, 0, 0, nullptr);
-        });
-    };
-    Result res;
-    res.ms = median_ms(pass, 1, reps);
-    res.gflops = flop_pass * passes * threads / (res.ms * 1e6);
-    return res;
+    return time_grid(c, threads, reps, passes, flop_pass, bias, [&](int64_t t, int m, int p, const gk::Epi& e) {
+        float* const mine = base + t * (afl + bfl + cfl);  // this thread's A, B and C
+        fn(c.kc, mine + (int64_t)m * c.kc * MR, 0, mine + afl + (int64_t)p * c.kc * NR, NR, nullptr,
+           mine + afl + bfl + (int64_t)m * MR * ldc + (int64_t)p * NR, ldc, NR, true, true, e, 0, 0, nullptr);
+    });
 }
 
 // The bf16 kernel (gemm_bf16.h gkb::ukernel, 14 x 32, A and B as bf16 pairs) over the same grid:
@@ -95,26 +101,12 @@ Result run_case_bf16(const Case& c, int threads, int reps, Arena& arena) {
     }
     float* bias = buf.data() + threads * (afl + bfl + cfl);
     for (int i = 0; i < MR; ++i) bias[i] = 0.01f * (float)i;
-    set_num_threads(threads);
-    auto pass = [&] {
-        parallel_for(threads, [&](int64_t t) {
-            uint32_t* const mine = words + t * (afl + bfl + cfl);
-            const uint32_t *a = mine, *b = mine + afl;
-            float* cb = reinterpret_cast<float*>(mine + afl + bfl);
-            gk::Epi e;
-            e.bias_m = bias;
-            e.act = Act::relu;
-            for (int r = 0; r < passes; ++r)
-                for (int m = 0; m < c.mpan; ++m)
-                    for (int p = 0; p < c.npan; ++p)
-                        gkb::ukernel(MR, kp, a + (int64_t)m * MR * kp, kp, b + (int64_t)p * kp * NR,
-                                     cb + (int64_t)m * MR * ldc + (int64_t)p * NR, ldc, NR, true, true, e, 0, 0);
-        });
-    };
-    Result res;
-    res.ms = median_ms(pass, 1, reps);
-    res.gflops = flop_pass * passes * threads / (res.ms * 1e6);
-    return res;
+    return time_grid(c, threads, reps, passes, flop_pass, bias, [&](int64_t t, int m, int p, const gk::Epi& e) {
+        uint32_t* const mine = words + t * (afl + bfl + cfl);
+        gkb::ukernel(MR, kp, mine + (int64_t)m * MR * kp, kp, mine + afl + (int64_t)p * kp * NR,
+                     reinterpret_cast<float*>(mine + afl + bfl) + (int64_t)m * MR * ldc + (int64_t)p * NR, ldc, NR, true,
+                     true, e, 0, 0);
+    });
 }
 
 }  // namespace
