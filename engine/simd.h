@@ -7,7 +7,8 @@
 // Ops: zero, set1, load/store (unaligned), load_n/store_n (first n < W lanes), fma(a,b,c)=a*b+c,
 // add, sub, mul, max, min, hsum; stream (non-temporal aligned store) and stream_fence (orders the
 // streamed stores before a later plain store, e.g. before the thread leaves its parallel job);
-// load_h: W IEEE fp16 values (bit patterns) widened to fp32, exactly (fp16 weight storage).
+// load_h: W IEEE fp16 values (bit patterns) widened to fp32, exactly (fp16 weight storage);
+// load_b / load_b_n: W (first n) bfloat16 values widened to fp32, exactly (bits << 16).
 // half_to_float / float_to_half: the scalar conversions (round to nearest even), any build.
 #include <cmath>
 #include <cstdint>
@@ -26,6 +27,14 @@
 #endif
 
 namespace p3d::simd {
+
+// bfloat16 bits -> float (exact: the top half of the float's bits).
+inline float bf16_to_float(uint16_t h) {
+    const uint32_t u = (uint32_t)h << 16;
+    float f;
+    std::memcpy(&f, &u, 4);
+    return f;
+}
 
 // IEEE binary16 bits -> float (exact: every fp16 value is a normal or zero float).
 inline float half_to_float(uint16_t h) {
@@ -66,6 +75,8 @@ struct VecScalar {
     static VecScalar load(const float* p) { return {*p}; }
     static VecScalar load_n(const float* p, int n) { return {n > 0 ? *p : 0.f}; }
     static VecScalar load_h(const uint16_t* p) { return {half_to_float(*p)}; }
+    static VecScalar load_b(const uint16_t* p) { return {bf16_to_float(*p)}; }
+    static VecScalar load_b_n(const uint16_t* p, int n) { return {n > 0 ? bf16_to_float(*p) : 0.f}; }
     void store(float* p) const { *p = v; }
     void store_n(float* p, int n) const {
         if (n > 0) *p = v;
@@ -103,6 +114,15 @@ struct Vec256 {
         return {_mm256_load_ps(b)};
     }
 #endif
+    static Vec256 load_b(const uint16_t* p) {
+        const __m128i h = _mm_loadu_si128(reinterpret_cast<const __m128i*>(p));
+        return {_mm256_castsi256_ps(_mm256_slli_epi32(_mm256_cvtepu16_epi32(h), 16))};
+    }
+    static Vec256 load_b_n(const uint16_t* p, int n) {
+        uint16_t b[8] = {};
+        if (n > 0) std::memcpy(b, p, sizeof(uint16_t) * (size_t)n);
+        return load_b(b);
+    }
     void store(float* p) const { _mm256_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm256_maskstore_ps(p, mask(n), v); }
     void stream(float* p) const { _mm256_stream_ps(p, v); }  // p 32-byte aligned
@@ -132,6 +152,13 @@ struct Vec512 {
     static Vec512 load(const float* p) { return {_mm512_loadu_ps(p)}; }
     static Vec512 load_n(const float* p, int n) { return {_mm512_maskz_loadu_ps(mask(n), p)}; }
     static Vec512 load_h(const uint16_t* p) { return {_mm512_cvtph_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)))}; }
+    static Vec512 widen_b(__m256i h) { return {_mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16))}; }
+    static Vec512 load_b(const uint16_t* p) { return widen_b(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p))); }
+    static Vec512 load_b_n(const uint16_t* p, int n) {
+        uint16_t b[16] = {};
+        if (n > 0) std::memcpy(b, p, sizeof(uint16_t) * (size_t)n);
+        return load_b(b);
+    }
     void store(float* p) const { _mm512_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm512_mask_storeu_ps(p, mask(n), v); }
     void stream(float* p) const { _mm512_stream_ps(p, v); }  // p 64-byte aligned
@@ -162,6 +189,12 @@ struct VecNeon {
         return {vld1q_f32(b)};
     }
     static VecNeon load_h(const uint16_t* p) { return {vcvt_f32_f16(vreinterpret_f16_u16(vld1_u16(p)))}; }
+    static VecNeon load_b(const uint16_t* p) { return {vreinterpretq_f32_u32(vshll_n_u16(vld1_u16(p), 16))}; }
+    static VecNeon load_b_n(const uint16_t* p, int n) {
+        uint16_t b[4] = {0, 0, 0, 0};
+        if (n > 0) std::memcpy(b, p, sizeof(uint16_t) * (size_t)n);
+        return load_b(b);
+    }
     void store(float* p) const { vst1q_f32(p, v); }
     void store_n(float* p, int n) const {
         float b[4];

@@ -71,7 +71,7 @@ void Conv2d::load_stacked(WeightStore& ws, const std::vector<std::string>& prefi
         read_folded(ws, prefixes[i], geom, has_bias, bns[i], wt.data() + (int64_t)i * geom.cout * per,
                     bias.data() + (int64_t)i * geom.cout);
     check_precision(ws.precision);
-    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights, 0, conv_precision(ws.precision));
+    w = conv2d_pack(g, wt.data(), KernelIsa::best, WinoMode::auto_, ws.wino_weights, 0, conv_precision(ws.precision, g));
 #ifdef P3D_HAVE_GEMM_F16
     wh = PackedConvH{};
     if (ws.precision == Precision::fp16fma && !w.wino_ok && !conv2d_small_cout_applies(g)) {

@@ -1,5 +1,8 @@
 #include "layers/deform_attn.h"
 
+#include "engine/kernels/gemm_bf16.h"
+#include "engine/parallel.h"
+
 namespace p3d {
 
 void MSDeformAttn::load(WeightStore& ws, const std::string& prefix, int64_t d_, int64_t heads_, int64_t levels_,
@@ -63,7 +66,17 @@ Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tenso
     s.q_st = qbf ? 1 : B;
     s.v_sb = vbf ? N : 1;
     s.v_st = vbf ? 1 : B;
-    {
+    if (value_proj.w.bf16 && d % 2 == 0) {
+        // --precision bf16: the gathers read V rounded to bf16 (half the bytes; docs/precision.md)
+        auto t = ctx.prof.scope("attn.msda_sample");
+        Tensor vb = ctx.arena.alloc({v.numel() / 2});  // bf16 bits, two per float
+        uint16_t* vh = reinterpret_cast<uint16_t*>(vb.data());
+        parallel_for_range(v.numel() / d, 64, [&](int64_t r0, int64_t r1) {
+            gkb::convert_rows(v.data() + r0 * d, d, (int)(r1 - r0), (int)d, reinterpret_cast<uint32_t*>(vh + r0 * d),
+                              d / 2);
+        });
+        ms_deform_attn_bf16v(s, lv, vh, ref.data(), off.data(), logits.data(), core.data());
+    } else {
         auto t = ctx.prof.scope("attn.msda_sample");
         ms_deform_attn_f32(s, lv, v.data(), ref.data(), off.data(), logits.data(), core.data());
     }

@@ -2,6 +2,8 @@
 // MSDeformAttn (Deformable-DETR / DINO multi-scale deformable attention, docs/attention.md):
 //   V = value_proj(input), zeroed at padded tokens; offsets = sampling_offsets(query);
 //   logits = attention_weights(query); out = output_proj(ms_deform_attn_f32(V, ref, offsets, logits)).
+// Under --precision bf16 (value_proj packed bf16) the sampling reads V rounded to bf16
+// (ms_deform_attn_bf16v).
 // State-dict names under `prefix`: sampling_offsets, attention_weights, value_proj, output_proj
 // (.weight/.bias each).
 #include <cstdint>

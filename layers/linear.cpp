@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/parallel.h"
 #include "layers/precision.h"
 
@@ -63,6 +64,20 @@ Tensor feed_forward(const Linear& up, const Linear& down, const Tensor& x, Ctx& 
     constexpr int64_t R = 112;  // 8 micro-panels of 14 rows
     const int64_t rows = x.numel() / up.in, nt = num_threads();
     if (rows < 8 * R * nt) return down.forward(up.forward(x, ctx), ctx);  // too few blocks to balance
+    if (ffn_bf16_fits(up.w, down.w)) {  // --precision bf16: the hidden rows as bf16 pairs
+        Shape s = x.shape();
+        s.d[s.nd - 1] = down.out;
+        Tensor y = ctx.arena.alloc(s);
+        const int64_t words = ffn_bf16_scratch(R, up.w);
+        Tensor h = ctx.arena.alloc({nt * words});  // 32-bit words, before the region
+        parallel_for_dynamic((rows + R - 1) / R, [&](int64_t b) {
+            const int64_t r0 = b * R, m = std::min(R, rows - r0);
+            uint32_t* sc = reinterpret_cast<uint32_t*>(h.data()) + thread_index() * words;
+            ffn_bf16_rows(m, x.data() + r0 * up.in, up.in, up.w, up.bias.data(), up.act, down.w, down.bias.data(),
+                          down.act, y.data() + r0 * down.out, down.out, sc);
+        });
+        return y;
+    }
     const int64_t hs = gemm_unaliased_ld(up.out);  // `down` then reads the hidden rows in place
     Shape s = x.shape();
     s.d[s.nd - 1] = down.out;

@@ -3,6 +3,7 @@
 // the GEMM layers (Linear, Conv2d), and the check that this build and CPU can run it.
 #include <cstdint>
 
+#include "engine/kernels/conv2d.h"
 #include "engine/kernels/gemm.h"
 #include "engine/pack_options.h"
 
@@ -18,10 +19,13 @@ void check_precision(Precision p);
 // fp16fma is not a gemm_f32_packed flavour (Linear packs gemm_pack_b_h itself): throws.
 PackedB pack_gemm_weights(Precision p, int64_t K, int64_t N, const float* B, int64_t ldb, bool trans_b);
 
-// The precision conv2d_pack gets for a Conv2d in precision `p`: bf16 stays bf16 (the direct GEMM
-// convs; Winograd convs keep fp32, conv2d.h); fp16 weight storage is Linear-only, so fp32; fp16fma
+// The precision conv2d_pack gets for a Conv2d of geometry g in precision `p`: bf16 stays bf16 where
+// conv2d_bf16_pays (the stem and thin kxk convs run their faster fp32 path; Winograd convs keep
+// fp32, conv2d.h); fp16 weight storage is Linear-only, so fp32; fp16fma
 // packs fp32 panels too (Winograd and small-cout convs), and Conv2d adds fp16 panels for the
 // others (layers/conv.h).
-inline Precision conv_precision(Precision p) { return p == Precision::bf16 ? Precision::bf16 : Precision::fp32; }
+inline Precision conv_precision(Precision p, const Conv2dGeom& g) {
+    return p == Precision::bf16 && conv2d_bf16_pays(g) ? Precision::bf16 : Precision::fp32;
+}
 
 }  // namespace p3d

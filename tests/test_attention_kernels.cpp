@@ -12,6 +12,7 @@
 #include "engine/kernels/activations.h"
 #include "engine/kernels/attention.h"
 #include "engine/kernels/deform_attn.h"
+#include "engine/kernels/gemm_bf16.h"
 #include "engine/kernels/norm.h"
 #include "engine/kernels/softmax.h"
 #include "engine/parallel.h"
@@ -369,6 +370,35 @@ TEST_CASE("ms_deform_attn_f32: the vector tap pass and gather give the plain pat
         check_fast_vs_plain(d);
         CHECK(close(msda_out(d, false), msda_out(d, true), 2e-6, 1e-5));
     }
+}
+
+TEST_CASE("ms_deform_attn_bf16v: ms_deform_attn_f32 on the widened values, bit for bit", "[kernel][attention][bf16]") {
+    // the value tensor as bf16 bits: the fast and plain paths must equal the fp32 ones run on the
+    // same values widened to fp32 (the widening is exact), for every tap path and slice tail
+    uint32_t seed = 900;
+    const std::vector<std::vector<int64_t>> levels = {
+        {5, 7, 1, 1}, {20, 36, 10, 18, 5, 9, 3, 5}, {3, 2, 2, 5, 1, 1, 4, 3, 2, 2}};
+    for (const auto& hw : levels)
+        for (int64_t P : {1, 3, 4})
+            for (int64_t dh : {1, 17, 32, 33, 150})
+                for (int ref_dim : {2, 4}) {
+                    const bool sf = (seed & 1) != 0;
+                    MsdaData d = make_msda(sf ? 2 : 1, 9, dh > 32 ? 2 : 8, P, dh, hw, ref_dim, sf, seed++);
+                    std::vector<uint16_t> vb(d.value.size());
+                    for (size_t i = 0; i < vb.size(); ++i) {
+                        vb[i] = bf16_bits(d.value[i]);
+                        d.value[i] = bf16_to_f32(vb[i]);
+                    }
+                    const size_t n = (size_t)(d.s.batch * d.s.lq * d.s.heads * d.s.dh);
+                    std::vector<float> fast(n, 9.f), plain(n, 9.f);
+                    ms_deform_attn_bf16v(d.s, d.lv, vb.data(), d.ref.data(), d.off.data(), d.logits.data(), fast.data());
+                    ms_deform_attn_bf16v_plain(d.s, d.lv, vb.data(), d.ref.data(), d.off.data(), d.logits.data(),
+                                               plain.data());
+                    INFO("levels " << hw.size() / 2 << " points " << P << " dh " << dh << " ref_dim " << ref_dim
+                                   << " seq_first " << sf);
+                    CHECK(bits_equal(fast, msda_out(d, false)));
+                    CHECK(bits_equal(plain, msda_plain(d)));
+                }
 }
 
 TEST_CASE("ms_deform_attn_f32 matches its twin", "[kernel][attention]") {

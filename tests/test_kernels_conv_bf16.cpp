@@ -84,4 +84,25 @@ TEST_CASE("bf16 conv: Winograd convs keep fp32 panels, others take bf16", "[kern
     PackedConv small = conv2d_pack(geom(64, 2, 3, 1, 1), w.data(), KernelIsa::best, WinoMode::auto_,
                                    WinoWeights::per_call, 0, Precision::bf16);  // cout <= 8: small-cout path
     CHECK(!small.bf16);
+    // dilated 3x3s: Winograd in fp32, the bf16 direct GEMM under bf16
+    PackedConv dil32 = conv2d_pack(geom(64, 64, 3, 1, 2, 2), w.data(), KernelIsa::best, WinoMode::auto_,
+                                   WinoWeights::per_call, 0, Precision::fp32);
+    CHECK(dil32.wino_ok);
+    PackedConv dil = conv2d_pack(geom(64, 64, 3, 1, 2, 2), w.data(), KernelIsa::best, WinoMode::auto_,
+                                 WinoWeights::per_call, 0, Precision::bf16);
+    CHECK(!dil.wino_ok);
+    CHECK(dil.bf16);
+}
+
+TEST_CASE("conv2d_bf16_pays: 1x1s and wide kxk convs; not the stem or thin kxk convs", "[kernel][bf16][conv]") {
+    CHECK(conv2d_bf16_pays(geom(64, 256, 1, 1, 0)));
+    CHECK(conv2d_bf16_pays(geom(512, 18, 1, 1, 0)));
+    CHECK(conv2d_bf16_pays(geom(64, 64, 3, 2, 1)));
+    CHECK(conv2d_bf16_pays(geom(16, 32, 3, 2, 1)));
+    CHECK_FALSE(conv2d_bf16_pays(geom(3, 64, 7, 2, 3)));   // the stems
+    CHECK_FALSE(conv2d_bf16_pays(geom(6, 64, 7, 2, 3)));
+    CHECK_FALSE(conv2d_bf16_pays(geom(512, 18, 3, 1, 1)));  // a DCN offset conv
+    CHECK_FALSE(conv2d_bf16_pays(geom(15, 64, 3, 1, 1)));
+    CHECK_FALSE(conv2d_bf16_pays(geom(64, 31, 3, 1, 1)));
+    CHECK_FALSE(conv2d_bf16_pays(geom(64, 4, 1, 1, 0)));    // small cout
 }

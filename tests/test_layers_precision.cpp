@@ -49,17 +49,48 @@ TEST_CASE("Linear in bf16 and fp16 equals its twin", "[layer][bf16]") {
 
 TEST_CASE("feed_forward in bf16 equals down(up(x)) bit for bit", "[layer][bf16]") {
     if (!gemm_bf16_available()) return;
-    set_num_threads(2);
-    const int64_t rows = 8 * 112 * 2 + 13, d = 40, hid = 96;  // enough rows for the fused path
-    auto x = rnd(rows * d, 5), w1 = rnd(hid * d, 6), b1 = rnd(hid, 7), w2 = rnd(d * hid, 8), b2 = rnd(d, 9);
-    Linear up, down;
-    up.load_raw(w1.data(), b1.data(), d, hid, Act::relu, Precision::bf16);
-    down.load_raw(w2.data(), b2.data(), hid, d, Act::none, Precision::bf16);
-    Ctx ctx;
-    Tensor xt = Tensor::view(x.data(), {rows, d});
-    Tensor fused = feed_forward(up, down, xt, ctx);
-    Tensor plain = down.forward(up.forward(xt, ctx), ctx);
-    CHECK(std::memcmp(fused.data(), plain.data(), fused.numel() * 4) == 0);
+    // (d, hidden): the fused bf16 block (ffn_bf16_rows) with odd d (pair padding), a hidden width
+    // off the 32-column panels, down in several K-blocks (DINO's 256 -> 2048 -> 256); d = 800 does
+    // not fit (up in two K-blocks) and runs the unfused pair. Rows leave a partial block and panel.
+    struct Case {
+        int64_t d, hid;
+        bool fused;
+    };
+    for (const Case c : {Case{40, 96, true}, Case{41, 100, true}, Case{256, 2048, true}, Case{33, 1030, true},
+                         Case{800, 64, false}}) {
+        const int64_t rows = 8 * 112 * 2 + 13, d = c.d, hid = c.hid;  // enough rows for the fused path
+        auto x = rnd(rows * d, 5), w1 = rnd(hid * d, 6), b1 = rnd(hid, 7), w2 = rnd(d * hid, 8), b2 = rnd(d, 9);
+        Linear up, down;
+        up.load_raw(w1.data(), b1.data(), d, hid, Act::relu, Precision::bf16);
+        down.load_raw(w2.data(), b2.data(), hid, d, Act::none, Precision::bf16);
+        INFO("d " << d << " hidden " << hid);
+        CHECK(ffn_bf16_fits(up.w, down.w) == c.fused);
+        Tensor xt = Tensor::view(x.data(), {rows, d});
+        Ctx ctx;
+        Tensor plain = down.forward(up.forward(xt, ctx), ctx);
+        for (int nt : {1, 2, 3}) {
+            set_num_threads(nt);
+            Ctx c2;
+            Tensor fused = feed_forward(up, down, xt, c2);
+            INFO("threads " << nt);
+            CHECK(std::memcmp(fused.data(), plain.data(), fused.numel() * 4) == 0);
+        }
+        set_num_threads(2);
+    }
+}
+
+TEST_CASE("Conv2d in bf16: the stem and thin kxk convs keep fp32 (conv_precision)", "[layer][bf16]") {
+    auto geom = [](int cin, int cout, int k, int s) {
+        Conv2dGeom g;
+        g.cin = cin, g.cout = cout, g.kh = g.kw = k, g.sh = g.sw = s, g.ph = g.pw = k / 2;
+        return g;
+    };
+    CHECK(conv_precision(Precision::bf16, geom(6, 64, 7, 2)) == Precision::fp32);
+    CHECK(conv_precision(Precision::bf16, geom(512, 18, 3, 1)) == Precision::fp32);
+    CHECK(conv_precision(Precision::bf16, geom(128, 128, 3, 2)) == Precision::bf16);
+    CHECK(conv_precision(Precision::bf16, geom(1024, 256, 1, 1)) == Precision::bf16);
+    CHECK(conv_precision(Precision::fp16, geom(1024, 256, 1, 1)) == Precision::fp32);
+    CHECK(conv_precision(Precision::fp32, geom(128, 128, 3, 2)) == Precision::fp32);
 }
 
 TEST_CASE("check_precision: fp32 and fp16 run everywhere, bf16 where gemm_bf16_available", "[layer][bf16]") {

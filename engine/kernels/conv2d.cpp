@@ -54,6 +54,17 @@ static Tensor pack_conv_a_bf16(const Conv2dGeom& g, const float* w) {
     return t;
 }
 
+bool conv2d_bf16_pays(const Conv2dGeom& g) {
+    // The bf16 path packs B (pairs; im2col for kxk) per job, where the fp32 phased path reads a
+    // kxk input in place: measured (2 threads, Zen 5, fp32 / bf16 ms) the 7x7/2 stems 3 > 64 and
+    // 6 > 64 at 864x1536 16.6 / 24.0 and 36.1 / 43.3, the 3x3 512 > 18 at 54x96 3.3 / 6.3, while
+    // 3x3/2 64 > 64 at 432x768 29.2 / 23.4 and 128 > 128 at 216x384 21.0 / 14.6; small-cout convs
+    // keep their own path (conv2d_small.cpp).
+    if (conv2d_small_cout_applies(g)) return false;
+    if (g.kh == 1 && g.kw == 1) return true;
+    return g.cin / g.groups >= 16 && g.cout / g.groups >= 32;
+}
+
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoMode wino, WinoWeights store, int wino_tile,
                        Precision prec) {
     P3D_CHECK(g.cin > 0 && g.cout > 0 && g.groups > 0 && g.cin % g.groups == 0 && g.cout % g.groups == 0 &&
@@ -70,6 +81,11 @@ PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa, WinoM
     // the direct panels, so per-call and stored U are the same numbers.
     p.wino_ok = store != WinoWeights::none && wino != WinoMode::never && winograd_qualifies(g) &&
                 (wino == WinoMode::always || winograd_pays_channels(g));
+    // bf16: a dilated 3x3 runs the bf16 direct GEMM instead. Its Winograd tiles hold one phase's
+    // outputs, part empty, and it only beats the fp32 direct conv by 0.57-0.75x (ASPP, 512 ch @
+    // 54x96, dilation 6-18), while bf16 direct is ~0.59x (2 threads, Zen 5: Winograd d6 / d12 / d18
+    // 30.2 / 41.0 / 47.0 ms, bf16 direct 34.3 ms; in the Pro3D frame, cold, 39.7 / 52.5 / 61.9 ms).
+    if (prec == Precision::bf16 && wino != WinoMode::always && g.dh > 1) p.wino_ok = false;
     if (prec == Precision::bf16 && !p.wino_ok && !conv2d_small_cout_applies(g)) {
         p.bf16 = true;
         p.packed = pack_conv_a_bf16(g, w);

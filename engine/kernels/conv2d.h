@@ -23,6 +23,10 @@ namespace p3d {
 // would be mostly padding; measured 4x slower on BEVHeight's head outputs); the others are packed
 // as bf16 pairs (PackedConv::bf16). fp16 and
 // fp32: fp32 panels (fp16 weight storage is for Linear only).
+// Whether the bf16 path is faster than fp32 for this (non-Winograd) conv: 1x1s, and kxk convs with
+// >= 16 input and >= 32 output channels per group (layers/precision.h conv_precision asks).
+bool conv2d_bf16_pays(const Conv2dGeom& g);
+
 PackedConv conv2d_pack(const Conv2dGeom& g, const float* w, KernelIsa isa = KernelIsa::best,
                        WinoMode wino = WinoMode::auto_, WinoWeights store = WinoWeights::both, int wino_tile = 0,
                        Precision prec = Precision::fp32);

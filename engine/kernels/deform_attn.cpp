@@ -99,8 +99,13 @@ struct Taps16 {
     __m512 wf, hf;             // level W, H as float
     __m512i wi, hi, start;     // level W, H, start token
 };
-inline int64_t head_taps16(const MsdaShape& s, const Taps16& t, const float* ref, const float* off, const float* a,
-                           int64_t v_row, int64_t* tap_off, float* tap_w) {
+// Out16: tap q of sample k at [q][k] (the gather walks k outer, q inner: head_taps' order).
+struct Out16 {
+    alignas(64) float w[4][16];
+    alignas(64) int32_t o[4][16];
+};
+inline void head_taps16(const MsdaShape& s, const Taps16& t, const float* ref, const float* off, const float* a,
+                        int64_t v_row, Out16& r) {
     const int P = (int)s.points;
     // per-sample reference: sample k uses level k / P
     alignas(64) float rx[16], ry[16], rw[16], rh[16];
@@ -143,23 +148,59 @@ inline int64_t head_taps16(const MsdaShape& s, const Taps16& t, const float* ref
         _mm512_mullo_epi32(_mm512_add_epi32(_mm512_add_epi32(t.start, _mm512_mullo_epi32(h0, t.wi)), w0), vr);
     const __m512 hy0 = _mm512_mul_ps(_mm512_sub_ps(one, lh), aw), hy1 = _mm512_mul_ps(lh, aw);
     const __m512 wx0 = _mm512_sub_ps(one, lw);
-    alignas(64) float w4[4][16];
-    alignas(64) int32_t o4[4][16];
-    _mm512_store_ps(w4[0], _mm512_maskz_mul_ps(y0 & x0, hy0, wx0));
-    _mm512_store_ps(w4[1], _mm512_maskz_mul_ps(y0 & x1, hy0, lw));
-    _mm512_store_ps(w4[2], _mm512_maskz_mul_ps(y1 & x0, hy1, wx0));
-    _mm512_store_ps(w4[3], _mm512_maskz_mul_ps(y1 & x1, hy1, lw));
+    _mm512_store_ps(r.w[0], _mm512_maskz_mul_ps(y0 & x0, hy0, wx0));
+    _mm512_store_ps(r.w[1], _mm512_maskz_mul_ps(y0 & x1, hy0, lw));
+    _mm512_store_ps(r.w[2], _mm512_maskz_mul_ps(y1 & x0, hy1, wx0));
+    _mm512_store_ps(r.w[3], _mm512_maskz_mul_ps(y1 & x1, hy1, lw));
     const __m512i row = _mm512_mullo_epi32(t.wi, vr);
-    _mm512_store_si512(o4[0], _mm512_maskz_mov_epi32(y0 & x0, base));
-    _mm512_store_si512(o4[1], _mm512_maskz_add_epi32(y0 & x1, base, vr));
-    _mm512_store_si512(o4[2], _mm512_maskz_add_epi32(y1 & x0, base, row));
-    _mm512_store_si512(o4[3], _mm512_maskz_add_epi32(y1 & x1, base, _mm512_add_epi32(row, vr)));
+    _mm512_store_si512(r.o[0], _mm512_maskz_mov_epi32(y0 & x0, base));
+    _mm512_store_si512(r.o[1], _mm512_maskz_add_epi32(y0 & x1, base, vr));
+    _mm512_store_si512(r.o[2], _mm512_maskz_add_epi32(y1 & x0, base, row));
+    _mm512_store_si512(r.o[3], _mm512_maskz_add_epi32(y1 & x1, base, _mm512_add_epi32(row, vr)));
+}
+
+// 16 values (the first n: the rest 0) as fp32: floats, or bf16 widened exactly.
+inline __m512 load16(const float* p, __mmask16 m) { return _mm512_maskz_loadu_ps(m, p); }
+inline __m512 load16(const uint16_t* p, __mmask16 m) {
+    return simd::Vec512::widen_b(_mm256_maskz_loadu_epi16(m, p)).v;
+}
+inline __m512 load16(const float* p) { return _mm512_loadu_ps(p); }
+inline __m512 load16(const uint16_t* p) { return simd::Vec512::load_b(p).v; }
+
+// gather_slice over an Out16 (the same taps in the same order, read in place).
+template <int NV, class T>
+void gather16(const T* vh, const Out16& t, int64_t len, float* out) {
+    __m512 acc[NV];
+    for (int c = 0; c < NV; ++c) acc[c] = _mm512_setzero_ps();
+    const __mmask16 lastm = (__mmask16)((1u << (len - (NV - 1) * 16)) - 1u);
     for (int k = 0; k < 16; ++k)
         for (int q = 0; q < 4; ++q) {
-            tap_w[4 * k + q] = w4[q][k];
-            tap_off[4 * k + q] = o4[q][k];
+            const T* vp = vh + t.o[q][k];
+            const __m512 wv = _mm512_set1_ps(t.w[q][k]);
+            for (int c = 0; c < NV; ++c)
+                acc[c] = _mm512_fmadd_ps(wv, c + 1 < NV ? load16(vp + c * 16) : load16(vp + c * 16, lastm), acc[c]);
         }
-    return 64;
+    for (int c = 0; c < NV; ++c) {
+        if (c + 1 < NV)
+            _mm512_storeu_ps(out + c * 16, acc[c]);
+        else
+            _mm512_mask_storeu_ps(out + c * 16, lastm, acc[c]);
+    }
+}
+template <class T>
+using Slice16Fn = void (*)(const T*, const Out16&, int64_t, float*);
+template <class T>
+Slice16Fn<T> pick_slice16(int64_t len) {
+    switch ((len + 15) / 16) {
+        case 1: return gather16<1, T>;
+        case 2: return gather16<2, T>;
+        case 3: return gather16<3, T>;
+        case 4: return gather16<4, T>;
+        case 5: return gather16<5, T>;
+        case 6: return gather16<6, T>;
+        case 7: return gather16<7, T>;
+        default: return gather16<8, T>;
+    }
 }
 #endif
 
@@ -257,17 +298,24 @@ int64_t head_taps_neon(const MsdaShape& s, const TapsNeon& t, const RefNeon& rr,
 }
 #endif
 
+// The value tensor's element types: fp32, or bf16 bits (ms_deform_attn_bf16v) widened exactly.
+inline Vec vload(const float* p) { return Vec::load(p); }
+inline Vec vload(const uint16_t* p) { return Vec::load_b(p); }
+inline Vec vload_n(const float* p, int n) { return Vec::load_n(p, n); }
+inline Vec vload_n(const uint16_t* p, int n) { return Vec::load_b_n(p, n); }
+inline float widen(float x) { return x; }
+inline float widen(uint16_t h) { return simd::bf16_to_float(h); }
+
 // out[0..len) = sum_k tap_w[k] * vh[tap_off[k] + 0..len), len <= NV * W.
-template <int NV>
-void gather_slice(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
+template <int NV, class T>
+void gather_slice(const T* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
     Vec acc[NV];
     for (int c = 0; c < NV; ++c) acc[c] = Vec::zero();
     const int last = (int)(len - (int64_t)(NV - 1) * W);
     for (int64_t k = 0; k < ntap; ++k) {
-        const float* vp = vh + tap_off[k];
+        const T* vp = vh + tap_off[k];
         const Vec wv = Vec::set1(tap_w[k]);
-        for (int c = 0; c < NV; ++c)
-            acc[c] = fma(wv, c + 1 < NV ? Vec::load(vp + c * W) : Vec::load_n(vp + c * W, last), acc[c]);
+        for (int c = 0; c < NV; ++c) acc[c] = fma(wv, c + 1 < NV ? vload(vp + c * W) : vload_n(vp + c * W, last), acc[c]);
     }
     for (int c = 0; c < NV; ++c) {
         if (c + 1 < NV)
@@ -278,22 +326,24 @@ void gather_slice(const float* vh, const int64_t* tap_off, const float* tap_w, i
 }
 
 // The plain twin of gather_slice: out[t] = the same fma chain over the taps, one channel at a time.
-void gather_plain(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
+template <class T>
+void gather_plain(const T* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len, float* out) {
     for (int64_t t = 0; t < len; ++t) {
         float acc = 0.f;
-        for (int64_t k = 0; k < ntap; ++k) acc = std::fma(tap_w[k], vh[tap_off[k] + t], acc);
+        for (int64_t k = 0; k < ntap; ++k) acc = std::fma(tap_w[k], widen(vh[tap_off[k] + t]), acc);
         out[t] = acc;
     }
 }
 
-using SliceFn = void (*)(const float*, const int64_t*, const float*, int64_t, int64_t, float*);
+template <class T>
+using SliceFn = void (*)(const T*, const int64_t*, const float*, int64_t, int64_t, float*);
 
 #if defined(__aarch64__) && defined(__ARM_NEON)
 // gather_slice without a partial vector (NEON has no masked load: VecNeon::load_n is a memcpy,
 // and a call per tap would spill the accumulators): out[0..NV*4) by full vectors, the len % 4
 // channels left by gather_plain (the same fma chains), NV = len / 4.
-template <int NV>
-void gather_slice_neon(const float* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len,
+template <int NV, class T>
+void gather_slice_neon(const T* vh, const int64_t* tap_off, const float* tap_w, int64_t ntap, int64_t len,
                        float* out) {
     if constexpr (NV > 0) {
         // unrolled by pragma: without it GCC 12 also stores the accumulators to the stack every tap
@@ -301,10 +351,10 @@ void gather_slice_neon(const float* vh, const int64_t* tap_off, const float* tap
 #pragma GCC unroll 8
         for (int c = 0; c < NV; ++c) acc[c] = Vec::zero();
         for (int64_t k = 0; k < ntap; ++k) {
-            const float* vp = vh + tap_off[k];
+            const T* vp = vh + tap_off[k];
             const Vec wv = Vec::set1(tap_w[k]);
 #pragma GCC unroll 8
-            for (int c = 0; c < NV; ++c) acc[c] = fma(wv, Vec::load(vp + c * W), acc[c]);
+            for (int c = 0; c < NV; ++c) acc[c] = fma(wv, vload(vp + c * W), acc[c]);
         }
 #pragma GCC unroll 8
         for (int c = 0; c < NV; ++c) acc[c].store(out + c * W);
@@ -312,36 +362,39 @@ void gather_slice_neon(const float* vh, const int64_t* tap_off, const float* tap
     if (len > NV * W) gather_plain(vh + NV * W, tap_off, tap_w, ntap, len - NV * W, out + NV * W);
 }
 
-SliceFn pick_slice_fn(int64_t len) {
+template <class T>
+SliceFn<T> pick_slice_fn(int64_t len) {
     switch (len / W) {
-        case 0: return gather_slice_neon<0>;
-        case 1: return gather_slice_neon<1>;
-        case 2: return gather_slice_neon<2>;
-        case 3: return gather_slice_neon<3>;
-        case 4: return gather_slice_neon<4>;
-        case 5: return gather_slice_neon<5>;
-        case 6: return gather_slice_neon<6>;
-        case 7: return gather_slice_neon<7>;
-        default: return gather_slice_neon<8>;
+        case 0: return gather_slice_neon<0, T>;
+        case 1: return gather_slice_neon<1, T>;
+        case 2: return gather_slice_neon<2, T>;
+        case 3: return gather_slice_neon<3, T>;
+        case 4: return gather_slice_neon<4, T>;
+        case 5: return gather_slice_neon<5, T>;
+        case 6: return gather_slice_neon<6, T>;
+        case 7: return gather_slice_neon<7, T>;
+        default: return gather_slice_neon<8, T>;
     }
 }
 #else
-SliceFn pick_slice_fn(int64_t len) {
+template <class T>
+SliceFn<T> pick_slice_fn(int64_t len) {
     switch ((len + W - 1) / W) {
-        case 1: return gather_slice<1>;
-        case 2: return gather_slice<2>;
-        case 3: return gather_slice<3>;
-        case 4: return gather_slice<4>;
-        case 5: return gather_slice<5>;
-        case 6: return gather_slice<6>;
-        case 7: return gather_slice<7>;
-        default: return gather_slice<8>;
+        case 1: return gather_slice<1, T>;
+        case 2: return gather_slice<2, T>;
+        case 3: return gather_slice<3, T>;
+        case 4: return gather_slice<4, T>;
+        case 5: return gather_slice<5, T>;
+        case 6: return gather_slice<6, T>;
+        case 7: return gather_slice<7, T>;
+        default: return gather_slice<8, T>;
     }
 }
 #endif
 
 // plain: the scalar tap pass and gather_plain for every head (the test twin of the vector paths).
-void msda_run(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref, const float* offsets,
+template <class T>
+void msda_run(const MsdaShape& s, const MsdaLevels& lv, const T* value, const float* ref, const float* offsets,
               const float* logits, float* out, bool plain) {
     const int64_t M = s.heads, L = lv.n, P = s.points, LP = L * P, C = M * s.dh;
     P3D_CHECK(LP <= kMaxLP, "deformable attention: levels*points = ", LP, " > ", kMaxLP);
@@ -349,8 +402,8 @@ void msda_run(const MsdaShape& s, const MsdaLevels& lv, const float* value, cons
     // Dh in slices of at most kMaxNV vectors (one slice for Dh <= 128 with AVX-512, 64 with AVX2)
     const int64_t slice = plain ? s.dh : kMaxNV * W;
     const int64_t nslice = (s.dh + slice - 1) / slice;
-    const SliceFn full = plain ? gather_plain : pick_slice_fn(slice < s.dh ? slice : s.dh);
-    const SliceFn tail = plain ? gather_plain : pick_slice_fn(s.dh - (nslice - 1) * slice);
+    const SliceFn<T> full = plain ? gather_plain<T> : pick_slice_fn<T>(slice < s.dh ? slice : s.dh);
+    const SliceFn<T> tail = plain ? gather_plain<T> : pick_slice_fn<T>(s.dh - (nslice - 1) * slice);
     const int64_t rows = s.batch * s.lq;
     // int32 offsets in the vector tap paths: one batch's value rows must fit
     [[maybe_unused]] const bool fit32 = lv.tokens() * s.v_st * C < (int64_t(1) << 31);
@@ -388,9 +441,16 @@ void msda_run(const MsdaShape& s, const MsdaLevels& lv, const float* value, cons
         tn.st[k] = (int32_t)lv.start[l];
     }
 #endif
+#if defined(__AVX512F__)
+    const Slice16Fn<T> full16 = pick_slice16<T>(slice < s.dh ? slice : s.dh);
+    const Slice16Fn<T> tail16 = pick_slice16<T>(s.dh - (nslice - 1) * slice);
+#endif
     parallel_for_range(rows, 8, [&](int64_t r0, int64_t r1) {
         float a[kMaxLP], tap_w[4 * kMaxLP];
         int64_t tap_off[4 * kMaxLP];
+#if defined(__AVX512F__)
+        Out16 o16;
+#endif
 #if defined(__aarch64__) && defined(__ARM_NEON)
         RefNeon rn;
         for (int64_t k = LP; k < tn.lp4; ++k) a[k] = 0.f;  // the padded lanes of the last group
@@ -402,7 +462,7 @@ void msda_run(const MsdaShape& s, const MsdaLevels& lv, const float* value, cons
             const float* of = offsets + row * M * LP * 2;
             const float* lg = logits + row * M * LP;
             float* o = out + row * C;
-            const float* vb = value + b * s.v_sb * C;
+            const T* vb = value + b * s.v_sb * C;
 #if defined(__aarch64__) && defined(__ARM_NEON)
             if (useneon) fill_ref_neon(s, tn, rf, rn);
 #endif
@@ -410,8 +470,15 @@ void msda_run(const MsdaShape& s, const MsdaLevels& lv, const float* value, cons
                 for (int64_t k = 0; k < LP; ++k) a[k] = lg[m * LP + k];
                 softmax_row_inplace_f32(LP, a);
 #if defined(__AVX512F__)
-                const int64_t ntap = use16 ? head_taps16(s, t16, rf, of + m * 32, a, s.v_st * C, tap_off, tap_w)
-                                           : head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
+                if (use16) {
+                    head_taps16(s, t16, rf, of + m * 32, a, s.v_st * C, o16);
+                    for (int64_t j = 0; j < nslice; ++j) {
+                        const int64_t t0 = j * slice, len = j + 1 < nslice ? slice : s.dh - t0;
+                        (j + 1 < nslice ? full16 : tail16)(vb + m * s.dh + t0, o16, len, o + m * s.dh + t0);
+                    }
+                    continue;
+                }
+                const int64_t ntap = head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
 #elif defined(__aarch64__) && defined(__ARM_NEON)
                 const int64_t ntap =
                     useneon ? head_taps_neon(s, tn, rn, LP, of + m * LP * 2, a, s.v_st * C, tap_off, tap_w)
@@ -438,6 +505,17 @@ void ms_deform_attn_f32(const MsdaShape& s, const MsdaLevels& lv, const float* v
 // y = ms_deform_attn_f32's result through the scalar tap pass (head_taps), one fma chain per channel.
 void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
                               const float* offsets, const float* logits, float* out) {
+    msda_run(s, lv, value, ref, offsets, logits, out, true);
+}
+
+void ms_deform_attn_bf16v(const MsdaShape& s, const MsdaLevels& lv, const uint16_t* value, const float* ref,
+                          const float* offsets, const float* logits, float* out) {
+    msda_run(s, lv, value, ref, offsets, logits, out, false);
+}
+
+// y = ms_deform_attn_bf16v's result through the scalar tap pass, one fma chain per channel.
+void ms_deform_attn_bf16v_plain(const MsdaShape& s, const MsdaLevels& lv, const uint16_t* value, const float* ref,
+                                const float* offsets, const float* logits, float* out) {
     msda_run(s, lv, value, ref, offsets, logits, out, true);
 }
 

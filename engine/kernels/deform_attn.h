@@ -42,5 +42,12 @@ void ms_deform_attn_f32_ref(const MsdaShape& s, const MsdaLevels& lv, const floa
 // scalar tap pass and one fma chain per channel; the vector paths promise its bits (docs/arm.md).
 void ms_deform_attn_f32_plain(const MsdaShape& s, const MsdaLevels& lv, const float* value, const float* ref,
                               const float* offsets, const float* logits, float* out);
+// The same with the value tensor in bfloat16 (bits; `--precision bf16`: half the bytes that the
+// gathers move): each value widened exactly to fp32, then ms_deform_attn_f32's arithmetic, so the
+// result equals ms_deform_attn_f32 on the widened values bit for bit. _plain: its plain twin.
+void ms_deform_attn_bf16v(const MsdaShape& s, const MsdaLevels& lv, const uint16_t* value, const float* ref,
+                          const float* offsets, const float* logits, float* out);
+void ms_deform_attn_bf16v_plain(const MsdaShape& s, const MsdaLevels& lv, const uint16_t* value, const float* ref,
+                                const float* offsets, const float* logits, float* out);
 
 }  // namespace p3d

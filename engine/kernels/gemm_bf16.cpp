@@ -280,6 +280,66 @@ void gemm_bf16_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, 
     });
 }
 
+bool ffn_bf16_fits(const PackedB& up, const PackedB& down) {
+    // up in one K-block (its epilogue then sees the final sums) and an even hidden width (the
+    // hidden pairs are down's global k pairs)
+    return up.bf16 && down.bf16 && down.K == up.N && up.K <= gemm_bf16_kblock(up.K) && up.N % 2 == 0;
+}
+
+static int64_t ffn_xa_ld(const PackedB& up) { return (up.K + 1) / 2 + 16; }  // never a 4 KiB multiple
+static int64_t ffn_h_ld(const PackedB& up) { return up.N / 2 + 16; }
+
+int64_t ffn_bf16_scratch(int64_t M, const PackedB& up) {
+    const int64_t rows = (M + gkb::MR - 1) / gkb::MR * gkb::MR;
+    return rows * (ffn_xa_ld(up) + ffn_h_ld(up));
+}
+
+void ffn_bf16_rows(int64_t M, const float* x, int64_t ldx, const PackedB& up, const float* bu, Act au,
+                   const PackedB& down, const float* bd, Act ad, float* y, int64_t ldy, uint32_t* scratch) {
+    constexpr int MR = gkb::MR, NR = gkb::NR, NB = 8;  // n-panels per block, as gemm_bf16_packed's jobs
+    P3D_CHECK(ffn_bf16_fits(up, down), "ffn_bf16_rows: weights do not fit the fused bf16 FFN");
+    if (M <= 0) return;
+    const int64_t lxa = ffn_xa_ld(up), lh = ffn_h_ld(up), rows = (M + MR - 1) / MR * MR;
+    uint32_t* xa = scratch;
+    uint32_t* h = scratch + rows * lxa;
+    const int kp1 = (int)((up.K + 1) / 2);
+    for (int64_t m = 0; m < M; m += MR)
+        gkb::convert_rows(x + m * ldx, ldx, (int)std::min<int64_t>(MR, M - m), (int)up.K, xa + m * lxa, lxa);
+    // up: per block of NB n-panels, every m-panel; each tile through an L1 fp32 tile into bf16 pairs
+    const uint32_t* up_p = reinterpret_cast<const uint32_t*>(up.panels.data());
+    gk::Epi eu;
+    eu.bias_n = bu;
+    eu.act = au;
+    alignas(64) float tile[MR * NR];
+    for (int64_t nb0 = 0; nb0 < up.N; nb0 += NB * NR)
+        for (int64_t m = 0; m < M; m += MR) {
+            const int mr = (int)std::min<int64_t>(MR, M - m);
+            for (int64_t n = nb0; n < std::min<int64_t>(up.N, nb0 + NB * NR); n += NR) {
+                const int nv = (int)std::min<int64_t>(NR, up.N - n);
+                gkb::ukernel(mr, kp1, xa + m * lxa, lxa, up_p + (n / NR) * kp1 * NR, tile, NR, nv, true, true, eu, m, n);
+                gkb::convert_rows(tile, NR, mr, nv, h + m * lh + n / 2, lh);
+            }
+        }
+    // down: gemm_bf16_packed's K-blocks in order, A = the hidden pairs read in place
+    const uint32_t* dn_p = reinterpret_cast<const uint32_t*>(down.panels.data());
+    const int64_t npad = (down.N + NR - 1) / NR * NR;
+    const int kcb = gemm_bf16_kblock(down.K);
+    gk::Epi ed;
+    ed.bias_n = bd;
+    ed.act = ad;
+    for (int64_t k0 = 0; k0 < down.K; k0 += kcb) {
+        const int kc = (int)std::min<int64_t>(kcb, down.K - k0), kp = (kc + 1) / 2;
+        const bool first = k0 == 0, last = k0 + kcb >= down.K;
+        const uint32_t* blk = dn_p + k0 / 2 * npad;
+        for (int64_t m = 0; m < M; m += MR) {
+            const int mr = (int)std::min<int64_t>(MR, M - m);
+            for (int64_t n = 0; n < down.N; n += NR)
+                gkb::ukernel(mr, kp, h + m * lh + k0 / 2, lh, blk + (n / NR) * kp * NR, y + m * ldy + n, ldy,
+                             (int)std::min<int64_t>(NR, down.N - n), first, last, ed, m, n);
+        }
+    }
+}
+
 void gemm_bf16_ref(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B, int64_t ldb,
                    bool trans_b, const float* bias, Act act, float* C, int64_t ldc) {
     auto bh = [&](int64_t k, int64_t n) { return k < K ? bf16_bits(trans_b ? B[n * ldb + k] : B[k * ldb + n]) : 0; };

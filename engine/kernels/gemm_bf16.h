@@ -52,6 +52,16 @@ int gemm_bf16_kblock(int64_t K);
 void gemm_bf16_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act,
                       float* C, int64_t ldc);
 
+// A transformer FFN block in bf16, one thread: y[M, down.N] = down(act_u(x up + bu)) with the
+// hidden rows kept as bf16 pairs in `scratch` (ffn_bf16_scratch words): each hidden 14x32 tile
+// leaves the kernel as fp32 (bias, act), is rounded to bf16 as gemm_bf16_packed rounds its A, and
+// feeds `down` without an fp32 copy or a conversion per job. Bit-identical to
+// gemm_bf16_packed(x, up) then gemm_bf16_packed(hidden, down). Needs ffn_bf16_fits(up, down).
+bool ffn_bf16_fits(const PackedB& up, const PackedB& down);
+int64_t ffn_bf16_scratch(int64_t M, const PackedB& up);
+void ffn_bf16_rows(int64_t M, const float* x, int64_t ldx, const PackedB& up, const float* bu, Act au,
+                   const PackedB& down, const float* bd, Act ad, float* y, int64_t ldy, uint32_t* scratch);
+
 // Naive twin: the same values from the fp32 operands (rounded here), pair by pair with bf16_dot2,
 // then + bias[n] (fp32) and act.
 void gemm_bf16_ref(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, const float* B, int64_t ldb,

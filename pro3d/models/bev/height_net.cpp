@@ -48,7 +48,7 @@ void Aspp::load(WeightStore& ws, const std::string& p, int cin_, int mid_) {
         fuse.g = g;
         fuse.act = Act::relu;
         fuse.bias = sh;
-        fuse.w = conv2d_pack(g, w4.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::both, 0, conv_precision(ws.precision));
+        fuse.w = conv2d_pack(g, w4.data(), KernelIsa::best, WinoMode::auto_, WinoWeights::both, 0, conv_precision(ws.precision, g));
         gp_fuse.load_raw(w5.data(), nullptr, mid, mid, Act::none, ws.precision);
     }
 }
