@@ -8,7 +8,7 @@
 # twins of the same type; the 3D / BEV AP (loose set, every class and level) agree to 0.01 with
 # the lines at the cut removed from both sides (reference/parity.py, docs/models.md "Engine vs
 # reference"); the bundled Pro3D-tiny finds vehicles (3D moderate AP above a floor far below its
-# model card).
+# model card); scripts/precision_ap.sh reruns the demo per precision (fp32 byte-identical to the demo).
 set -euo pipefail
 CLI=${P3D_CLI:?P3D_CLI not set}
 SRC=${P3D_SOURCE_DIR:-.}
@@ -51,4 +51,19 @@ print(f"models_demo: {p['paired']} of {p['lines']} lines with reference twins, {
       f"max |AP engine - reference| {p['max_diff_banded']:.4f} banded, {p['max_diff_raw']:.4f} raw; "
       f"vehicle 3D moderate AP {car:.2f}")
 PY
+# scripts/precision_ap.sh on the same output: its fp32 run repeats the demo's labels byte for byte;
+# bf16 (where this CPU runs it) labels every frame; bad arguments are one line and exit 2.
+bash "$SRC/scripts/precision_ap.sh" "$CLI" "$T/demo" fp32 bf16 >"$T/prec.txt" 2>&1 ||
+    { cat "$T/prec.txt"; echo "models_demo: precision_ap.sh failed"; exit 1; }
+for f in "$T"/demo/pred/*.txt; do
+    cmp -s "$f" "$T/demo/precision/fp32/$(basename "$f")" || { echo "models_demo: precision_ap fp32 differs: $f"; exit 1; }
+done
+grep -q "^== bf16: not supported" "$T/prec.txt" || [ "$(ls "$T/demo/precision/bf16"/*.txt | wc -l)" -eq 20 ] ||
+    { cat "$T/prec.txt"; echo "models_demo: precision_ap bf16 did not label 20 frames"; exit 1; }
+for bad in "$T/nothing fp32" "$T/demo fp8"; do
+    rc=0
+    # shellcheck disable=SC2086
+    bash "$SRC/scripts/precision_ap.sh" "$CLI" $bad >"$T/bad.txt" 2>&1 || rc=$?
+    [ $rc -eq 2 ] && [ "$(wc -l <"$T/bad.txt")" -eq 1 ] || { cat "$T/bad.txt"; echo "models_demo: precision_ap.sh $bad: exit $rc"; exit 1; }
+done
 echo "models_demo: OK"
