@@ -6,9 +6,11 @@
 // h_im = loc_y * H - 0.5), and the skip rule is the CUDA kernel's.
 #include "engine/kernels/deform_attn.h"
 
+#include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <cstring>
+#include <utility>
 
 #include "engine/check.h"
 #include "engine/kernels/softmax.h"
@@ -189,18 +191,14 @@ void gather16(const T* vh, const Out16& t, int64_t len, float* out) {
 }
 template <class T>
 using Slice16Fn = void (*)(const T*, const Out16&, int64_t, float*);
+template <class T, int... I>
+Slice16Fn<T> slice16_nv(int64_t nv, std::integer_sequence<int, I...>) {  // gather16<nv> for nv = 1..8
+    static constexpr Slice16Fn<T> t[] = {gather16<I + 1, T>...};
+    return t[std::clamp<int64_t>(nv, 1, 8) - 1];
+}
 template <class T>
 Slice16Fn<T> pick_slice16(int64_t len) {
-    switch ((len + 15) / 16) {
-        case 1: return gather16<1, T>;
-        case 2: return gather16<2, T>;
-        case 3: return gather16<3, T>;
-        case 4: return gather16<4, T>;
-        case 5: return gather16<5, T>;
-        case 6: return gather16<6, T>;
-        case 7: return gather16<7, T>;
-        default: return gather16<8, T>;
-    }
+    return slice16_nv<T>((len + 15) / 16, std::make_integer_sequence<int, 8>{});
 }
 #endif
 
@@ -362,33 +360,24 @@ void gather_slice_neon(const T* vh, const int64_t* tap_off, const float* tap_w, 
     if (len > NV * W) gather_plain(vh + NV * W, tap_off, tap_w, ntap, len - NV * W, out + NV * W);
 }
 
+template <class T, int... I>
+SliceFn<T> slice_nv(int64_t nv, std::integer_sequence<int, I...>) {  // gather_slice_neon<nv> for nv = 0..8
+    static constexpr SliceFn<T> t[] = {gather_slice_neon<I, T>...};
+    return t[std::clamp<int64_t>(nv, 0, 8)];
+}
 template <class T>
 SliceFn<T> pick_slice_fn(int64_t len) {
-    switch (len / W) {
-        case 0: return gather_slice_neon<0, T>;
-        case 1: return gather_slice_neon<1, T>;
-        case 2: return gather_slice_neon<2, T>;
-        case 3: return gather_slice_neon<3, T>;
-        case 4: return gather_slice_neon<4, T>;
-        case 5: return gather_slice_neon<5, T>;
-        case 6: return gather_slice_neon<6, T>;
-        case 7: return gather_slice_neon<7, T>;
-        default: return gather_slice_neon<8, T>;
-    }
+    return slice_nv<T>(len / W, std::make_integer_sequence<int, 9>{});
 }
 #else
+template <class T, int... I>
+SliceFn<T> slice_nv(int64_t nv, std::integer_sequence<int, I...>) {  // gather_slice<nv> for nv = 1..8
+    static constexpr SliceFn<T> t[] = {gather_slice<I + 1, T>...};
+    return t[std::clamp<int64_t>(nv, 1, 8) - 1];
+}
 template <class T>
 SliceFn<T> pick_slice_fn(int64_t len) {
-    switch ((len + W - 1) / W) {
-        case 1: return gather_slice<1, T>;
-        case 2: return gather_slice<2, T>;
-        case 3: return gather_slice<3, T>;
-        case 4: return gather_slice<4, T>;
-        case 5: return gather_slice<5, T>;
-        case 6: return gather_slice<6, T>;
-        case 7: return gather_slice<7, T>;
-        default: return gather_slice<8, T>;
-    }
+    return slice_nv<T>((len + W - 1) / W, std::make_integer_sequence<int, 8>{});
 }
 #endif
 
