@@ -8,7 +8,8 @@
 // files, frame + prior PNG, DAIR calibration, the 2D score cut that keeps 10 prompts, GFLOP).
 // Prints the FMA peak, per stage (Result::timing: preprocess, detect2d, network, decode) the
 // engine's and the reference's median ms, the ratio, GFLOP/s and fraction of the peak (from the
-// reference's FLOP count, convs as direct convs: effective rates where Winograd runs), the
+// reference's FLOP count, convs as direct convs: effective rates where Winograd runs), the engine's
+// frame min / median / max over the reps (the minimum: the quiet-host figure on a shared machine), the
 // frame's peak RSS against the weights' size, and a JSON summary as the last line.
 #include <sys/stat.h>
 
@@ -176,6 +177,9 @@ int main(int argc, char** argv) {
     const double te = median(tot), tr = ref ? rj["total_ms"].get<double>() : 0.0, tg = g2d + g3d;
     std::printf("%-12s %9.1f %10.1f %10.1f %7.1f%% %10.1f %8.2f\n", "total", tg, te, tg / (te / 1e3),
                 100 * tg / (te / 1e3) / peak, tr, tr / te);
+    // the spread of the frame over the reps: on a shared host the minimum is the quiet-host figure
+    const double tmin = *std::min_element(tot.begin(), tot.end()), tmax = *std::max_element(tot.begin(), tot.end());
+    std::printf("frame over %zu reps: min %.1f  median %.1f  max %.1f ms\n", tot.size(), tmin, te, tmax);
     const double wmb = file_mb(dir + "/pro3d.safetensors") + file_mb(dir + "/dino.safetensors");
     const double rss = p3d::bench::peak_rss_mb();
     std::printf("peak RSS %.0f MB = weights files %.0f MB + %.0f MB\n", rss, wmb, rss - wmb);
@@ -186,6 +190,8 @@ int main(int argc, char** argv) {
                          {"precision", prec},
                          {"fma_peak_gflops", peak},
                          {"frame_ms", te},
+                         {"frame_min_ms", tmin},
+                         {"frame_max_ms", tmax},
                          {"torch_frame_ms", tr},
                          {"speedup", tr > 0 ? tr / te : 0.0},
                          {"prompts", r.detections2d.size()},
