@@ -60,6 +60,27 @@ D=(detect --weights "$T/tiny_joint.safetensors" --image "$T/000007.png" --calib 
 cmp "$T/night/000007.txt" "$T/dark/000007.txt"
 cmp "$T/day/000007.txt" "$T/out_joint_2/000007.txt"
 cmp -s "$T/dark/000007.json" "$T/out_joint_2/000007.json" && { echo "FAIL: the dark prior changed nothing"; exit 1; }
+# --winograd stored (U built at load; the small maps that per-call runs direct take Winograd too):
+# the same objects as the default per-call run, every number within 1e-4 (relative, 1e-4 floor)
+"$CLI" "${D[@]}" --prior "$T/prior.png" --winograd stored --out "$T/stored" >/dev/null
+/usr/bin/python3 - "$T/stored/000007.json" "$T/out_joint_2/000007.json" <<'PY'
+import json, sys
+a, b = (json.load(open(f)) for f in sys.argv[1:3])
+def walk(x, y, path):
+    assert type(x) == type(y) or {type(x), type(y)} <= {int, float}, f"{path}: {x!r} vs {y!r}"
+    if isinstance(x, dict):
+        assert x.keys() == y.keys(), f"{path}: keys {sorted(x)} vs {sorted(y)}"
+        for k in x: walk(x[k], y[k], f"{path}.{k}")
+    elif isinstance(x, list):
+        assert len(x) == len(y), f"{path}: {len(x)} vs {len(y)} items"
+        for i, (u, v) in enumerate(zip(x, y)): walk(u, v, f"{path}[{i}]")
+    elif isinstance(x, float):
+        assert abs(x - y) <= 1e-4 * max(1.0, abs(y)), f"{path}: {x} vs {y}"
+    elif not path.endswith("winograd"):
+        assert x == y, f"{path}: {x!r} vs {y!r}"
+walk(a, b, "json")
+print(f"pro3d detect --winograd stored: {len(a['objects'])} objects within 1e-4 of per-call")
+PY
 grep -q '"prior": *"[^"]*prior_dark.png"' "$T/night/000007.json" || { echo "FAIL: night JSON does not name the night prior"; exit 1; }
 grep -q '"prior": *"[^"]*/prior.png"' "$T/day/000007.json" || { echo "FAIL: day JSON does not name the day prior"; exit 1; }
 echo "pro3d_cli_detect: OK"

@@ -90,5 +90,7 @@ B=(--weights "$T/bev/tiny.safetensors" --image "$T/bev/000042.png" --calib "$T/b
 expect 2 "tiny.safetensors: --prompts and --detector2d need Pro3D weights" -- "$CLI" detect "${B[@]}" --prompts "$T/ok.json"
 # (a prior for a BEVHeight model: it takes one only with use_prior, tests/bev_cli_errors.sh)
 expect 2 "000042.png: this model takes no scene prior" -- "$CLI" detect "${B[@]}" --prior "$T/bev/000042.png"
+expect 2 "--winograd 'fast': expected per-call, stored or off" -- "$CLI" detect "${RUN[@]}" --winograd fast
+expect 2 "--exact conflicts with --winograd stored" -- "$CLI" detect "${RUN[@]}" --exact --winograd stored
 [ "$fail" = 0 ] && echo "pro3d_cli_errors: OK"
 exit $fail

@@ -117,10 +117,19 @@ const pro3d::Image* PriorSet::pick(const cv::Mat& bgr, std::string& name) const 
     return day;
 }
 
+// --winograd and --exact: one mode.
+static pro3d::Winograd winograd_mode(const std::string& w, bool exact) {
+    if (!w.empty() && w != "per-call" && w != "stored" && w != "off")
+        throw_input("--winograd '", w, "': expected per-call, stored or off");
+    if (exact && !w.empty() && w != "off") throw_input("--exact conflicts with --winograd ", w);
+    if (exact || w == "off") return pro3d::Winograd::off;
+    return w == "stored" ? pro3d::Winograd::stored : pro3d::Winograd::per_call;
+}
+
 void add_detect_cmd(CLI::App& app) {
     auto* sub = app.add_subcommand("detect", "3D detection (BEVHeight or Pro3D weights): KITTI label + JSON per frame");
     static std::string weights, image, calib, list, format = "dair", out, prompts, prior, prior_night, det2d,
-        baseline, baseline_cfg, precision;
+        baseline, baseline_cfg, precision, winograd;
     static double thresh2d = 0.3, night_luma = 60;
     static int threads = 0, drift_every = 1;
     static bool exact = false, quiet = false, exif_rotate = false, resume = false;
@@ -165,7 +174,11 @@ void add_detect_cmd(CLI::App& app) {
         ->check(CLI::NonNegativeNumber);
     add_threads_option(sub, threads);
     add_precision_option(sub, precision);
-    sub->add_flag("--exact", exact, "disable Winograd (direct summation order)");
+    sub->add_flag("--exact", exact, "disable Winograd (direct summation order; = --winograd off)");
+    sub->add_option("--winograd", winograd,
+                    "3x3 convs' Winograd weights: per-call (default: rebuilt each call, least memory), stored "
+                    "(built at load: ~5 % faster Pro3D R101 frames for ~2x the RSS; convs on maps too small to "
+                    "pay for Winograd run it anyway, so the last digits may differ), off (= --exact)");
     sub->add_flag("-q,--quiet", quiet, "no progress bar");
     sub->add_flag("--exif-rotate", exif_rotate, "apply a JPEG's EXIF Orientation tag (default: pixels as stored, as PIL's Image.open)");
     sub->callback([] {
@@ -224,7 +237,7 @@ void add_detect_cmd(CLI::App& app) {
             cams.push_back(pro3d::Calibration::load(f.calib, afmt));
         }
         pro3d::Options opt;
-        opt.winograd = exact ? pro3d::Winograd::off : pro3d::Winograd::per_call;
+        opt.winograd = winograd_mode(winograd, exact);
         opt.label_format = afmt;
         opt.detector2d = det2d;
         opt.baseline_config = baseline_cfg;
