@@ -10,8 +10,10 @@ Counted by forward hooks on the reference modules (random weights; FLOPs do not 
             multiplies of their tile GEMMs (F(6x6): 64 per 36 outputs, F(4x4): 36 per 16, per
             input x output channel; transforms not counted), with the engine's rules
             (engine/kernels/winograd.cpp: winograd_pays, winograd_choose_tile);
-  bf16:     the executed FLOPs that run in bf16 under --precision bf16 (docs/precision.md: every
-            Linear and every Conv2d that takes neither Winograd nor the small-cout path; DCNs and
+  bf16 run: the executed FLOPs under --precision bf16 (dilated 3x3s leave Winograd for the bf16
+            direct GEMM) and, of those, the ones that run in bf16 (docs/precision.md: every
+            Linear, and the Conv2ds off Winograd where conv2d_bf16_pays: 1x1s, kxk convs with >= 16
+            input and >= 32 output channels per group, not small-cout; DCNs, the stems and
             transposed convs stay fp32).
 Prints a table and, last, one JSON line. Floor = FLOPs / peak: no schedule of these FLOPs on a
 machine with that FMA peak can take less time.
@@ -67,28 +69,41 @@ def small_cout(m):
     return m.out_channels <= 8 and m.stride == (1, 1) and m.groups == 1
 
 
+def bf16_pays(m):
+    """engine/kernels/conv2d.cpp conv2d_bf16_pays: the convs that run bf16 when off Winograd."""
+    if small_cout(m):
+        return False
+    if m.kernel_size == (1, 1):
+        return True
+    return m.in_channels // m.groups >= 16 and m.out_channels // m.groups >= 32
+
+
 def flops(m, inp, out):
-    """(direct, executed, executed in bf16 under --precision bf16) FLOPs of one module call."""
+    """(direct, executed in fp32 runs, executed in bf16 runs, of which bf16) FLOPs of one module call."""
     if isinstance(m, bm.DCN):  # its conv_offset is a Conv2d child, counted on its own
         f = 2.0 * out.numel() * m.weight.shape[1] * 9
-        return f, f, 0.0
+        return f, f, f, 0.0
     if isinstance(m, nn.Conv2d):
         direct = 2.0 * out.numel() * m.in_channels // m.groups * m.kernel_size[0] * m.kernel_size[1]
         tile = winograd_tile(m, out)
+        b = direct if bf16_pays(m) else 0.0
         if not tile:
-            return direct, direct, 0.0 if small_cout(m) else direct
+            return direct, direct, direct, b
         d = m.dilation[0]
         oh, ow = out.shape[-2], out.shape[-1]
         tiles = d * d * math.ceil(math.ceil(oh / d) / tile) * math.ceil(math.ceil(ow / d) / tile) * out.shape[0]
         n = tile + 2
-        return direct, 2.0 * tiles * n * n * m.in_channels * m.out_channels, 0.0
+        wino = 2.0 * tiles * n * n * m.in_channels * m.out_channels
+        if d > 1:  # bf16 runs: the bf16 direct GEMM (conv2d_pack)
+            return direct, wino, direct, b
+        return direct, wino, wino, 0.0
     if isinstance(m, nn.ConvTranspose2d):
         f = 2.0 * inp[0].numel() * m.out_channels // m.groups * m.kernel_size[0] * m.kernel_size[1]
-        return f, f, 0.0
+        return f, f, f, 0.0
     if isinstance(m, nn.Linear):
         f = 2.0 * out.numel() * m.in_features
-        return f, f, f
-    return 0.0, 0.0, 0.0
+        return f, f, f, f
+    return 0.0, 0.0, 0.0, 0.0
 
 
 def main():
@@ -115,11 +130,9 @@ def main():
                 stage = stage_of(name, table)
 
                 def hook(m, i, o, stage=stage):
-                    d, e, b = flops(m, i, o)
-                    c = counts.setdefault(stage, [0.0, 0.0, 0.0])
-                    c[0] += d
-                    c[1] += e
-                    c[2] += b
+                    c = counts.setdefault(stage, [0.0, 0.0, 0.0, 0.0])
+                    for j, f in enumerate(flops(m, i, o)):
+                        c[j] += f
 
                 mod.register_forward_hook(hook)
 
@@ -141,26 +154,24 @@ def main():
 
     order = ["2d.backbone", "2d.neck", "2d.encoder", "2d.query_select", "2d.decoder", "3d.image_backbone",
              "3d.image_neck", "3d.fusion", "3d.height_net", "3d.bev_encoder", "3d.heads"]
-    tot_d = sum(c[0] for c in counts.values()) / 1e9
-    tot_e = sum(c[1] for c in counts.values()) / 1e9
-    tot_b = sum(c[2] for c in counts.values()) / 1e9
-    print(f"{'stage':18s} {'direct GFLOP':>13s} {'executed GFLOP':>15s} {'of which bf16':>14s}" +
-          (f" {'floor ms':>9s}" if a.peak else ""))
+    tot = [sum(c[j] for c in counts.values()) / 1e9 for j in range(4)]
+    tot_d, tot_e, tot_eb, tot_b = tot
+    print(f"{'stage':18s} {'direct GFLOP':>13s} {'executed fp32':>14s} {'executed bf16 run':>18s} {'of which bf16':>14s}")
     for s in order + sorted(set(counts) - set(order)):
         if s not in counts:
             continue
-        d, e, b = counts[s][0] / 1e9, counts[s][1] / 1e9, counts[s][2] / 1e9
-        print(f"{s:18s} {d:13.1f} {e:15.1f} {b:14.1f}" + (f" {1e3 * e / a.peak:9.0f}" if a.peak else ""))
-    print(f"{'total':18s} {tot_d:13.1f} {tot_e:15.1f} {tot_b:14.1f}" + (f" {1e3 * tot_e / a.peak:9.0f}" if a.peak else ""))
-    out = {"stages": {s: {"direct_gflop": c[0] / 1e9, "executed_gflop": c[1] / 1e9, "bf16_gflop": c[2] / 1e9}
-                      for s, c in counts.items()},
-           "total_direct_gflop": tot_d, "total_executed_gflop": tot_e, "total_bf16_gflop": tot_b, "prompts": a.prompts}
+        print(f"{s:18s} " + " ".join(f"{v / 1e9:{w}.1f}" for v, w in zip(counts[s], (13, 14, 18, 14))))
+    print(f"{'total':18s} " + " ".join(f"{v:{w}.1f}" for v, w in zip(tot, (13, 14, 18, 14))))
+    out = {"stages": {s: {"direct_gflop": c[0] / 1e9, "executed_gflop": c[1] / 1e9, "executed_bf16_run_gflop": c[2] / 1e9,
+                          "bf16_gflop": c[3] / 1e9} for s, c in counts.items()},
+           "total_direct_gflop": tot_d, "total_executed_gflop": tot_e, "total_executed_bf16_run_gflop": tot_eb,
+           "total_bf16_gflop": tot_b, "prompts": a.prompts}
     if a.peak:
         # bf16 floor: VDPBF16PS does two multiply-adds per fp32 lane, twice the fp32 FMA rate
         out.update(peak_gflops=a.peak, floor_ms_direct=1e3 * tot_d / a.peak, floor_ms_executed=1e3 * tot_e / a.peak,
-                   floor_ms_bf16=1e3 * ((tot_e - tot_b) / a.peak + tot_b / (2 * a.peak)))
+                   floor_ms_bf16=1e3 * ((tot_eb - tot_b) / a.peak + tot_b / (2 * a.peak)))
         print(f"floor at {a.peak:.1f} GFLOP/s: direct {out['floor_ms_direct']:.0f} ms, executed "
-              f"{out['floor_ms_executed']:.0f} ms, with bf16 {out['floor_ms_bf16']:.0f} ms")
+              f"{out['floor_ms_executed']:.0f} ms, bf16 run {out['floor_ms_bf16']:.0f} ms")
     print(json.dumps(out))
 
 
