@@ -4,7 +4,8 @@
 // engine and - in the same run - the PyTorch reference (bench/bench_dino_ref.py, which also
 // writes the weights and the input), and the reference/engine time ratio.
 // Usage: bench_dino [--case all|r50|vit_s16] [--h 864] [--w 1536] [--threads 2] [--reps 2]
-//                   [--config JSON] [--no-ref] [--no-ref-flops] [--ref-warmup 1] [--tmp DIR]
+//                   [--config JSON] [--no-ref] [--no-ref-flops] [--ref-warmup 1] [--tmp DIR] [--conv-shapes]
+// (--conv-shapes: every conv shape profiled apart, with its path, geometry and input size)
 // (--config is merged over each case's config; --no-ref-flops with --no-ref: no reference forward
 // at all, GFLOP reported as 0)
 // (the reference counts FLOPs with hooks during its first run; --ref-warmup 0 saves a forward on
@@ -44,6 +45,7 @@
 using namespace p3d;
 
 static Precision g_precision = Precision::fp32;  // --precision: every model this bench loads
+static bool g_conv_shapes = false;               // --conv-shapes: per-shape conv stages (Profiler::conv_shapes)
 
 static std::string load_avg() {
     std::ifstream f("/proc/loadavg");
@@ -100,6 +102,7 @@ static nlohmann::json run_case(const std::string& name, const std::string& cfg, 
     std::map<std::string, std::vector<double>> per;
     std::vector<double> totals;
     ctx.prof.enabled = true;
+    ctx.prof.conv_shapes = g_conv_shapes;
     for (int r = 0; r < reps; ++r) {
         ctx.prof.reset();
         double t = bench::median_ms(run, 0, 1);
@@ -232,6 +235,7 @@ static int run_files(const FileOpts& o) {
     std::map<std::string, std::vector<double>> per;
     std::vector<double> totals;
     ctx.prof.enabled = true;
+    ctx.prof.conv_shapes = g_conv_shapes;
     for (int r = 0; r < o.reps; ++r) {
         ctx.prof.reset();
         totals.push_back(bench::median_ms(run, 0, 1));
@@ -304,6 +308,7 @@ int main(int argc, char** argv) {
         else if (a == "--warmup") fo.warmup = std::atoi(next().c_str());
         else if (a == "--encoder-gemms") fo.encoder_gemms = true;
         else if (a == "--precision") g_precision = bench::parse_precision_or_exit(next(), "bench_dino");
+        else if (a == "--conv-shapes") g_conv_shapes = true;
         else {
             std::fprintf(stderr, "bench_dino: unknown argument %s\n", a.c_str());
             return 2;

@@ -2,6 +2,7 @@
 // 6-channel stem, d = 512, 256x256 BEV, single-conv BEV encoder, 3 tasks; random weights).
 //   bench_pro3d [--dir D] [--threads 2] [--reps 3] [--warmup 1] [--ks 1,10,50,100] [--sample 10] [--no-ref]
 //               [--frame-only] [--dump PREFIX] [--precision fp32|bf16|fp16|fp16fma]  (the reference stays fp32)
+//               [--conv-shapes]  (profile every conv shape apart: its path, geometry and input size)
 // D (default /tmp/p3d_bench_pro3d) is filled once by bench/bench_pro3d_ref.py prepare (weights in
 // the export format, one frame + prior + 100 prompts, per-stage GFLOP from torch's counter).
 // Prints the FMA peak, then
@@ -73,7 +74,7 @@ double fusion_gflop(const Pro3DConfig& c, int64_t T, bool image_side) {
 int main(int argc, char** argv) {
     std::string dir = "/tmp/p3d_bench_pro3d", ks_arg = "1,10,50,100", dump;
     int threads = 2, reps = 3, warmup = 1, sample = 10;
-    bool ref = true, frame_only = false;
+    bool ref = true, frame_only = false, conv_shapes = false;
     Precision precision = Precision::fp32;
     for (int i = 1; i < argc; ++i) {
         std::string a = argv[i];
@@ -92,6 +93,7 @@ int main(int argc, char** argv) {
         else if (a == "--sample") sample = std::atoi(next().c_str());
         else if (a == "--no-ref") ref = false;
         else if (a == "--frame-only") frame_only = true;
+        else if (a == "--conv-shapes") conv_shapes = true;
         else if (a == "--dump") dump = next();
         else if (a == "--precision") precision = bench::parse_precision_or_exit(next(), "bench_pro3d");
         else {
@@ -173,6 +175,7 @@ int main(int argc, char** argv) {
 
     Ctx ctx;
     ctx.prof.enabled = true;
+    ctx.prof.conv_shapes = conv_shapes;
     BoxDecoder dec(b.decode());
     // Runs fn warmup + reps times with the profiler; per-stage medians and the total.
     auto measure = [&](auto&& fn, std::map<std::string, double>& stage_ms) {

@@ -15,6 +15,12 @@ void Profiler::add(const char* name, double ms) {
     entries_.push_back({name, ms, 1});
 }
 
+const char* Profiler::intern(const std::string& name) {
+    for (const std::string& n : names_)
+        if (n == name) return n.c_str();
+    return names_.emplace_back(name).c_str();
+}
+
 std::string Profiler::table() const {
     std::string s;
     char buf[160];

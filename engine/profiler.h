@@ -3,6 +3,7 @@
 // Off by default (a scope then costs one branch). Names must be string literals (not copied).
 #include <chrono>
 #include <cstdint>
+#include <deque>
 #include <string>
 #include <vector>
 
@@ -32,7 +33,12 @@ class Profiler {
         std::chrono::steady_clock::time_point t0_;
     };
     bool enabled = false;
+    // Per-shape conv stages ("conv.winograd 256>256 k3 s1 d1 g1 54x96"; layers/conv.cpp): a
+    // diagnostic of the benches' --conv-shapes, whose names intern() keeps (it allocates).
+    bool conv_shapes = false;
     Scope scope(const char* name) { return Scope(enabled ? this : nullptr, name); }
+    // A stable copy of `name` for scope(): the same pointer for the same text.
+    const char* intern(const std::string& name);
     void add(const char* name, double ms);
     void reset() { entries_.clear(); }
     const std::vector<Entry>& entries() const { return entries_; }
@@ -40,6 +46,7 @@ class Profiler {
 
   private:
     std::vector<Entry> entries_;
+    std::deque<std::string> names_;  // intern()'s copies (a deque never moves them)
 };
 
 }  // namespace p3d

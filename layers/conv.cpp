@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "engine/kernels/conv2d_small.h"
 #include "layers/precision.h"
@@ -89,7 +90,7 @@ Conv2dShape Conv2d::call_shape(const Tensor& x) const {
 }
 
 // Profiler stage of one call, by the path the kernel takes (names are literals).
-static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, bool exact, bool f16) {
+static const char* conv_stage_kind(const Conv2dShape& s, const PackedConv& w, bool exact, bool f16) {
     if (f16) return s.g.kh == 1 && s.g.kw == 1 ? "conv.f16.1x1" : "conv.f16.kxk";
     if (conv2d_uses_winograd(s, w, exact)) return "conv.winograd";
     if (w.bf16) return s.g.kh == 1 && s.g.kw == 1 ? "conv.bf16.1x1" : "conv.bf16.kxk";
@@ -97,11 +98,22 @@ static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, bool ex
     return s.g.sh == 1 && s.g.sw == 1 ? "conv.kxk" : "conv.kxk.strided";
 }
 
+// The profiler stage of a conv call: its path, and with Profiler::conv_shapes its geometry too.
+static const char* conv_stage(const Conv2dShape& s, const PackedConv& w, Ctx& ctx, bool f16) {
+    const char* kind = conv_stage_kind(s, w, ctx.exact, f16);
+    if (!ctx.prof.conv_shapes) return kind;
+    const Conv2dGeom& g = s.g;
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%s %d>%d k%dx%d s%d d%d g%d %dx%d", kind, g.cin, g.cout, g.kh, g.kw, g.sh, g.dh,
+                  g.groups, s.h, s.w);
+    return ctx.prof.intern(buf);
+}
+
 Tensor Conv2d::forward(const Tensor& x, Ctx& ctx, const Tensor* residual) const {
     const Conv2dShape s = call_shape(x);
     Tensor y = ctx.arena.alloc({x.dim(0), g.cout, s.oh(), s.ow()});
     if (residual) P3D_CHECK(residual->shape() == y.shape(), "residual ", residual->shape().to_string(), " vs output ", y.shape().to_string());
-    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact, fp16_fma()) : "");
+    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx, fp16_fma()) : "");
 #ifdef P3D_HAVE_GEMM_F16
     if (wh.defined()) {
         conv2d_nchw_f16(s, x.data(), wh, bias.data(), residual ? residual->data() : nullptr, act, y.data(), ctx.arena);
@@ -122,7 +134,7 @@ Tensor Conv2d::forward_onto(const Tensor& x, Ctx& ctx, Tensor&& residual) const 
         !conv2d_residual_in_place_ok(s, w, ctx.exact))
         return forward(x, ctx, &residual);
     Tensor y = std::move(residual);
-    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx.exact, false) : "");
+    auto t = ctx.prof.scope(ctx.prof.enabled ? conv_stage(s, w, ctx, false) : "");
     conv2d_nchw_f32(s, x.data(), w, bias.data(), y.data(), act, y.data(), ctx.arena, ctx.exact);
     return y;
 }

@@ -312,3 +312,26 @@ TEST_CASE("ResNet loads under a module prefix; missing weights and bad configs a
         std::remove(path.c_str());
     }
 }
+
+TEST_CASE("Profiler::conv_shapes names each conv call by its path and shape", "[layer][profiler]") {
+    Conv2d c;
+    c.g.cin = 8, c.g.cout = 16, c.g.kh = c.g.kw = 3, c.g.sh = c.g.sw = 2, c.g.ph = c.g.pw = 1;
+    Tensor w = test::rand_tensor({16, 8, 3, 3}, 5);
+    c.w = conv2d_pack(c.g, w.data());
+    c.bias = Tensor::zeros({16});
+    Tensor x = test::rand_tensor({1, 8, 9, 11}, 6);
+    Ctx ctx;
+    ctx.prof.enabled = true;
+    c.forward(x, ctx);
+    REQUIRE(ctx.prof.entries().size() == 1);
+    CHECK(std::string(ctx.prof.entries()[0].name) == "conv.kxk.strided");
+    ctx.prof.reset();
+    ctx.prof.conv_shapes = true;
+    c.forward(x, ctx);
+    c.forward(x, ctx);
+    REQUIRE(ctx.prof.entries().size() == 1);  // one interned name for both calls
+    CHECK(std::string(ctx.prof.entries()[0].name) == "conv.kxk.strided 8>16 k3x3 s2 d1 g1 9x11");
+    CHECK(ctx.prof.entries()[0].calls == 2);
+    CHECK(ctx.prof.intern("a b") == ctx.prof.intern(std::string("a ") + "b"));
+    CHECK(ctx.prof.intern("a b") != ctx.prof.intern("a c"));
+}
