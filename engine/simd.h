@@ -154,11 +154,15 @@ struct Vec512 {
     static Vec512 load_h(const uint16_t* p) { return {_mm512_cvtph_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)))}; }
     static Vec512 widen_b(__m256i h) { return {_mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16))}; }
     static Vec512 load_b(const uint16_t* p) { return widen_b(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p))); }
+#if defined(__AVX512BW__) && defined(__AVX512VL__)
+    static Vec512 load_b_n(const uint16_t* p, int n) { return widen_b(_mm256_maskz_loadu_epi16(mask(n), p)); }
+#else
     static Vec512 load_b_n(const uint16_t* p, int n) {
         uint16_t b[16] = {};
         if (n > 0) std::memcpy(b, p, sizeof(uint16_t) * (size_t)n);
         return load_b(b);
     }
+#endif
     void store(float* p) const { _mm512_storeu_ps(p, v); }
     void store_n(float* p, int n) const { _mm512_mask_storeu_ps(p, mask(n), v); }
     void stream(float* p) const { _mm512_stream_ps(p, v); }  // p 64-byte aligned

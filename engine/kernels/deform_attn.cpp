@@ -101,13 +101,8 @@ struct Taps16 {
     __m512 wf, hf;             // level W, H as float
     __m512i wi, hi, start;     // level W, H, start token
 };
-// Out16: tap q of sample k at [q][k] (the gather walks k outer, q inner: head_taps' order).
-struct Out16 {
-    alignas(64) float w[4][16];
-    alignas(64) int32_t o[4][16];
-};
-inline void head_taps16(const MsdaShape& s, const Taps16& t, const float* ref, const float* off, const float* a,
-                        int64_t v_row, Out16& r) {
+inline int64_t head_taps16(const MsdaShape& s, const Taps16& t, const float* ref, const float* off, const float* a,
+                           int64_t v_row, int64_t* tap_off, float* tap_w) {
     const int P = (int)s.points;
     // per-sample reference: sample k uses level k / P
     alignas(64) float rx[16], ry[16], rw[16], rh[16];
@@ -150,55 +145,23 @@ inline void head_taps16(const MsdaShape& s, const Taps16& t, const float* ref, c
         _mm512_mullo_epi32(_mm512_add_epi32(_mm512_add_epi32(t.start, _mm512_mullo_epi32(h0, t.wi)), w0), vr);
     const __m512 hy0 = _mm512_mul_ps(_mm512_sub_ps(one, lh), aw), hy1 = _mm512_mul_ps(lh, aw);
     const __m512 wx0 = _mm512_sub_ps(one, lw);
-    _mm512_store_ps(r.w[0], _mm512_maskz_mul_ps(y0 & x0, hy0, wx0));
-    _mm512_store_ps(r.w[1], _mm512_maskz_mul_ps(y0 & x1, hy0, lw));
-    _mm512_store_ps(r.w[2], _mm512_maskz_mul_ps(y1 & x0, hy1, wx0));
-    _mm512_store_ps(r.w[3], _mm512_maskz_mul_ps(y1 & x1, hy1, lw));
+    alignas(64) float w4[4][16];
+    alignas(64) int32_t o4[4][16];
+    _mm512_store_ps(w4[0], _mm512_maskz_mul_ps(y0 & x0, hy0, wx0));
+    _mm512_store_ps(w4[1], _mm512_maskz_mul_ps(y0 & x1, hy0, lw));
+    _mm512_store_ps(w4[2], _mm512_maskz_mul_ps(y1 & x0, hy1, wx0));
+    _mm512_store_ps(w4[3], _mm512_maskz_mul_ps(y1 & x1, hy1, lw));
     const __m512i row = _mm512_mullo_epi32(t.wi, vr);
-    _mm512_store_si512(r.o[0], _mm512_maskz_mov_epi32(y0 & x0, base));
-    _mm512_store_si512(r.o[1], _mm512_maskz_add_epi32(y0 & x1, base, vr));
-    _mm512_store_si512(r.o[2], _mm512_maskz_add_epi32(y1 & x0, base, row));
-    _mm512_store_si512(r.o[3], _mm512_maskz_add_epi32(y1 & x1, base, _mm512_add_epi32(row, vr)));
-}
-
-// 16 values (the first n: the rest 0) as fp32: floats, or bf16 widened exactly.
-inline __m512 load16(const float* p, __mmask16 m) { return _mm512_maskz_loadu_ps(m, p); }
-inline __m512 load16(const uint16_t* p, __mmask16 m) {
-    return simd::Vec512::widen_b(_mm256_maskz_loadu_epi16(m, p)).v;
-}
-inline __m512 load16(const float* p) { return _mm512_loadu_ps(p); }
-inline __m512 load16(const uint16_t* p) { return simd::Vec512::load_b(p).v; }
-
-// gather_slice over an Out16 (the same taps in the same order, read in place).
-template <int NV, class T>
-void gather16(const T* vh, const Out16& t, int64_t len, float* out) {
-    __m512 acc[NV];
-    for (int c = 0; c < NV; ++c) acc[c] = _mm512_setzero_ps();
-    const __mmask16 lastm = (__mmask16)((1u << (len - (NV - 1) * 16)) - 1u);
+    _mm512_store_si512(o4[0], _mm512_maskz_mov_epi32(y0 & x0, base));
+    _mm512_store_si512(o4[1], _mm512_maskz_add_epi32(y0 & x1, base, vr));
+    _mm512_store_si512(o4[2], _mm512_maskz_add_epi32(y1 & x0, base, row));
+    _mm512_store_si512(o4[3], _mm512_maskz_add_epi32(y1 & x1, base, _mm512_add_epi32(row, vr)));
     for (int k = 0; k < 16; ++k)
         for (int q = 0; q < 4; ++q) {
-            const T* vp = vh + t.o[q][k];
-            const __m512 wv = _mm512_set1_ps(t.w[q][k]);
-            for (int c = 0; c < NV; ++c)
-                acc[c] = _mm512_fmadd_ps(wv, c + 1 < NV ? load16(vp + c * 16) : load16(vp + c * 16, lastm), acc[c]);
+            tap_w[4 * k + q] = w4[q][k];
+            tap_off[4 * k + q] = o4[q][k];
         }
-    for (int c = 0; c < NV; ++c) {
-        if (c + 1 < NV)
-            _mm512_storeu_ps(out + c * 16, acc[c]);
-        else
-            _mm512_mask_storeu_ps(out + c * 16, lastm, acc[c]);
-    }
-}
-template <class T>
-using Slice16Fn = void (*)(const T*, const Out16&, int64_t, float*);
-template <class T, int... I>
-Slice16Fn<T> slice16_nv(int64_t nv, std::integer_sequence<int, I...>) {  // gather16<nv> for nv = 1..8
-    static constexpr Slice16Fn<T> t[] = {gather16<I + 1, T>...};
-    return t[std::clamp<int64_t>(nv, 1, 8) - 1];
-}
-template <class T>
-Slice16Fn<T> pick_slice16(int64_t len) {
-    return slice16_nv<T>((len + 15) / 16, std::make_integer_sequence<int, 8>{});
+    return 64;
 }
 #endif
 
@@ -430,16 +393,9 @@ void msda_run(const MsdaShape& s, const MsdaLevels& lv, const T* value, const fl
         tn.st[k] = (int32_t)lv.start[l];
     }
 #endif
-#if defined(__AVX512F__)
-    const Slice16Fn<T> full16 = pick_slice16<T>(slice < s.dh ? slice : s.dh);
-    const Slice16Fn<T> tail16 = pick_slice16<T>(s.dh - (nslice - 1) * slice);
-#endif
     parallel_for_range(rows, 8, [&](int64_t r0, int64_t r1) {
         float a[kMaxLP], tap_w[4 * kMaxLP];
         int64_t tap_off[4 * kMaxLP];
-#if defined(__AVX512F__)
-        Out16 o16;
-#endif
 #if defined(__aarch64__) && defined(__ARM_NEON)
         RefNeon rn;
         for (int64_t k = LP; k < tn.lp4; ++k) a[k] = 0.f;  // the padded lanes of the last group
@@ -459,15 +415,8 @@ void msda_run(const MsdaShape& s, const MsdaLevels& lv, const T* value, const fl
                 for (int64_t k = 0; k < LP; ++k) a[k] = lg[m * LP + k];
                 softmax_row_inplace_f32(LP, a);
 #if defined(__AVX512F__)
-                if (use16) {
-                    head_taps16(s, t16, rf, of + m * 32, a, s.v_st * C, o16);
-                    for (int64_t j = 0; j < nslice; ++j) {
-                        const int64_t t0 = j * slice, len = j + 1 < nslice ? slice : s.dh - t0;
-                        (j + 1 < nslice ? full16 : tail16)(vb + m * s.dh + t0, o16, len, o + m * s.dh + t0);
-                    }
-                    continue;
-                }
-                const int64_t ntap = head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
+                const int64_t ntap = use16 ? head_taps16(s, t16, rf, of + m * 32, a, s.v_st * C, tap_off, tap_w)
+                                           : head_taps(s, lv, s.v_st * C, rf, of, a, m, tap_off, tap_w);
 #elif defined(__aarch64__) && defined(__ARM_NEON)
                 const int64_t ntap =
                     useneon ? head_taps_neon(s, tn, rn, LP, of + m * LP * 2, a, s.v_st * C, tap_off, tap_w)
