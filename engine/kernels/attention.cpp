@@ -51,21 +51,30 @@ void qk_block(const float* const* qr, const float* kt, int64_t dh, int64_t lkp, 
 template <int NV>
 void pv_slice(int nq, const float* sc, int64_t lkp, const float* v, int64_t v_st, int64_t lk, int64_t t0,
               int64_t len, float* const* orow) {
+    // (fully unrolled: otherwise GCC 12 keeps the accumulators on the stack, a store per FMA)
     Vec acc[kQB][NV];
+#pragma GCC unroll 8
     for (int r = 0; r < kQB; ++r)
+#pragma GCC unroll 2
         for (int c = 0; c < NV; ++c) acc[r][c] = Vec::zero();
     const int last = (int)(len - (int64_t)(NV - 1) * W);  // lanes of the last vector
     for (int64_t j = 0; j < lk; ++j) {
         const float* vr = v + j * v_st + t0;
         Vec vv[NV];
+#pragma GCC unroll 2
         for (int c = 0; c < NV; ++c) vv[c] = c + 1 < NV ? Vec::load(vr + c * W) : Vec::load_n(vr + c * W, last);
+#pragma GCC unroll 8
         for (int r = 0; r < kQB; ++r) {
             const Vec p = Vec::set1(sc[r * lkp + j]);
+#pragma GCC unroll 2
             for (int c = 0; c < NV; ++c) acc[r][c] = fma(p, vv[c], acc[r][c]);
         }
     }
-    for (int r = 0; r < nq; ++r)
+#pragma GCC unroll 8
+    for (int r = 0; r < kQB; ++r)
+#pragma GCC unroll 2
         for (int c = 0; c < NV; ++c) {
+            if (r >= nq) continue;
             if (c + 1 < NV)
                 acc[r][c].store(orow[r] + t0 + c * W);
             else
