@@ -1,5 +1,7 @@
 #include "layers/deform_attn.h"
 
+#include <algorithm>
+
 #include "engine/kernels/gemm_bf16.h"
 #include "engine/parallel.h"
 
@@ -41,8 +43,24 @@ Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tenso
         P3D_CHECK(padding_mask->shape() == Shape({B, N}), "MSDeformAttn padding mask ",
                   padding_mask->shape().to_string(), ", expected [", B, ", ", N, "]");
 
-    Tensor v = value_proj.forward(input, ctx);
-    if (padding_mask) {
+    // --precision bf16: the gathers read V rounded to bf16 (half the bytes; docs/precision.md), and
+    // value_proj writes it so straight from its kernel where it can (one K-block)
+    const bool vb16 = value_proj.w.bf16 && d % 2 == 0;
+    Tensor vb;  // bf16 bits, two per float
+    if (vb16 && gemm_bf16_b16_fits(value_proj.w)) {
+        vb = ctx.arena.alloc({input.numel() / 2});
+        uint16_t* vh = reinterpret_cast<uint16_t*>(vb.data());
+        gemm_bf16_packed_b16(input.numel() / d, input.data(), d, value_proj.w, value_proj.bias.data(), value_proj.act,
+                             vh, d);
+        if (padding_mask) {  // masked_fill(mask[..., None], 0)
+            const float* pm = padding_mask->data();
+            for (int64_t b = 0; b < B; ++b)
+                for (int64_t n = 0; n < N; ++n)
+                    if (pm[b * N + n] != 0.f) std::fill_n(vh + (vbf ? b * N + n : n * B + b) * d, d, uint16_t(0));
+        }
+    }
+    Tensor v = vb.defined() ? Tensor() : value_proj.forward(input, ctx);
+    if (v.defined() && padding_mask) {
         // masked_fill(mask[..., None], 0): padded tokens carry no value.
         const float* pm = padding_mask->data();
         for (int64_t b = 0; b < B; ++b)
@@ -66,16 +84,18 @@ Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tenso
     s.q_st = qbf ? 1 : B;
     s.v_sb = vbf ? N : 1;
     s.v_st = vbf ? 1 : B;
-    if (value_proj.w.bf16 && d % 2 == 0) {
-        // --precision bf16: the gathers read V rounded to bf16 (half the bytes; docs/precision.md)
+    if (vb16) {
         auto t = ctx.prof.scope("attn.msda_sample");
-        Tensor vb = ctx.arena.alloc({v.numel() / 2});  // bf16 bits, two per float
-        uint16_t* vh = reinterpret_cast<uint16_t*>(vb.data());
-        parallel_for_range(v.numel() / d, 64, [&](int64_t r0, int64_t r1) {
-            gkb::convert_rows(v.data() + r0 * d, d, (int)(r1 - r0), (int)d, reinterpret_cast<uint32_t*>(vh + r0 * d),
-                              d / 2);
-        });
-        ms_deform_attn_bf16v(s, lv, vh, ref.data(), off.data(), logits.data(), core.data());
+        if (!vb.defined()) {  // value_proj in several K-blocks: its fp32 output rounded here
+            vb = ctx.arena.alloc({v.numel() / 2});
+            uint16_t* vh = reinterpret_cast<uint16_t*>(vb.data());
+            parallel_for_range(v.numel() / d, 64, [&](int64_t r0, int64_t r1) {
+                gkb::convert_rows(v.data() + r0 * d, d, (int)(r1 - r0), (int)d,
+                                  reinterpret_cast<uint32_t*>(vh + r0 * d), d / 2);
+            });
+        }
+        ms_deform_attn_bf16v(s, lv, reinterpret_cast<const uint16_t*>(vb.data()), ref.data(), off.data(), logits.data(),
+                             core.data());
     } else {
         auto t = ctx.prof.scope("attn.msda_sample");
         ms_deform_attn_f32(s, lv, v.data(), ref.data(), off.data(), logits.data(), core.data());

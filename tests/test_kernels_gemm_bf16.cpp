@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -158,6 +159,47 @@ TEST_CASE("gemm_f32_packed with bf16 weights equals gemm_bf16_ref bit for bit", 
                     CHECK(worst < 1.0 / 128);
                 }
             }
+}
+
+TEST_CASE("gemm_bf16_packed_b16: bf16_bits of gemm_bf16_packed's C, straight from the kernel", "[kernel][bf16]") {
+    // every shape of kDims in one K-block (K <= gemm_bf16_kblock(K)), tails of 1..31 columns
+    // (the one-vector and two-vector kernels' masked bf16 stores), padding columns untouched,
+    // bias / relu, NaN / inf / denormal outputs, 1-3 threads
+    for (const Dims& d : kDims) {
+        if (d.k > gemm_bf16_kblock(d.k)) continue;
+        for (int mode = 0; mode < 3; ++mode)
+            for (int nt : {1, 2, 3}) {
+                set_num_threads(nt);
+                const int64_t lda = d.k + 3, ldc = d.n + 5;
+                auto A = rnd((size_t)lda * d.m + 1, 31), B = rnd((size_t)d.k * d.n + 1, 32), bias = rnd((size_t)d.n, 33);
+                if (d.m * lda > 8 && d.k > 0) {  // non-finite and tiny products in some rows
+                    A[0] = std::numeric_limits<float>::infinity();
+                    A[lda] = std::numeric_limits<float>::quiet_NaN();
+                    if (d.m > 2) A[2 * lda] = 1e-30f;
+                }
+                const float* bp = mode ? bias.data() : nullptr;
+                const Act act = mode == 2 ? Act::relu : Act::none;
+                PackedB pb = gemm_pack_b_bf16(d.k, d.n, B.data(), d.n, false);
+                REQUIRE(gemm_bf16_b16_fits(pb));
+                std::vector<float> C((size_t)ldc * d.m, 0.f);
+                gemm_f32_packed(d.m, A.data(), lda, pb, bp, act, C.data(), ldc);
+                std::vector<uint16_t> H((size_t)ldc * d.m, 0xabcd);
+                gemm_bf16_packed_b16(d.m, A.data(), lda, pb, bp, act, H.data(), ldc);
+                int bad = 0;
+                for (int64_t i = 0; i < d.m; ++i)
+                    for (int64_t j = 0; j < ldc; ++j) {
+                        const uint16_t want = j < d.n ? bf16_bits(C[i * ldc + j]) : uint16_t(0xabcd);
+                        if (H[i * ldc + j] != want && bad++ < 4)
+                            WARN("m " << i << " n " << j << ": " << H[i * ldc + j] << " vs " << want);
+                    }
+                INFO("m " << d.m << " n " << d.n << " k " << d.k << " mode " << mode << " threads " << nt);
+                CHECK(bad == 0);
+            }
+    }
+    set_num_threads(2);
+    // several K-blocks do not fit (the caller rounds an fp32 C instead)
+    auto B = rnd(3000 * 8, 34);
+    CHECK_FALSE(gemm_bf16_b16_fits(gemm_pack_b_bf16(3000, 8, B.data(), 8, false)));
 }
 
 TEST_CASE("bf16 gemm: A rows 4 KiB apart, and odd leading dimensions", "[kernel][bf16]") {

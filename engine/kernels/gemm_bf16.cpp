@@ -112,7 +112,9 @@ P3D_BF16_TARGET void pack_b_pairs(const float* X, int64_t ldx, int64_t n0, int n
     }
 }
 
-template <int MRT, int NV>
+// B16: the tile leaves as bf16 bits (c is a uint16_t*, ldc in elements; first = last = true), rounded
+// by the VCVTNE2PS2BF16 that convert_rows uses, so it equals convert_rows of the fp32 tile.
+template <int MRT, int NV, bool B16 = false>
 P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda, const uint32_t* __restrict b,
                                float* __restrict c, int64_t ldc, int nvalid, bool first, bool last, const gk::Epi& e,
                                int64_t m0, int64_t n0, gk::PfWalk* __restrict pw) {
@@ -125,7 +127,7 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
     for (int i = 0; i < MRT; ++i)
 #pragma GCC unroll 2
         for (int v = 0; v < NV; ++v)
-            acc[i][v] = first ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(mask(v), c + i * ldc + v * 16);
+            acc[i][v] = first || B16 ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(mask(v), c + i * ldc + v * 16);
     // the prefetch stream (as the fp32 kernel's): one line per k pair after the delay
     gk::PfCursor pf(pw, kp);
     for (int k = 0; k < kp; ++k) {
@@ -142,34 +144,53 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
     }
     pf.done();
 #pragma GCC unroll 16
-    for (int i = 0; i < MRT; ++i)
+    for (int i = 0; i < MRT; ++i) {
+        __m512 xs[NV];
 #pragma GCC unroll 2
         for (int v = 0; v < NV; ++v) {
             const __mmask16 m = mask(v);
-            if (!m) continue;
             __m512 x = acc[i][v];
-            if (last) {  // the fp32 kernel's epilogue order
+            if (last || B16) {  // the fp32 kernel's epilogue order
                 if (e.bias_m) x = _mm512_add_ps(x, _mm512_set1_ps(e.bias_m[m0 + i]));
                 if (e.bias_n) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, e.bias_n + n0 + v * 16));
                 if (e.res) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, e.res + (m0 + i) * e.ldr + n0 + v * 16));
                 if (e.act == Act::relu) x = _mm512_max_ps(x, _mm512_setzero_ps());
             }
-            _mm512_mask_storeu_ps(c + i * ldc + v * 16, m, x);
+            xs[v] = x;
+            if constexpr (!B16)
+                if (m) _mm512_mask_storeu_ps(c + i * ldc + v * 16, m, x);
         }
+        if constexpr (B16) {
+            uint16_t* cb = reinterpret_cast<uint16_t*>(c) + i * ldc;
+            const __mmask32 m32 = nvalid >= 32 ? ~0u : (1u << nvalid) - 1u;
+            if constexpr (NV == 2)
+                _mm512_mask_storeu_epi16(cb, m32, (__m512i)_mm512_cvtne2ps_pbh(xs[1], xs[0]));
+            else
+                _mm256_mask_storeu_epi16(cb, (__mmask16)m32, (__m256i)_mm512_cvtneps_pbh(xs[0]));
+        }
+    }
 }
 
 using UkFn = void (*)(int, const uint32_t*, int64_t, const uint32_t*, float*, int64_t, int, bool, bool, const gk::Epi&,
                       int64_t, int64_t, gk::PfWalk*);
-template <int NV, int... I>
+template <int NV, bool B16, int... I>
 static constexpr std::array<UkFn, sizeof...(I)> table(std::integer_sequence<int, I...>) {
-    return {&uk<I + 1, NV>...};
+    return {&uk<I + 1, NV, B16>...};
 }
 
 void ukernel(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, float* c, int64_t ldc, int nvalid,
              bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0, gk::PfWalk* pw) {
-    static constexpr auto t1 = table<1>(std::make_integer_sequence<int, MR>{});
-    static constexpr auto t2 = table<2>(std::make_integer_sequence<int, MR>{});
+    static constexpr auto t1 = table<1, false>(std::make_integer_sequence<int, MR>{});
+    static constexpr auto t2 = table<2, false>(std::make_integer_sequence<int, MR>{});
     (nvalid <= 16 ? t1 : t2)[mr - 1](kp, a, lda, b, c, ldc, nvalid, first, last, e, m0, n0, pw);
+}
+
+void ukernel_b16(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, uint16_t* c, int64_t ldc,
+                 int nvalid, const gk::Epi& e, int64_t m0, int64_t n0) {
+    static constexpr auto t1 = table<1, true>(std::make_integer_sequence<int, MR>{});
+    static constexpr auto t2 = table<2, true>(std::make_integer_sequence<int, MR>{});
+    (nvalid <= 16 ? t1 : t2)[mr - 1](kp, a, lda, b, reinterpret_cast<float*>(c), ldc, nvalid, true, true, e, m0, n0,
+                                     nullptr);
 }
 
 #else  // plain emulation: the same layout and values, one lane at a time
@@ -211,6 +232,14 @@ void ukernel(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, 
             c[i * ldc + j] = acc;
         }
 }
+
+void ukernel_b16(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, uint16_t* c, int64_t ldc,
+                 int nvalid, const gk::Epi& e, int64_t m0, int64_t n0) {
+    float t[MR * NR];
+    ukernel(mr, kp, a, lda, b, t, NR, nvalid, true, true, e, m0, n0, nullptr);
+    for (int i = 0; i < mr; ++i)
+        for (int j = 0; j < std::min(nvalid, NR); ++j) c[i * ldc + j] = bf16_bits(t[i * NR + j]);
+}
 #endif
 
 }  // namespace gkb
@@ -240,8 +269,11 @@ PackedB gemm_pack_b_bf16(int64_t K, int64_t N, const float* B, int64_t ldb, bool
     return p;
 }
 
-void gemm_bf16_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act, float* C,
-                      int64_t ldc) {
+// The driver of gemm_bf16_packed (B16 = false: C is float*) and gemm_bf16_packed_b16 (C is
+// uint16_t*, one K-block).
+template <bool B16>
+static void gemm_bf16_run(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act,
+                          void* Cv, int64_t ldc) {
     constexpr int MR = gkb::MR, NR = gkb::NR;
     const int64_t N = B.N, K = B.K;
     if (M <= 0 || N <= 0) return;
@@ -272,12 +304,31 @@ void gemm_bf16_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, 
             for (int64_t m = m0; m < m1; m += MR) {
                 const int mr = (int)std::min<int64_t>(MR, m1 - m);
                 gkb::convert_rows(A + m * lda + k0, lda, mr, kc, as, lds);
-                for (int64_t n = n0; n < n1; n += NR)
-                    gkb::ukernel(mr, kp, as, lds, blk + (n / NR) * kp * NR, C + m * ldc + n, ldc,
-                                 (int)std::min<int64_t>(NR, n1 - n), first, last, e, m, n);
+                for (int64_t n = n0; n < n1; n += NR) {
+                    const int nv = (int)std::min<int64_t>(NR, n1 - n);
+                    if constexpr (B16)
+                        gkb::ukernel_b16(mr, kp, as, lds, blk + (n / NR) * kp * NR,
+                                         static_cast<uint16_t*>(Cv) + m * ldc + n, ldc, nv, e, m, n);
+                    else
+                        gkb::ukernel(mr, kp, as, lds, blk + (n / NR) * kp * NR, static_cast<float*>(Cv) + m * ldc + n,
+                                     ldc, nv, first, last, e, m, n);
+                }
             }
         }
     });
+}
+
+void gemm_bf16_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act, float* C,
+                      int64_t ldc) {
+    gemm_bf16_run<false>(M, A, lda, B, bias, act, C, ldc);
+}
+
+bool gemm_bf16_b16_fits(const PackedB& B) { return B.bf16 && B.K <= gemm_bf16_kblock(B.K); }
+
+void gemm_bf16_packed_b16(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act,
+                          uint16_t* C, int64_t ldc) {
+    P3D_CHECK(gemm_bf16_b16_fits(B), "gemm_bf16_packed_b16: weights not bf16 in one K-block");
+    gemm_bf16_run<true>(M, A, lda, B, bias, act, C, ldc);
 }
 
 bool ffn_bf16_fits(const PackedB& up, const PackedB& down) {
@@ -305,19 +356,18 @@ void ffn_bf16_rows(int64_t M, const float* x, int64_t ldx, const PackedB& up, co
     const int kp1 = (int)((up.K + 1) / 2);
     for (int64_t m = 0; m < M; m += MR)
         gkb::convert_rows(x + m * ldx, ldx, (int)std::min<int64_t>(MR, M - m), (int)up.K, xa + m * lxa, lxa);
-    // up: per block of NB n-panels, every m-panel; each tile through an L1 fp32 tile into bf16 pairs
+    // up: per block of NB n-panels, every m-panel; each tile leaves the kernel as bf16 pairs (ukernel_b16)
     const uint32_t* up_p = reinterpret_cast<const uint32_t*>(up.panels.data());
     gk::Epi eu;
     eu.bias_n = bu;
     eu.act = au;
-    alignas(64) float tile[MR * NR];
     for (int64_t nb0 = 0; nb0 < up.N; nb0 += NB * NR)
         for (int64_t m = 0; m < M; m += MR) {
             const int mr = (int)std::min<int64_t>(MR, M - m);
             for (int64_t n = nb0; n < std::min<int64_t>(up.N, nb0 + NB * NR); n += NR) {
                 const int nv = (int)std::min<int64_t>(NR, up.N - n);
-                gkb::ukernel(mr, kp1, xa + m * lxa, lxa, up_p + (n / NR) * kp1 * NR, tile, NR, nv, true, true, eu, m, n);
-                gkb::convert_rows(tile, NR, mr, nv, h + m * lh + n / 2, lh);
+                gkb::ukernel_b16(mr, kp1, xa + m * lxa, lxa, up_p + (n / NR) * kp1 * NR,
+                                 reinterpret_cast<uint16_t*>(h + m * lh) + n, 2 * lh, nv, eu, m, n);
             }
         }
     // down: gemm_bf16_packed's K-blocks in order, A = the hidden pairs read in place

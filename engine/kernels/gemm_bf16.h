@@ -52,10 +52,16 @@ int gemm_bf16_kblock(int64_t K);
 void gemm_bf16_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act,
                       float* C, int64_t ldc);
 
+// gemm_bf16_packed with C as bf16 bits: C[m, n] = bf16_bits(gemm_bf16_packed's C[m, n]), straight
+// from the kernel's registers (no fp32 C). Needs gemm_bf16_b16_fits(B): B in bf16, one K-block.
+bool gemm_bf16_b16_fits(const PackedB& B);
+void gemm_bf16_packed_b16(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act,
+                          uint16_t* C, int64_t ldc);
+
 // A transformer FFN block in bf16, one thread: y[M, down.N] = down(act_u(x up + bu)) with the
 // hidden rows kept as bf16 pairs in `scratch` (ffn_bf16_scratch words): each hidden 14x32 tile
-// leaves the kernel as fp32 (bias, act), is rounded to bf16 as gemm_bf16_packed rounds its A, and
-// feeds `down` without an fp32 copy or a conversion per job. Bit-identical to
+// leaves the kernel's registers (bias, act) rounded to bf16 as gemm_bf16_packed rounds its A
+// (ukernel_b16), and feeds `down` without an fp32 copy or a conversion per job. Bit-identical to
 // gemm_bf16_packed(x, up) then gemm_bf16_packed(hidden, down). Needs ffn_bf16_fits(up, down).
 bool ffn_bf16_fits(const PackedB& up, const PackedB& down);
 int64_t ffn_bf16_scratch(int64_t M, const PackedB& up);
@@ -76,6 +82,10 @@ constexpr int MR = 14, NR = 32;
 // pw: a prefetch stream advanced one line per k pair (after its delay), as the fp32 kernel's; or null.
 void ukernel(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, float* c, int64_t ldc, int nvalid,
              bool first, bool last, const gk::Epi& e, int64_t m0, int64_t n0, gk::PfWalk* pw = nullptr);
+// ukernel with first = last = true whose tile leaves as bf16 bits: c[i*ldc + j] = bf16_bits of
+// what ukernel would store there (no fp32 copy; the conversion convert_rows would do).
+void ukernel_b16(int mr, int kp, const uint32_t* a, int64_t lda, const uint32_t* b, uint16_t* c, int64_t ldc,
+                 int nvalid, const gk::Epi& e, int64_t m0, int64_t n0);
 // Converts rows [0, rows) x cols [0, kc) of a row-major fp32 A (row stride lda) into bf16 pairs,
 // row i at dst + i*ldd, ceil(kc/2) pairs (an odd kc pads with +0).
 void convert_rows(const float* A, int64_t lda, int rows, int kc, uint32_t* dst, int64_t ldd);
