@@ -127,7 +127,7 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
     for (int i = 0; i < MRT; ++i)
 #pragma GCC unroll 2
         for (int v = 0; v < NV; ++v)
-            acc[i][v] = first || B16 ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(mask(v), c + i * ldc + v * 16);
+            acc[i][v] = B16 || first ? _mm512_setzero_ps() : _mm512_maskz_loadu_ps(mask(v), c + i * ldc + v * 16);
     // the prefetch stream (as the fp32 kernel's): one line per k pair after the delay
     gk::PfCursor pf(pw, kp);
     for (int k = 0; k < kp; ++k) {
@@ -143,31 +143,36 @@ P3D_BF16_TARGET static void uk(int kp, const uint32_t* __restrict a, int64_t lda
         }
     }
     pf.done();
+    // the fp32 kernel's epilogue order: bias_m, bias_n, residual, act
+    auto epi = [&](int i, int v, __mmask16 m, __m512 x) {
+        if (e.bias_m) x = _mm512_add_ps(x, _mm512_set1_ps(e.bias_m[m0 + i]));
+        if (e.bias_n) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, e.bias_n + n0 + v * 16));
+        if (e.res) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, e.res + (m0 + i) * e.ldr + n0 + v * 16));
+        if (e.act == Act::relu) x = _mm512_max_ps(x, _mm512_setzero_ps());
+        return x;
+    };
+    if constexpr (B16) {
+        const __mmask32 m32 = nvalid >= 32 ? ~0u : (1u << nvalid) - 1u;
 #pragma GCC unroll 16
-    for (int i = 0; i < MRT; ++i) {
-        __m512 xs[NV];
-#pragma GCC unroll 2
-        for (int v = 0; v < NV; ++v) {
-            const __mmask16 m = mask(v);
-            __m512 x = acc[i][v];
-            if (last || B16) {  // the fp32 kernel's epilogue order
-                if (e.bias_m) x = _mm512_add_ps(x, _mm512_set1_ps(e.bias_m[m0 + i]));
-                if (e.bias_n) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, e.bias_n + n0 + v * 16));
-                if (e.res) x = _mm512_add_ps(x, _mm512_maskz_loadu_ps(m, e.res + (m0 + i) * e.ldr + n0 + v * 16));
-                if (e.act == Act::relu) x = _mm512_max_ps(x, _mm512_setzero_ps());
-            }
-            xs[v] = x;
-            if constexpr (!B16)
-                if (m) _mm512_mask_storeu_ps(c + i * ldc + v * 16, m, x);
-        }
-        if constexpr (B16) {
+        for (int i = 0; i < MRT; ++i) {
             uint16_t* cb = reinterpret_cast<uint16_t*>(c) + i * ldc;
-            const __mmask32 m32 = nvalid >= 32 ? ~0u : (1u << nvalid) - 1u;
+            const __m512 x0 = epi(i, 0, mask(0), acc[i][0]);
             if constexpr (NV == 2)
-                _mm512_mask_storeu_epi16(cb, m32, (__m512i)_mm512_cvtne2ps_pbh(xs[1], xs[0]));
+                _mm512_mask_storeu_epi16(cb, m32, (__m512i)_mm512_cvtne2ps_pbh(epi(i, 1, mask(1), acc[i][1]), x0));
             else
-                _mm256_mask_storeu_epi16(cb, (__mmask16)m32, (__m256i)_mm512_cvtneps_pbh(xs[0]));
+                _mm256_mask_storeu_epi16(cb, (__mmask16)m32, (__m256i)_mm512_cvtneps_pbh(x0));
         }
+    } else {
+#pragma GCC unroll 16
+        for (int i = 0; i < MRT; ++i)
+#pragma GCC unroll 2
+            for (int v = 0; v < NV; ++v) {
+                const __mmask16 m = mask(v);
+                if (!m) continue;
+                __m512 x = acc[i][v];
+                if (last) x = epi(i, v, m, x);
+                _mm512_mask_storeu_ps(c + i * ldc + v * 16, m, x);
+            }
     }
 }
 

@@ -108,13 +108,16 @@ struct PfCursor {
     const int64_t* off;
     int64_t ld, ld2;
     int r, j, c, rows, nsub, cols, kskip;
-    PfCursor(PfWalk* p, int ksteps)
+    // always inline: an out-of-line call between the accumulators' setup and the k loop makes
+    // the kernel save all of them to the stack (GCC 12 stopped inlining it once the bf16 kernel
+    // had more instantiations: the bf16 frame ~2 % slower)
+    [[gnu::always_inline]] PfCursor(PfWalk* p, int ksteps)
         : pw(p), base(p ? p->base : nullptr), off(p ? p->off : nullptr), ld(p ? p->ld : 0), ld2(p ? p->ld2 : 0),
           r(p ? p->r : 0), j(p ? p->j : 0), c(p ? p->c : 0), rows(p ? p->rows : 0), nsub(p ? p->nsub : 1),
           cols(p ? p->cols : 0), kskip(p ? (int)std::min<int64_t>(ksteps, p->delay) : 0) {
         if (p) p->delay -= kskip;
     }
-    void step(int k) {
+    [[gnu::always_inline]] void step(int k) {
         if (k >= kskip && r < rows) {
             __builtin_prefetch(base + (off ? off[r] : r * ld) + j * ld2 + c, 0, 2);
             if ((c += 16) >= cols) {
@@ -123,7 +126,7 @@ struct PfCursor {
             }
         }
     }
-    void done() {
+    [[gnu::always_inline]] void done() {
         if (!pw) return;
         pw->r = r, pw->j = j, pw->c = c;
         if (r >= rows && pw->trows > 0) pw->advance();
