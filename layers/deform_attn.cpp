@@ -52,23 +52,20 @@ Tensor MSDeformAttn::forward(const Tensor& query, const Tensor& ref, const Tenso
         uint16_t* vh = reinterpret_cast<uint16_t*>(vb.data());
         gemm_bf16_packed_b16(input.numel() / d, input.data(), d, value_proj.w, value_proj.bias.data(), value_proj.act,
                              vh, d);
-        if (padding_mask) {  // masked_fill(mask[..., None], 0)
-            const float* pm = padding_mask->data();
-            for (int64_t b = 0; b < B; ++b)
-                for (int64_t n = 0; n < N; ++n)
-                    if (pm[b * N + n] != 0.f) std::fill_n(vh + (vbf ? b * N + n : n * B + b) * d, d, uint16_t(0));
-        }
     }
     Tensor v = vb.defined() ? Tensor() : value_proj.forward(input, ctx);
-    if (v.defined() && padding_mask) {
-        // masked_fill(mask[..., None], 0): padded tokens carry no value.
+    // masked_fill(mask[..., None], 0): padded tokens carry no value (bf16 +0 is all zero bits too)
+    auto mask_rows = [&](auto* val) {
         const float* pm = padding_mask->data();
         for (int64_t b = 0; b < B; ++b)
             for (int64_t n = 0; n < N; ++n)
-                if (pm[b * N + n] != 0.f) {
-                    float* row = v.data() + (vbf ? b * N + n : n * B + b) * d;
-                    for (int64_t c = 0; c < d; ++c) row[c] = 0.f;
-                }
+                if (pm[b * N + n] != 0.f) std::fill_n(val + (vbf ? b * N + n : n * B + b) * d, d, 0);
+    };
+    if (padding_mask) {
+        if (v.defined())
+            mask_rows(v.data());
+        else
+            mask_rows(reinterpret_cast<uint16_t*>(vb.data()));
     }
     Tensor off = sampling_offsets.forward(query, ctx);
     Tensor logits = attention_weights.forward(query, ctx);

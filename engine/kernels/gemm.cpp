@@ -75,7 +75,7 @@ float* gemm_thread_scratch(int slot, int64_t floats) {
 // Per calling thread: every thread that runs a model (one per detector instance) has its own
 // OpenMP team, whose workers are warmed on its first threaded call.
 // Again after every set_num_threads on this thread: the runtime may have started new workers.
-static void warm_thread_scratch() {
+void gemm_warm_thread_scratch() {
     thread_local int warmed = 0, warmed_epoch = -1;
     if (run_serial() || (num_threads() <= warmed && thread_setting_epoch() == warmed_epoch)) return;
     warmed_epoch = thread_setting_epoch();
@@ -177,7 +177,7 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
     const int64_t N = B.N, K = B.K;
     if (M <= 0 || N <= 0) return;
     if (B.bf16) {
-        warm_thread_scratch();
+        gemm_warm_thread_scratch();
         gemm_bf16_packed(M, A, lda, B, bias, act, C, ldc);
         return;
     }
@@ -193,7 +193,7 @@ void gemm_f32_packed(int64_t M, const float* A, int64_t lda, const PackedB& B, c
         e.act = act;
         const float* panels = B.panels.data();
         const uint16_t* hpanels = reinterpret_cast<const uint16_t*>(panels);
-        warm_thread_scratch();
+        gemm_warm_thread_scratch();
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
             const int64_t m0 = (j / jn) * mb, n0 = (j % jn) * nb, m1 = std::min(M, m0 + mb), n1 = std::min(N, n0 + nb);
             if (B.f16) {
@@ -222,7 +222,7 @@ void gemm_f32(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, bool
         const int kcb = gk::kblock(K);
         gk::Epi e;
         e.beta = beta;
-        warm_thread_scratch();
+        gemm_warm_thread_scratch();
         // Column-block-major job order: consecutive jobs share the packed-B block's source.
         parallel_for_dynamic(jm * jn, [&](int64_t j) {
             const int64_t m0 = (j % jm) * mb, n0 = (j / jm) * nb;

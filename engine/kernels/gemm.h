@@ -59,5 +59,9 @@ void gemm_f32_ref(int64_t M, int64_t N, int64_t K, const float* A, int64_t lda, 
 // Per-thread scratch for kernels without an Arena argument: grows (heap) only when a larger size
 // is first requested, then is reused, so steady-state frames make no allocation.
 float* gemm_thread_scratch(int slot, int64_t floats);
+// Touches every OpenMP worker's gemm_thread_scratch once per team (serial code only; a no-op
+// after the first call): a gemm entry point calls it before its parallel region, so a worker
+// that draws no job in the first frame does not allocate in a later one.
+void gemm_warm_thread_scratch();
 
 }  // namespace p3d

@@ -333,6 +333,7 @@ bool gemm_bf16_b16_fits(const PackedB& B) { return B.bf16 && B.K <= gemm_bf16_kb
 void gemm_bf16_packed_b16(int64_t M, const float* A, int64_t lda, const PackedB& B, const float* bias, Act act,
                           uint16_t* C, int64_t ldc) {
     P3D_CHECK(gemm_bf16_b16_fits(B), "gemm_bf16_packed_b16: weights not bf16 in one K-block");
+    gemm_warm_thread_scratch();  // as gemm_f32_packed does before it forwards to gemm_bf16_packed
     gemm_bf16_run<true>(M, A, lda, B, bias, act, C, ldc);
 }
 
